@@ -1,0 +1,319 @@
+//! Second-order autocorrelation sums of one band (SPEC §3.2), the CPU reference path in f64.
+//!
+//! For a mask {0, a_1, ..., a_k} the raw sum is S(m) = Σ_t b(t) · b(t + a_1) · ... · b(t + a_k)
+//! over the reference points t of a rectangular region (the valid interior [r, h−r) x [r, w−r),
+//! or, for `border = "zero"`, every pixel of a zero-padded copy).
+//!
+//! Rather than one pass per mask, each row is visited once per *group*: masks that share a_1 are
+//! summed together as Σ_x u(x)·v(x)·q_j(x) with u the reference row, v the row shifted by a_1 and
+//! q_j the rows shifted by each a_2, so the product u·v is formed once and reused across the
+//! group (the Σ f·v vᵀ formulation, blocked by rows). Each sum uses `LANES` independent f64
+//! accumulators, which LLVM vectorises (a single running sum would not vectorise, since float
+//! addition is not reassociated). Rows are cut into fixed blocks, independent of the thread
+//! count, and block sums are added in order, so results do not depend on `--threads`.
+
+use crate::masks::{Disp, Mask};
+
+/// f64 lanes per accumulator: one AVX-512 register, two AVX2 registers.
+const LANES: usize = 8;
+/// Most masks summed in one pass over a row.
+const GROUP: usize = 4;
+
+/// A group of masks summed in one pass: Σ u · v · q_j (order 2), Σ u · q_j (order 1, `first`
+/// is None), or Σ u (order 0, `seconds` empty).
+#[derive(Clone, Debug)]
+struct Group {
+    first: Option<Disp>,
+    /// (output index, displacement) of each q_j.
+    seconds: Vec<(usize, Disp)>,
+    /// Output index of the order-0 mask, for the group that sums u alone.
+    order0: Option<usize>,
+}
+
+/// The masks of a table arranged into row-pass groups, for one window radius.
+#[derive(Clone, Debug)]
+pub struct MaskPlan {
+    radius: usize,
+    len: usize,
+    orders: Vec<usize>,
+    groups: Vec<Group>,
+}
+
+impl MaskPlan {
+    /// Arranges `masks` (every displacement within radius `radius`).
+    pub fn new(masks: &[Mask], radius: usize) -> MaskPlan {
+        let mut groups: Vec<Group> = Vec::new();
+        let mut order1: Vec<(usize, Disp)> = Vec::new();
+        let mut by_first: Vec<(Disp, Vec<(usize, Disp)>)> = Vec::new();
+        for (i, m) in masks.iter().enumerate() {
+            match m.disps.as_slice() {
+                [] => groups.push(Group {
+                    first: None,
+                    seconds: Vec::new(),
+                    order0: Some(i),
+                }),
+                [a] => order1.push((i, *a)),
+                [a, b] => match by_first.iter_mut().find(|(f, _)| f == a) {
+                    Some((_, v)) => v.push((i, *b)),
+                    None => by_first.push((*a, vec![(i, *b)])),
+                },
+                _ => unreachable!("orders above 2 are rejected by FeatureConfig::validate"),
+            }
+        }
+        for chunk in order1.chunks(GROUP) {
+            groups.push(Group {
+                first: None,
+                seconds: chunk.to_vec(),
+                order0: None,
+            });
+        }
+        for (first, seconds) in by_first {
+            for chunk in seconds.chunks(GROUP) {
+                groups.push(Group {
+                    first: Some(first),
+                    seconds: chunk.to_vec(),
+                    order0: None,
+                });
+            }
+        }
+        MaskPlan {
+            radius,
+            len: masks.len(),
+            orders: masks.iter().map(|m| m.order()).collect(),
+            groups,
+        }
+    }
+
+    /// Number of masks (outputs).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the table is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Window radius r.
+    pub fn radius(&self) -> usize {
+        self.radius
+    }
+
+    /// Order of each output.
+    pub fn orders(&self) -> &[usize] {
+        &self.orders
+    }
+}
+
+/// A block of reference rows of one band: rows [y0, y1), columns [x0, x0 + nx).
+#[derive(Clone, Copy, Debug)]
+pub struct RowBlock {
+    pub y0: usize,
+    pub y1: usize,
+    pub x0: usize,
+    pub nx: usize,
+}
+
+/// Cuts the reference rows [y0, y1) into blocks of about `target` pixels (fixed by the size alone).
+pub fn row_blocks(y0: usize, y1: usize, x0: usize, nx: usize, target: usize) -> Vec<RowBlock> {
+    let rows = (target / nx.max(1)).max(1);
+    (y0..y1)
+        .step_by(rows)
+        .map(|y| RowBlock {
+            y0: y,
+            y1: (y + rows).min(y1),
+            x0,
+            nx,
+        })
+        .collect()
+}
+
+#[inline(always)]
+fn mac<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// Pairwise sum of the lane accumulators.
+#[inline(always)]
+fn hsum(a: &[f64; LANES]) -> f64 {
+    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+}
+
+/// Σ_x u v q_j for N rows q_j (v = None: Σ_x u q_j).
+#[inline(always)]
+fn sums<const N: usize, const FMA: bool>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
+    let n = u.len();
+    let q = q.map(|s| &s[..n]);
+    let mut acc = [[0.0f64; LANES]; N];
+    let chunks = n / LANES;
+    match v {
+        Some(v) => {
+            let v = &v[..n];
+            for c in 0..chunks {
+                let o = c * LANES;
+                let mut p = [0.0; LANES];
+                for l in 0..LANES {
+                    p[l] = u[o + l] * v[o + l];
+                }
+                for k in 0..N {
+                    for l in 0..LANES {
+                        acc[k][l] = mac::<FMA>(p[l], q[k][o + l], acc[k][l]);
+                    }
+                }
+            }
+        }
+        None => {
+            for c in 0..chunks {
+                let o = c * LANES;
+                for k in 0..N {
+                    for l in 0..LANES {
+                        acc[k][l] = mac::<FMA>(u[o + l], q[k][o + l], acc[k][l]);
+                    }
+                }
+            }
+        }
+    }
+    let mut out = [0.0; N];
+    for k in 0..N {
+        let mut tail = 0.0;
+        for x in chunks * LANES..n {
+            let p = match v {
+                Some(v) => u[x] * v[x],
+                None => u[x],
+            };
+            tail = mac::<FMA>(p, q[k][x], tail);
+        }
+        out[k] = hsum(&acc[k]) + tail;
+    }
+    out
+}
+
+/// Σ_x u (order 0).
+#[inline(always)]
+fn sum1(u: &[f64]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let chunks = u.chunks_exact(LANES);
+    let tail: f64 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for l in 0..LANES {
+            acc[l] += c[l];
+        }
+    }
+    hsum(&acc) + tail
+}
+
+/// Raw sums of one block of rows of a band (data row-major, `width` wide), added into `out`.
+#[inline(always)]
+fn block_sums_impl<const FMA: bool>(
+    plan: &MaskPlan,
+    data: &[f64],
+    width: usize,
+    blk: RowBlock,
+    out: &mut [f64],
+) {
+    let slice = |y: usize, d: Disp| -> &[f64] {
+        let start = (y as isize + d.0 as isize) as usize * width
+            + (blk.x0 as isize + d.1 as isize) as usize;
+        &data[start..start + blk.nx]
+    };
+    for y in blk.y0..blk.y1 {
+        let u = slice(y, (0, 0));
+        for g in &plan.groups {
+            if let Some(i) = g.order0 {
+                out[i] += sum1(u);
+                continue;
+            }
+            let v = g.first.map(|d| slice(y, d));
+            let s = &g.seconds;
+            macro_rules! run {
+                ($n:literal) => {{
+                    let q: [&[f64]; $n] = std::array::from_fn(|j| slice(y, s[j].1));
+                    let r = sums::<$n, FMA>(u, v, q);
+                    for j in 0..$n {
+                        out[s[j].0] += r[j];
+                    }
+                }};
+            }
+            match s.len() {
+                1 => run!(1),
+                2 => run!(2),
+                3 => run!(3),
+                4 => run!(4),
+                n => unreachable!("group of {n} masks"),
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+unsafe fn block_sums_avx512(
+    plan: &MaskPlan,
+    data: &[f64],
+    width: usize,
+    blk: RowBlock,
+    out: &mut [f64],
+) {
+    block_sums_impl::<true>(plan, data, width, blk, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn block_sums_avx2(
+    plan: &MaskPlan,
+    data: &[f64],
+    width: usize,
+    blk: RowBlock,
+    out: &mut [f64],
+) {
+    block_sums_impl::<true>(plan, data, width, blk, out)
+}
+
+/// Adds the raw sums S(m) of the reference points in `blk` of a row-major band to `out`
+/// (one value per mask of `plan`). Displacements must stay inside the band: the caller chooses
+/// the block inside [r, h−r) x [r, w−r) of the (possibly zero-padded) band.
+pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+    assert_eq!(out.len(), plan.len());
+    let r = plan.radius;
+    assert!(blk.x0 >= r && blk.y0 >= r && blk.x0 + blk.nx + r <= width);
+    assert!((blk.y1 + r) * width <= data.len() || blk.y0 == blk.y1);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the features the function enables were detected on this CPU.
+            return unsafe { block_sums_avx512(plan, data, width, blk, out) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above.
+            return unsafe { block_sums_avx2(plan, data, width, blk, out) };
+        }
+    }
+    block_sums_impl::<false>(plan, data, width, blk, out)
+}
+
+/// Σ b² over the block (for `intensity = "rms"`).
+pub fn block_sum_squares(data: &[f64], width: usize, blk: RowBlock) -> f64 {
+    let mut total = 0.0;
+    for y in blk.y0..blk.y1 {
+        let row = &data[y * width + blk.x0..y * width + blk.x0 + blk.nx];
+        let mut acc = [0.0f64; LANES];
+        let chunks = row.chunks_exact(LANES);
+        let tail: f64 = chunks.remainder().iter().map(|v| v * v).sum();
+        for c in chunks {
+            for l in 0..LANES {
+                acc[l] += c[l] * c[l];
+            }
+        }
+        total += hsum(&acc) + tail;
+    }
+    total
+}

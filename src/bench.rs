@@ -1,0 +1,93 @@
+//! `vctx bench`: throughput of the feature engine on a deterministic synthetic frame.
+
+use crate::engine::Extractor;
+use crate::error::Result;
+use crate::plane::Plane;
+use std::time::Instant;
+
+/// A deterministic textured frame: a few gratings at different scales plus hashed noise, so
+/// every band of the pyramid carries energy.
+pub fn synthetic_frame(width: usize, height: usize, seed: u64) -> Plane {
+    let mut data = Vec::with_capacity(width * height);
+    for y in 0..height {
+        for x in 0..width {
+            let (fx, fy) = (x as f64, y as f64);
+            let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+                ^ seed.wrapping_mul(0x1656_67B1_9E37_79F9);
+            h ^= h >> 29;
+            h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            h ^= h >> 32;
+            let noise = (h >> 11) as f64 / (1u64 << 53) as f64;
+            let v = 0.5
+                + 0.15 * (fx * 0.9 + fy * 0.3).sin()
+                + 0.1 * (fx * 0.11 - fy * 0.23).cos()
+                + 0.1 * (fy * 0.05).sin() * (fx * 0.04).cos()
+                + 0.1 * (noise - 0.5);
+            data.push(v);
+        }
+    }
+    Plane {
+        width,
+        height,
+        data,
+    }
+}
+
+/// What a benchmark run measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchReport {
+    pub fps: f64,
+    pub ms_per_frame: f64,
+    pub width: usize,
+    pub height: usize,
+    pub features: usize,
+    pub backend: String,
+    pub threads: usize,
+    pub batch: usize,
+    pub frames: usize,
+}
+
+/// Runs `frames` frames (in batches of `batch`) after a short warm-up and reports the rate.
+pub fn run(
+    extractor: &mut Extractor,
+    width: usize,
+    height: usize,
+    frames: usize,
+    batch: usize,
+) -> Result<BenchReport> {
+    let batch = batch.max(1);
+    let images: Vec<Plane> = (0..batch)
+        .map(|i| synthetic_frame(width, height, i as u64))
+        .collect();
+    let d = extractor.descriptor_len();
+    let mut out = vec![0.0; batch * d];
+    let mut step = |ex: &mut Extractor| -> Result<()> {
+        if batch == 1 {
+            ex.extract_into(&images[0], &mut out)
+        } else {
+            ex.extract_batch(&images, &mut out)
+        }
+    };
+    for _ in 0..2 {
+        step(extractor)?;
+    }
+    let rounds = frames.div_ceil(batch).max(1);
+    let t0 = Instant::now();
+    for _ in 0..rounds {
+        step(extractor)?;
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let done = rounds * batch;
+    Ok(BenchReport {
+        fps: done as f64 / secs,
+        ms_per_frame: secs * 1e3 / done as f64,
+        width,
+        height,
+        features: d,
+        backend: extractor.backend_name().to_string(),
+        threads: extractor.threads(),
+        batch,
+        frames: done,
+    })
+}

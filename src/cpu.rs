@@ -1,0 +1,445 @@
+//! The CPU feature engine: crop → subsample → pyramid → per-band autocorrelation sums →
+//! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
+//!
+//! Parallelism: one frame is cut into fixed row blocks over all its bands, summed on the thread
+//! pool and added in block order (so the result does not depend on the thread count); a batch
+//! gives each worker whole frames instead.
+
+use crate::autocorr::{block_sum_squares, block_sums, row_blocks, MaskPlan, RowBlock};
+use crate::config::{Border, Combine, FeatureConfig, FeatureKind, Intensity, Normalize, Stereo};
+use crate::error::{Error, Result};
+use crate::plane::Plane;
+use crate::pyramid::{pyr_down, Pyramid};
+use crate::spec::FeatureSpec;
+use rayon::prelude::*;
+
+/// Pixels per row block: large enough to amortise a task, small enough to balance two cores.
+const BLOCK_PIXELS: usize = 8192;
+
+/// Everything one frame of one input size needs; allocated once per size.
+#[derive(Debug, Clone)]
+struct FramePlan {
+    spec: FeatureSpec,
+    cropped: Plane,
+    sub: [Plane; 2],
+    tmp: Plane,
+    pyramid: Pyramid,
+    /// The planes the sums read: the band itself, centred (acv) and/or zero-padded.
+    work: Vec<Plane>,
+    /// (band, block) of every task, in the fixed summation order.
+    tasks: Vec<(usize, RowBlock)>,
+    /// Per task: the mask sums then Σ b².
+    partial: Vec<f64>,
+    /// Per band: raw sums, then Σ b².
+    band_sums: Vec<f64>,
+}
+
+impl FramePlan {
+    fn new(spec: FeatureSpec) -> FramePlan {
+        let cfg = &spec.config;
+        let r = cfg.grid.radius();
+        let pyramid = Pyramid::new(
+            cfg.scale_dist,
+            cfg.filter,
+            cfg.scales as usize,
+            spec.base.0,
+            spec.base.1,
+        );
+        let mut tasks = Vec::new();
+        let mut work = Vec::new();
+        for (b, &(w, h)) in spec.bands.iter().enumerate() {
+            let blocks = match cfg.border {
+                Border::Valid => {
+                    work.push(Plane::zeros(w, h));
+                    row_blocks(r, h - r, r, w - 2 * r, BLOCK_PIXELS)
+                }
+                Border::Zero => {
+                    work.push(Plane::zeros(w + 2 * r, h + 2 * r));
+                    row_blocks(r, h + r, r, w, BLOCK_PIXELS)
+                }
+            };
+            tasks.extend(blocks.into_iter().map(|blk| (b, blk)));
+        }
+        let stride = spec.masks_len() + 1;
+        FramePlan {
+            partial: vec![0.0; tasks.len() * stride],
+            band_sums: vec![0.0; spec.bands.len() * stride],
+            cropped: Plane::default(),
+            sub: [Plane::default(), Plane::default()],
+            tmp: Plane::default(),
+            pyramid,
+            work,
+            tasks,
+            spec,
+        }
+    }
+
+    /// Features of one image into `out` (length `spec.image_len()`).
+    fn run(
+        &mut self,
+        image: &Plane,
+        masks: &MaskPlan,
+        pool: Option<&rayon::ThreadPool>,
+        out: &mut [f64],
+    ) -> Result<()> {
+        let cfg = &self.spec.config;
+        let r = cfg.grid.radius();
+        // Crop, then subsample (SPEC §1).
+        let [cl, cr, ct, cb] = cfg.crop.map(|v| v as usize);
+        let mut base: &Plane = image;
+        if cfg.crop != [0; 4] {
+            self.cropped.copy_rect_from(
+                image,
+                cl,
+                ct,
+                image.width - cl - cr,
+                image.height - ct - cb,
+            );
+            base = &self.cropped;
+        }
+        let halvings = cfg.subsample as usize;
+        for i in 0..halvings {
+            // Ping-pong between the two scratch planes: step i writes sub[i % 2].
+            let [s0, s1] = &mut self.sub;
+            let (src, dst): (&Plane, &mut Plane) = match i {
+                0 => (base, s0),
+                _ if i % 2 == 1 => (&*s0, s1),
+                _ => (&*s1, s0),
+            };
+            pyr_down(src, dst, &mut self.tmp);
+        }
+        if halvings > 0 {
+            base = &self.sub[(halvings - 1) % 2];
+        }
+        self.pyramid.build(base);
+
+        // The planes the sums read.
+        for (band, work) in self.pyramid.bands.iter().zip(self.work.iter_mut()) {
+            let mean = match cfg.features {
+                FeatureKind::Acf => 0.0,
+                FeatureKind::Acv => band.data.iter().sum::<f64>() / band.data.len() as f64,
+            };
+            match cfg.border {
+                Border::Valid => {
+                    for (w, b) in work.data.iter_mut().zip(&band.data) {
+                        *w = b - mean;
+                    }
+                }
+                Border::Zero => {
+                    let ww = work.width;
+                    for y in 0..band.height {
+                        let dst = &mut work.data[(y + r) * ww + r..(y + r) * ww + r + band.width];
+                        for (w, b) in dst.iter_mut().zip(band.row(y)) {
+                            *w = b - mean;
+                        }
+                    }
+                }
+            }
+        }
+
+        // Sums over fixed row blocks, in parallel, then added in block order.
+        let stride = masks.len() + 1;
+        let rms = cfg.intensity == Intensity::Rms;
+        let work = &self.work;
+        let job = |(&(b, blk), part): (&(usize, RowBlock), &mut [f64])| {
+            part.fill(0.0);
+            let plane = &work[b];
+            block_sums(
+                masks,
+                &plane.data,
+                plane.width,
+                blk,
+                &mut part[..stride - 1],
+            );
+            if rms {
+                part[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
+            }
+        };
+        match pool {
+            Some(pool) if self.tasks.len() > 1 => pool.install(|| {
+                self.tasks
+                    .par_iter()
+                    .zip(self.partial.par_chunks_mut(stride))
+                    .for_each(job)
+            }),
+            _ => self
+                .tasks
+                .iter()
+                .zip(self.partial.chunks_mut(stride))
+                .for_each(job),
+        }
+        self.band_sums.fill(0.0);
+        for (&(b, _), part) in self.tasks.iter().zip(self.partial.chunks(stride)) {
+            for (acc, v) in self.band_sums[b * stride..(b + 1) * stride]
+                .iter_mut()
+                .zip(part)
+            {
+                *acc += v;
+            }
+        }
+
+        // Normalise and combine (SPEC §3.2-§3.3).
+        let base_pixels = (self.spec.base.0 * self.spec.base.1) as f64;
+        let nm = masks.len();
+        out.fill(0.0);
+        for (b, &(w, h)) in self.spec.bands.iter().enumerate() {
+            let n = match cfg.border {
+                Border::Valid => ((w - 2 * r) * (h - 2 * r)) as f64,
+                Border::Zero => (w * h) as f64,
+            };
+            let sums = &self.band_sums[b * stride..(b + 1) * stride];
+            let denom = match cfg.normalize {
+                Normalize::Mean => n,
+                Normalize::Sum => base_pixels,
+            };
+            let rms_value = (sums[nm] / n).sqrt();
+            if rms && !(rms_value > 0.0) {
+                return Err(Error::NonFinite {
+                    source_name: "image".into(),
+                    message: format!(
+                        "band {b} ({w}x{h}) is constant (rms 0), so intensity = \"rms\" is undefined"
+                    ),
+                });
+            }
+            let dst = match cfg.combine {
+                Combine::Add => &mut out[..nm],
+                Combine::Concat => &mut out[b * nm..(b + 1) * nm],
+            };
+            for (i, (d, &s)) in dst.iter_mut().zip(&sums[..nm]).enumerate() {
+                let mut v = s / denom;
+                if rms {
+                    v /= rms_value.powi(masks.orders()[i] as i32 + 1);
+                }
+                *d += v;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Builds feature vectors from images on the CPU. Build it once from a configuration, then call
+/// it per frame: plans are kept per input size and reused, so the steady state allocates nothing.
+pub struct CpuExtractor {
+    config: FeatureConfig,
+    masks: MaskPlan,
+    pool: Option<rayon::ThreadPool>,
+    threads: usize,
+    /// Plans for the current input size: one per batch worker (the first also serves `extract`).
+    plans: Vec<FramePlan>,
+}
+
+impl CpuExtractor {
+    /// An extractor using every core.
+    pub fn new(config: &FeatureConfig) -> Result<CpuExtractor> {
+        Self::with_threads(config, 0)
+    }
+
+    /// An extractor on `threads` worker threads (0: one per core; 1: the calling thread only).
+    pub fn with_threads(config: &FeatureConfig, threads: usize) -> Result<CpuExtractor> {
+        config.validate()?;
+        let threads = if threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            threads
+        };
+        let pool = if threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(|i| format!("vctx-cpu-{i}"))
+                    .build()
+                    .map_err(|e| {
+                        Error::invalid(
+                            "threads",
+                            threads,
+                            format!("a thread count the OS can start ({e})"),
+                        )
+                    })?,
+            )
+        } else {
+            None
+        };
+        let grid = config.grid;
+        let masks = crate::masks::mask_table(grid, &config.orders);
+        Ok(CpuExtractor {
+            config: config.clone(),
+            masks: MaskPlan::new(&masks, grid.radius()),
+            pool,
+            threads,
+            plans: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FeatureConfig {
+        &self.config
+    }
+
+    /// Worker threads.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Length of one sample's feature vector.
+    pub fn descriptor_len(&self) -> usize {
+        crate::spec::descriptor_len(&self.config)
+    }
+
+    fn image_len(&self) -> usize {
+        let nm = self.masks.len();
+        match self.config.combine {
+            Combine::Add => nm,
+            Combine::Concat => nm * self.config.scales as usize,
+        }
+    }
+
+    /// Makes sure `count` plans exist for `width` x `height`.
+    fn ensure_plans(&mut self, width: usize, height: usize, count: usize) -> Result<()> {
+        if self
+            .plans
+            .first()
+            .is_some_and(|p| p.spec.input != (width, height))
+        {
+            self.plans.clear();
+        }
+        if self.plans.len() < count {
+            let spec = FeatureSpec::new(&self.config, width, height)?;
+            while self.plans.len() < count {
+                self.plans.push(FramePlan::new(spec.clone()));
+            }
+        }
+        Ok(())
+    }
+
+    /// Features of one image (ignoring the stereo setting) into `out` (`image_len` values).
+    fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+        if !image.all_finite() {
+            return Err(Error::NonFinite {
+                source_name: "image".into(),
+                message: "pixel values must be finite".into(),
+            });
+        }
+        self.ensure_plans(image.width, image.height, 1)?;
+        let pool = self.pool.as_ref();
+        self.plans[0].run(image, &self.masks, pool, out)
+    }
+
+    /// The feature vector of one mono image (`descriptor_len` values, `stereo` must be `mono`).
+    pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+        if self.config.stereo != Stereo::Mono {
+            return Err(Error::invalid(
+                "features.stereo",
+                self.config.stereo,
+                "mono for a single image; use extract_pair for stereo",
+            ));
+        }
+        check_len("feature output", self.descriptor_len(), out.len())?;
+        self.image_into(image, out)
+    }
+
+    /// The feature vector of one mono image.
+    pub fn extract(&mut self, image: &Plane) -> Result<Vec<f64>> {
+        let mut out = vec![0.0; self.descriptor_len()];
+        self.extract_into(image, &mut out)?;
+        Ok(out)
+    }
+
+    /// The samples of a stereo pair under the configured `stereo` mode: one vector for `mono`
+    /// (left only), `add` and `concat`; two (left, right) for `pair`.
+    pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
+        if (left.width, left.height) != (right.width, right.height) {
+            return Err(Error::Stereo {
+                left: "left".into(),
+                right: "right".into(),
+                message: format!(
+                    "sizes differ: {}x{} and {}x{}",
+                    left.width, left.height, right.width, right.height
+                ),
+            });
+        }
+        let n = self.image_len();
+        let mut l = vec![0.0; n];
+        self.image_into(left, &mut l)?;
+        if self.config.stereo == Stereo::Mono {
+            return Ok(vec![l]);
+        }
+        let mut r = vec![0.0; n];
+        self.image_into(right, &mut r)?;
+        Ok(match self.config.stereo {
+            Stereo::Add => vec![l.iter().zip(&r).map(|(a, b)| a + b).collect()],
+            Stereo::Concat => vec![l.into_iter().chain(r).collect()],
+            Stereo::Pair => vec![l, r],
+            Stereo::Mono => unreachable!(),
+        })
+    }
+
+    /// Feature vectors of a batch of equally sized mono images into `out`
+    /// (`images.len() * descriptor_len` values), whole frames spread over the workers.
+    pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+        let d = self.descriptor_len();
+        check_len("batch feature output", images.len() * d, out.len())?;
+        if self.config.stereo != Stereo::Mono {
+            return Err(Error::invalid(
+                "features.stereo",
+                self.config.stereo,
+                "mono for extract_batch",
+            ));
+        }
+        let Some(first) = images.first() else {
+            return Ok(());
+        };
+        for (i, im) in images.iter().enumerate() {
+            if (im.width, im.height) != (first.width, first.height) {
+                return Err(Error::invalid(
+                    format!("batch image {i} size"),
+                    format!("{}x{}", im.width, im.height),
+                    format!(
+                        "{}x{} like the batch's first image",
+                        first.width, first.height
+                    ),
+                ));
+            }
+            if !im.all_finite() {
+                return Err(Error::NonFinite {
+                    source_name: format!("batch image {i}"),
+                    message: "pixel values must be finite".into(),
+                });
+            }
+        }
+        let workers = self.threads.min(images.len()).max(1);
+        self.ensure_plans(first.width, first.height, workers)?;
+        let per = images.len().div_ceil(workers);
+        let masks = &self.masks;
+        let plans = &mut self.plans[..workers];
+        let job = |(plan, (ims, outs)): (&mut FramePlan, (&[Plane], &mut [f64]))| -> Result<()> {
+            for (im, o) in ims.iter().zip(outs.chunks_mut(d)) {
+                plan.run(im, masks, None, o)?;
+            }
+            Ok(())
+        };
+        match &self.pool {
+            Some(pool) if workers > 1 => pool.install(|| {
+                plans
+                    .par_iter_mut()
+                    .zip(images.par_chunks(per).zip(out.par_chunks_mut(per * d)))
+                    .try_for_each(job)
+            }),
+            _ => plans
+                .iter_mut()
+                .zip(images.chunks(per).zip(out.chunks_mut(per * d)))
+                .try_for_each(job),
+        }?;
+        Ok(())
+    }
+}
+
+fn check_len(what: &str, expected: usize, got: usize) -> Result<()> {
+    if expected != got {
+        return Err(Error::Length {
+            what: what.into(),
+            expected,
+            got,
+        });
+    }
+    Ok(())
+}

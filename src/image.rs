@@ -1,0 +1,64 @@
+//! Image input (SPEC §1): decode any format the `image` crate reads, convert colour to gray with
+//! its luma conversion, scale 8-bit values by 1/255 and 16-bit values by 1/65535.
+
+use crate::error::{Error, Result};
+use crate::plane::Plane;
+use image::{DynamicImage, ImageReader};
+use std::io::Cursor;
+use std::path::Path;
+
+/// Decodes an image file into a gray plane with values in [0, 1].
+pub fn load_gray(path: &Path) -> Result<Plane> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_gray(&bytes).map_err(|message| Error::Decode {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
+/// Decodes image bytes (format guessed from the content) into a gray plane in [0, 1].
+pub fn decode_gray(bytes: &[u8]) -> std::result::Result<Plane, String> {
+    let reader = ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| e.to_string())?;
+    if reader.format().is_none() {
+        return Err(
+            "unknown image format (accepted: PNG, JPEG, PNM/PGM/PPM, BMP, TIFF, WebP)".into(),
+        );
+    }
+    let img = reader.decode().map_err(|e| e.to_string())?;
+    Ok(to_gray(&img))
+}
+
+/// Converts a decoded image to gray in [0, 1]: 8-bit / 255, 16-bit / 65535, float as is.
+pub fn to_gray(img: &DynamicImage) -> Plane {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let data: Vec<f64> = match img {
+        DynamicImage::ImageLuma16(_)
+        | DynamicImage::ImageLumaA16(_)
+        | DynamicImage::ImageRgb16(_)
+        | DynamicImage::ImageRgba16(_) => img
+            .to_luma16()
+            .into_raw()
+            .into_iter()
+            .map(|v| v as f64 / 65535.0)
+            .collect(),
+        DynamicImage::ImageRgb32F(_) | DynamicImage::ImageRgba32F(_) => img
+            .to_luma32f()
+            .into_raw()
+            .into_iter()
+            .map(|v| v as f64)
+            .collect(),
+        _ => img
+            .to_luma8()
+            .into_raw()
+            .into_iter()
+            .map(|v| v as f64 / 255.0)
+            .collect(),
+    };
+    Plane {
+        width: w,
+        height: h,
+        data,
+    }
+}

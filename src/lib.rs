@@ -1,0 +1,21 @@
+#![doc = include_str!("../README.md")]
+
+pub mod autocorr;
+pub mod bench;
+pub mod config;
+pub mod cpu;
+pub mod engine;
+pub mod error;
+pub mod image;
+pub mod io;
+pub mod masks;
+pub mod plane;
+pub mod pyramid;
+pub mod spec;
+
+pub use config::{Config, FeatureConfig};
+pub use cpu::CpuExtractor;
+pub use engine::{Backend, Extractor};
+pub use error::{Error, Result};
+pub use plane::Plane;
+pub use spec::FeatureSpec;

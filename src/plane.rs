@@ -1,0 +1,107 @@
+//! A gray image or pyramid band: row-major f64 values.
+
+use crate::error::{Error, Result};
+
+/// A row-major 2-D array of f64 values, (y, x) = (row, column).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Plane {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f64>,
+}
+
+impl Plane {
+    /// A zero plane.
+    pub fn zeros(width: usize, height: usize) -> Plane {
+        Plane {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
+    }
+
+    /// Wraps row-major data, checking its length.
+    pub fn from_vec(width: usize, height: usize, data: Vec<f64>) -> Result<Plane> {
+        if data.len() != width * height {
+            return Err(Error::Length {
+                what: format!("{width}x{height} plane"),
+                expected: width * height,
+                got: data.len(),
+            });
+        }
+        Ok(Plane {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// A plane from 8-bit gray values, divided by 255 (SPEC §1).
+    pub fn from_u8(width: usize, height: usize, pixels: &[u8]) -> Result<Plane> {
+        let mut p = Plane::default();
+        p.set_from_u8(width, height, pixels)?;
+        Ok(p)
+    }
+
+    /// Refills this plane from 8-bit gray values without reallocating when the size is unchanged.
+    pub fn set_from_u8(&mut self, width: usize, height: usize, pixels: &[u8]) -> Result<()> {
+        if pixels.len() != width * height {
+            return Err(Error::Length {
+                what: format!("{width}x{height} 8-bit frame"),
+                expected: width * height,
+                got: pixels.len(),
+            });
+        }
+        self.resize(width, height);
+        for (d, &s) in self.data.iter_mut().zip(pixels) {
+            *d = s as f64 / 255.0;
+        }
+        Ok(())
+    }
+
+    /// Sets the size, reusing the allocation; contents are unspecified afterwards.
+    pub fn resize(&mut self, width: usize, height: usize) {
+        self.width = width;
+        self.height = height;
+        self.data.resize(width * height, 0.0);
+    }
+
+    /// Value at (y, x).
+    #[inline]
+    pub fn at(&self, y: usize, x: usize) -> f64 {
+        self.data[y * self.width + x]
+    }
+
+    /// Row y.
+    #[inline]
+    pub fn row(&self, y: usize) -> &[f64] {
+        &self.data[y * self.width..(y + 1) * self.width]
+    }
+
+    /// Row y, mutable.
+    #[inline]
+    pub fn row_mut(&mut self, y: usize) -> &mut [f64] {
+        &mut self.data[y * self.width..(y + 1) * self.width]
+    }
+
+    /// Copies the rectangle [top, top+height) x [left, left+width) of `src` into `self`.
+    pub fn copy_rect_from(
+        &mut self,
+        src: &Plane,
+        left: usize,
+        top: usize,
+        width: usize,
+        height: usize,
+    ) {
+        self.resize(width, height);
+        for y in 0..height {
+            let s = &src.row(top + y)[left..left + width];
+            self.data[y * width..(y + 1) * width].copy_from_slice(s);
+        }
+    }
+
+    /// Whether every value is finite.
+    pub fn all_finite(&self) -> bool {
+        self.data.iter().all(|v| v.is_finite())
+    }
+}

@@ -1,0 +1,57 @@
+//! Shared helpers of the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use vctx::Plane;
+
+/// Path of a file under tests/data.
+pub fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+/// Parses a committed JSON fixture.
+pub fn json(name: &str) -> serde_json::Value {
+    let text = std::fs::read_to_string(data(name)).expect("fixture exists");
+    serde_json::from_str(&text).expect("fixture is JSON")
+}
+
+/// A JSON array of numbers as f64.
+pub fn floats(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
+}
+
+/// A seeded pseudo-random plane in [0, 1) (splitmix64).
+pub fn random_plane(width: usize, height: usize, seed: u64) -> Plane {
+    let mut s = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let data = (0..width * height)
+        .map(|_| {
+            s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 11) as f64 / (1u64 << 53) as f64
+        })
+        .collect();
+    Plane {
+        width,
+        height,
+        data,
+    }
+}
+
+/// Largest |a − b| / (|b| + floor) over two vectors, with the index where it occurs.
+pub fn max_rel_err(a: &[f64], b: &[f64], floor: f64) -> (f64, usize) {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    a.iter()
+        .zip(b)
+        .enumerate()
+        .map(|(i, (x, y))| ((x - y).abs() / (y.abs() + floor), i))
+        .fold((0.0, 0), |m, v| if v.0 > m.0 { v } else { m })
+}

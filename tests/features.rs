@@ -1,0 +1,531 @@
+//! Features against an independent numpy implementation (golden), hand-computed tiny cases, a
+//! direct re-implementation of the definition, and the invariants of SPEC §3.
+
+mod common;
+use vctx::config::*;
+use vctx::masks::mask_table;
+use vctx::{CpuExtractor, FeatureConfig, Plane};
+
+fn config_from_json(c: &serde_json::Value) -> FeatureConfig {
+    let s = |k: &str| c[k].as_str().unwrap().to_string();
+    let crop: Vec<u32> = c["crop"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as u32)
+        .collect();
+    FeatureConfig {
+        features: FeatureKind::parse("features", &s("features")).unwrap(),
+        grid: Grid::parse("grid", &s("grid")).unwrap(),
+        scales: c["scales"].as_u64().unwrap() as u32,
+        scale_dist: ScaleDist::parse("scale_dist", &s("scale_dist")).unwrap(),
+        filter: Filter::parse("filter", &s("filter")).unwrap(),
+        orders: c["orders"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as u32)
+            .collect(),
+        border: Border::parse("border", &s("border")).unwrap(),
+        normalize: Normalize::parse("normalize", &s("normalize")).unwrap(),
+        intensity: Intensity::parse("intensity", &s("intensity")).unwrap(),
+        combine: Combine::parse("combine", &s("combine")).unwrap(),
+        crop: [crop[0], crop[1], crop[2], crop[3]],
+        subsample: c["subsample"].as_u64().unwrap() as u32,
+        stereo: Stereo::Mono,
+    }
+}
+
+fn features(cfg: &FeatureConfig, img: &Plane) -> Vec<f64> {
+    CpuExtractor::with_threads(cfg, 1)
+        .unwrap()
+        .extract(img)
+        .unwrap()
+}
+
+#[test]
+fn features_match_an_independent_numpy_implementation() {
+    let g = common::json("features_golden.json");
+    let (h, w) = (
+        g["h"].as_u64().unwrap() as usize,
+        g["w"].as_u64().unwrap() as usize,
+    );
+    let img = Plane::from_vec(w, h, common::floats(&g["image"])).unwrap();
+    let cases = g["cases"].as_array().unwrap();
+    assert!(cases.len() >= 10);
+    for c in cases {
+        let cfg = config_from_json(&c["config"]);
+        let want = common::floats(&c["features"]);
+        let got = features(&cfg, &img);
+        assert_eq!(got.len(), want.len(), "length for {cfg:?}");
+        // Values are O(1) or smaller: 1e-15 absolute covers rounding of exact zeros (acv order 0).
+        let (e, i) = common::max_rel_err(&got, &want, 1e-6);
+        assert!(
+            e < 1e-9,
+            "config {cfg:?}: feature {i} got {} want {} (rel {e})",
+            got[i],
+            want[i]
+        );
+    }
+}
+
+#[test]
+fn mask_counts_and_order_are_the_specs() {
+    assert_eq!(mask_table(Grid::G3x3, &[0, 1, 2]).len(), 35);
+    assert_eq!(mask_table(Grid::G5x5, &[0, 1, 2]).len(), 219);
+    assert_eq!(mask_table(Grid::G5x5, &[1]).len(), 13);
+    assert_eq!(mask_table(Grid::G5x5, &[2]).len(), 205);
+    assert_eq!(mask_table(Grid::G3x3, &[2]).len(), 29);
+    // The order the golden generator's itertools produced.
+    let g = common::json("features_golden.json");
+    let want: Vec<Vec<(i32, i32)>> = g["masks_3x3"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            m.as_array()
+                .unwrap()
+                .iter()
+                .map(|d| (d[0].as_i64().unwrap() as i32, d[1].as_i64().unwrap() as i32))
+                .collect()
+        })
+        .collect();
+    let got: Vec<Vec<(i32, i32)>> = mask_table(Grid::G3x3, &[0, 1, 2])
+        .into_iter()
+        .map(|m| m.disps)
+        .collect();
+    assert_eq!(got, want);
+    // Hand-checked head of the table: order 0, then the five order-1 classes, then order 2.
+    assert_eq!(
+        &got[..7],
+        &[
+            vec![],
+            vec![(-1, -1)],
+            vec![(-1, 0)],
+            vec![(-1, 1)],
+            vec![(0, -1)],
+            vec![(0, 0)],
+            vec![(-1, -1), (-1, -1)],
+        ]
+    );
+}
+
+/// Octave spacing, gauss filter and one scale make the band the image itself.
+fn identity_pyramid() -> FeatureConfig {
+    FeatureConfig {
+        scale_dist: ScaleDist::Octave,
+        filter: Filter::Gauss,
+        scales: 1,
+        ..FeatureConfig::default()
+    }
+}
+
+#[test]
+fn hand_computed_features_of_a_3x3_image() {
+    // Valid border: the centre (value 5) is the only reference point.
+    let img = Plane::from_vec(3, 3, (1..=9).map(f64::from).collect()).unwrap();
+    let f = features(&identity_pyramid(), &img);
+    // f0 = 5; order 1: 5·b(a) for a = (-1,-1), (-1,0), (-1,1), (0,-1), (0,0);
+    // order 2 starts with (-1,-1)(-1,-1): 5·1·1, then (-1,-1)(-1,0): 5·1·2, (-1,-1)(-1,1): 5·1·3.
+    assert_eq!(
+        &f[..9],
+        &[5.0, 5.0, 10.0, 15.0, 20.0, 25.0, 5.0, 10.0, 15.0]
+    );
+    // Mean normalisation divides by n = 1, sum normalisation by the 9 base pixels.
+    let sum = FeatureConfig {
+        normalize: Normalize::Sum,
+        ..identity_pyramid()
+    };
+    let fs = features(&sum, &img);
+    assert!((fs[5] - 25.0 / 9.0).abs() < 1e-15);
+}
+
+#[test]
+fn hand_computed_zero_border_counts_overlaps() {
+    // All ones, zero outside: R(m) = (number of t whose displaced points all fall inside) / 9.
+    let img = Plane::from_vec(3, 3, vec![1.0; 9]).unwrap();
+    let cfg = FeatureConfig {
+        border: Border::Zero,
+        ..identity_pyramid()
+    };
+    let f = features(&cfg, &img);
+    let want = [9.0, 4.0, 6.0, 4.0, 6.0, 9.0, 4.0, 4.0, 2.0];
+    for (i, w) in want.iter().enumerate() {
+        assert!(
+            (f[i] - w / 9.0).abs() < 1e-15,
+            "feature {i}: {} vs {}",
+            f[i],
+            w / 9.0
+        );
+    }
+}
+
+#[test]
+fn hand_computed_acv_and_rms() {
+    // ACV subtracts the mean over all pixels (5): the centre becomes 0, so every feature is 0
+    // except through the centre... which is in every product: all zero.
+    let img = Plane::from_vec(3, 3, (1..=9).map(f64::from).collect()).unwrap();
+    let acv = FeatureConfig {
+        features: FeatureKind::Acv,
+        ..identity_pyramid()
+    };
+    assert!(features(&acv, &img).iter().all(|v| *v == 0.0));
+    // rms over the valid pixels (the centre, 5): order-k features divided by 5^(k+1).
+    let rms = FeatureConfig {
+        intensity: Intensity::Rms,
+        ..identity_pyramid()
+    };
+    let f = features(&rms, &img);
+    assert!((f[0] - 1.0).abs() < 1e-15);
+    assert!((f[2] - 10.0 / 25.0).abs() < 1e-15);
+    assert!((f[7] - 10.0 / 125.0).abs() < 1e-15);
+}
+
+/// The definition, written out directly with no blocking or grouping.
+fn direct(cfg: &FeatureConfig, img: &Plane) -> Vec<f64> {
+    let r = cfg.grid.radius() as isize;
+    let masks = mask_table(cfg.grid, &cfg.orders);
+    let spec = vctx::FeatureSpec::new(cfg, img.width, img.height).unwrap();
+    assert_eq!(spec.input, (img.width, img.height));
+    // Pyramid bands from the library (checked against OpenCV elsewhere).
+    let mut pyr = vctx::pyramid::Pyramid::new(
+        cfg.scale_dist,
+        cfg.filter,
+        cfg.scales as usize,
+        img.width,
+        img.height,
+    );
+    pyr.build(img);
+    let base = (img.width * img.height) as f64;
+    let mut out = vec![0.0; spec.image_len()];
+    for (bi, b) in pyr.bands.iter().enumerate() {
+        let (w, h) = (b.width as isize, b.height as isize);
+        let mean = if cfg.features == FeatureKind::Acv {
+            b.data.iter().sum::<f64>() / (w * h) as f64
+        } else {
+            0.0
+        };
+        let val = |y: isize, x: isize| {
+            if y < 0 || x < 0 || y >= h || x >= w {
+                0.0
+            } else {
+                b.at(y as usize, x as usize) - mean
+            }
+        };
+        let (y0, y1, x0, x1) = match cfg.border {
+            Border::Valid => (r, h - r, r, w - r),
+            Border::Zero => (0, h, 0, w),
+        };
+        let n = ((y1 - y0) * (x1 - x0)) as f64;
+        for (mi, m) in masks.iter().enumerate() {
+            let mut s = 0.0;
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let mut p = val(y, x);
+                    for d in &m.disps {
+                        p *= val(y + d.0 as isize, x + d.1 as isize);
+                    }
+                    s += p;
+                }
+            }
+            let v = if cfg.normalize == Normalize::Mean {
+                s / n
+            } else {
+                s / base
+            };
+            let idx = if cfg.combine == Combine::Add {
+                mi
+            } else {
+                bi * masks.len() + mi
+            };
+            out[idx] += v;
+        }
+    }
+    out
+}
+
+#[test]
+fn blocked_sums_equal_the_direct_definition_on_awkward_sizes() {
+    let mut seed = 1;
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        for dist in [ScaleDist::Octave, ScaleDist::HalfOctave] {
+            for border in [Border::Valid, Border::Zero] {
+                for (kind, combine) in [
+                    (FeatureKind::Acf, Combine::Add),
+                    (FeatureKind::Acv, Combine::Concat),
+                ] {
+                    let cfg = FeatureConfig {
+                        grid,
+                        scale_dist: dist,
+                        border,
+                        features: kind,
+                        combine,
+                        scales: 3,
+                        ..FeatureConfig::default()
+                    };
+                    let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
+                    // the smallest accepted image, odd sizes, and a wider one (several lanes)
+                    for (w, h) in [(mw, mh), (mw + 3, mh + 6), (53, mh + 1)] {
+                        seed += 1;
+                        let img = common::random_plane(w, h, seed);
+                        let got = features(&cfg, &img);
+                        let want = direct(&cfg, &img);
+                        let (e, i) = common::max_rel_err(&got, &want, 1e-5);
+                        assert!(
+                            e < 1e-10,
+                            "{cfg:?} {w}x{h}: feature {i} got {} want {}",
+                            got[i],
+                            want[i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn thread_count_and_batching_do_not_change_a_bit() {
+    let cfg = FeatureConfig {
+        grid: Grid::G5x5,
+        ..FeatureConfig::default()
+    };
+    let imgs: Vec<Plane> = (0..5)
+        .map(|s| common::random_plane(160, 120, 100 + s))
+        .collect();
+    let one = CpuExtractor::with_threads(&cfg, 1)
+        .unwrap()
+        .extract(&imgs[0])
+        .unwrap();
+    let mut two = CpuExtractor::with_threads(&cfg, 2).unwrap();
+    assert_eq!(two.extract(&imgs[0]).unwrap(), one);
+    let mut batch = vec![0.0; 5 * 219];
+    two.extract_batch(&imgs, &mut batch).unwrap();
+    assert_eq!(&batch[..219], &one[..]);
+    for (i, img) in imgs.iter().enumerate() {
+        assert_eq!(
+            &batch[i * 219..(i + 1) * 219],
+            &features(&cfg, img)[..],
+            "frame {i}"
+        );
+    }
+}
+
+fn place(obj: &Plane, w: usize, h: usize, x: usize, y: usize) -> Plane {
+    let mut p = Plane::zeros(w, h);
+    for oy in 0..obj.height {
+        for ox in 0..obj.width {
+            p.data[(y + oy) * w + x + ox] = obj.at(oy, ox);
+        }
+    }
+    p
+}
+
+fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
+    let scale = b.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= tol * scale,
+            "{what}: feature {i}: {x} vs {y} (scale {scale})"
+        );
+    }
+}
+
+#[test]
+fn zero_border_features_of_an_object_do_not_depend_on_where_it_is() {
+    let obj = common::random_plane(10, 8, 42);
+    // Two half-octave scales never decimate: any shift. Three scales decimate once (even
+    // shifts), six scales decimate twice (shifts by multiples of 4).
+    // Half-octave: two scales never decimate (any shift), three decimate once (even shifts), six
+    // twice (multiples of 4). Octave laplace band k reads G_{k+1}: multiples of 2^scales. The
+    // object stays ~90 px from the edges: six bands reach ~44 px around it, and no further.
+    let cases = [
+        (ScaleDist::HalfOctave, 2u32, 1isize),
+        (ScaleDist::HalfOctave, 3, 2),
+        (ScaleDist::HalfOctave, 6, 4),
+        (ScaleDist::Octave, 1, 2),
+        (ScaleDist::Octave, 3, 8),
+    ];
+    for (dist, scales, step) in cases {
+        let cfg = FeatureConfig {
+            border: Border::Zero,
+            scales,
+            scale_dist: dist,
+            grid: Grid::G5x5,
+            ..FeatureConfig::default()
+        };
+        let at =
+            |x: isize, y: isize| features(&cfg, &place(&obj, 200, 200, x as usize, y as usize));
+        let reference = at(96, 96);
+        for (dx, dy) in [(1, 0), (0, 1), (3, 2), (-2, 5), (5, -3)] {
+            let (x, y) = (96 + dx * step, 96 + dy * step);
+            assert_close(
+                &at(x, y),
+                &reference,
+                1e-12,
+                &format!("{dist} {scales} scales, object at ({x},{y})"),
+            );
+        }
+    }
+}
+
+#[test]
+fn acv_ignores_an_added_constant_and_acf_does_not() {
+    let img = common::random_plane(48, 40, 5);
+    let shifted = Plane::from_vec(48, 40, img.data.iter().map(|v| v + 0.3).collect()).unwrap();
+    let acv = FeatureConfig {
+        features: FeatureKind::Acv,
+        filter: Filter::Gauss,
+        scales: 3,
+        ..FeatureConfig::default()
+    };
+    assert_close(
+        &features(&acv, &shifted),
+        &features(&acv, &img),
+        1e-10,
+        "acv",
+    );
+    let acf = FeatureConfig {
+        features: FeatureKind::Acf,
+        ..acv.clone()
+    };
+    let (a, b) = (features(&acf, &shifted), features(&acf, &img));
+    assert!(
+        (a[0] - b[0] - 0.3 * 3.0).abs() < 1e-9,
+        "acf order 0 grows by the constant per band"
+    );
+}
+
+#[test]
+fn rms_intensity_ignores_contrast_and_plain_features_scale_by_its_power() {
+    let img = common::random_plane(48, 40, 6);
+    let c = 2.5;
+    let scaled = Plane::from_vec(48, 40, img.data.iter().map(|v| v * c).collect()).unwrap();
+    for kind in [FeatureKind::Acf, FeatureKind::Acv] {
+        let rms = FeatureConfig {
+            intensity: Intensity::Rms,
+            features: kind,
+            grid: Grid::G5x5,
+            ..FeatureConfig::default()
+        };
+        assert_close(
+            &features(&rms, &scaled),
+            &features(&rms, &img),
+            1e-11,
+            "rms",
+        );
+    }
+    let plain = FeatureConfig::default();
+    let (a, b) = (features(&plain, &scaled), features(&plain, &img));
+    let orders = mask_table(Grid::G3x3, &[0, 1, 2]);
+    for (i, m) in orders.iter().enumerate() {
+        let want = b[i] * c.powi(m.order() as i32 + 1);
+        assert!(
+            (a[i] - want).abs() <= 1e-12 * want.abs().max(1e-12),
+            "feature {i}"
+        );
+    }
+}
+
+#[test]
+fn order_zero_features_are_additive_and_order_one_are_not() {
+    let (a, b) = (
+        common::random_plane(40, 36, 7),
+        common::random_plane(40, 36, 8),
+    );
+    let sum = Plane::from_vec(
+        40,
+        36,
+        a.data.iter().zip(&b.data).map(|(x, y)| x + y).collect(),
+    )
+    .unwrap();
+    for dist in [ScaleDist::Octave, ScaleDist::HalfOctave] {
+        let cfg = FeatureConfig {
+            orders: vec![0, 1],
+            scale_dist: dist,
+            scales: 3,
+            combine: Combine::Concat,
+            ..FeatureConfig::default()
+        };
+        let (fa, fb, fs) = (features(&cfg, &a), features(&cfg, &b), features(&cfg, &sum));
+        for band in 0..3 {
+            let i = band * 6; // order 0 is first of each band's 6 masks
+            assert!(
+                (fs[i] - fa[i] - fb[i]).abs() < 1e-14,
+                "{dist} band {band} order 0"
+            );
+            let j = i + 5; // (0,0): the band's mean square, not additive
+            assert!(
+                (fs[j] - fa[j] - fb[j]).abs() > 1e-6,
+                "{dist} band {band} order 1"
+            );
+        }
+        // combine = add is the sum over bands of combine = concat.
+        let add = FeatureConfig {
+            combine: Combine::Add,
+            ..cfg.clone()
+        };
+        let fadd = features(&add, &a);
+        for m in 0..6 {
+            let s: f64 = (0..3).map(|band| fa[band * 6 + m]).sum();
+            assert!(
+                (fadd[m] - s).abs() <= 1e-15 * s.abs().max(1.0),
+                "add vs concat {m}"
+            );
+        }
+    }
+}
+
+/// A view-filling texture of gratings; `zoom` = 2 is the same scene from twice as far.
+fn grating_texture(size: usize, zoom: f64) -> Plane {
+    let comps = [
+        (0.3f64, 14.0f64, 0.0f64),
+        (1.4, 11.0, 1.0),
+        (2.3, 17.0, 2.0),
+    ];
+    let data = (0..size * size)
+        .map(|i| {
+            let (y, x) = ((i / size) as f64, (i % size) as f64);
+            0.5 + comps
+                .iter()
+                .map(|(theta, period, phase)| {
+                    let u = x * theta.cos() + y * theta.sin();
+                    0.1 * (std::f64::consts::TAU * u * zoom / period + phase).sin()
+                })
+                .sum::<f64>()
+        })
+        .collect();
+    Plane::from_vec(size, size, data).unwrap()
+}
+
+#[test]
+fn a_texture_zoomed_by_two_moves_its_band_features_by_two_half_octave_bands() {
+    // The far view's band k should match the near view's band k + 2 (σ doubles every two
+    // half-octave bands); with mean normalisation a view-filling texture keeps its per-band
+    // values. Unshifted bands differ by far more.
+    let (near, far) = (grating_texture(256, 1.0), grating_texture(256, 2.0));
+    let cfg = FeatureConfig {
+        scales: 8,
+        combine: Combine::Concat,
+        orders: vec![1],
+        ..FeatureConfig::default()
+    };
+    let (fnear, ffar) = (features(&cfg, &near), features(&cfg, &far));
+    let nm = 5;
+    let energy = |f: &[f64], band: usize| f[band * nm + 4]; // mask (0,0): the band's mean square
+                                                            // Measured: |log ratio| shifted 0.025, 0.014, 0.008, 0.046; unshifted 1.6, 0.72, 0.62, 2.7.
+                                                            // (Bands 4-5 of a 256-pixel view drift: the invariance holds over a limited range, SPEC §9.)
+    for k in 0..4 {
+        let shifted = (energy(&ffar, k) / energy(&fnear, k + 2)).ln().abs();
+        let unshifted = (energy(&ffar, k) / energy(&fnear, k)).ln().abs();
+        assert!(
+            shifted < 0.1,
+            "band {k}: far vs near band {} log energy ratio {shifted}",
+            k + 2
+        );
+        assert!(
+            unshifted > 5.0 * shifted && unshifted > 0.5,
+            "band {k}: unshifted {unshifted} vs shifted {shifted}"
+        );
+    }
+}
