@@ -143,37 +143,33 @@ fn hsum(a: &[f64; LANES]) -> f64 {
     ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
 }
 
+/// Loads `LANES` values at `o` as a fixed-size array (one bounds check, then SIMD-friendly).
+#[inline(always)]
+fn lanes(s: &[f64], o: usize) -> &[f64; LANES] {
+    s[o..o + LANES].try_into().expect("slice of LANES values")
+}
+
 /// Σ_x u v q_j for N rows q_j (v = None: Σ_x u q_j).
 #[inline(always)]
 fn sums<const N: usize, const FMA: bool>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
     let n = u.len();
-    let q = q.map(|s| &s[..n]);
     let mut acc = [[0.0f64; LANES]; N];
     let chunks = n / LANES;
-    match v {
-        Some(v) => {
-            let v = &v[..n];
-            for c in 0..chunks {
-                let o = c * LANES;
-                let mut p = [0.0; LANES];
-                for l in 0..LANES {
-                    p[l] = u[o + l] * v[o + l];
-                }
-                for k in 0..N {
-                    for l in 0..LANES {
-                        acc[k][l] = mac::<FMA>(p[l], q[k][o + l], acc[k][l]);
-                    }
-                }
+    for c in 0..chunks {
+        let o = c * LANES;
+        let uc = lanes(u, o);
+        let p: [f64; LANES] = match v {
+            Some(v) => {
+                let vc = lanes(v, o);
+                std::array::from_fn(|l| uc[l] * vc[l])
             }
-        }
-        None => {
-            for c in 0..chunks {
-                let o = c * LANES;
-                for k in 0..N {
-                    for l in 0..LANES {
-                        acc[k][l] = mac::<FMA>(u[o + l], q[k][o + l], acc[k][l]);
-                    }
-                }
+            None => *uc,
+        };
+        for k in 0..N {
+            let qc = lanes(q[k], o);
+            let a = &mut acc[k];
+            for l in 0..LANES {
+                a[l] = mac::<FMA>(p[l], qc[l], a[l]);
             }
         }
     }
@@ -249,28 +245,185 @@ fn block_sums_impl<const FMA: bool>(
     }
 }
 
+/// Explicit SIMD for the row sums: LLVM's auto-vectoriser splits the lane arrays above into
+/// 128-bit pieces with shuffles, so the hot loop is written with intrinsics, once, generically.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
-unsafe fn block_sums_avx512(
-    plan: &MaskPlan,
-    data: &[f64],
-    width: usize,
-    blk: RowBlock,
-    out: &mut [f64],
-) {
-    block_sums_impl::<true>(plan, data, width, blk, out)
-}
+mod simd {
+    use super::{Disp, MaskPlan, RowBlock};
+    use core::arch::x86_64::*;
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn block_sums_avx2(
-    plan: &MaskPlan,
-    data: &[f64],
-    width: usize,
-    blk: RowBlock,
-    out: &mut [f64],
-) {
-    block_sums_impl::<true>(plan, data, width, blk, out)
+    /// The few vector operations the sums need.
+    pub trait Simd {
+        type V: Copy;
+        const L: usize;
+        unsafe fn zero() -> Self::V;
+        unsafe fn load(p: *const f64) -> Self::V;
+        unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+        unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+        unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+        unsafe fn hsum(v: Self::V) -> f64;
+    }
+
+    pub struct Avx512;
+    pub struct Avx2;
+
+    impl Simd for Avx512 {
+        type V = __m512d;
+        const L: usize = 8;
+        #[inline(always)]
+        unsafe fn zero() -> __m512d {
+            _mm512_setzero_pd()
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> __m512d {
+            _mm512_loadu_pd(p)
+        }
+        #[inline(always)]
+        unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
+            _mm512_add_pd(a, b)
+        }
+        #[inline(always)]
+        unsafe fn mul(a: __m512d, b: __m512d) -> __m512d {
+            _mm512_mul_pd(a, b)
+        }
+        #[inline(always)]
+        unsafe fn fma(a: __m512d, b: __m512d, c: __m512d) -> __m512d {
+            _mm512_fmadd_pd(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn hsum(v: __m512d) -> f64 {
+            let mut a = [0.0f64; 8];
+            _mm512_storeu_pd(a.as_mut_ptr(), v);
+            ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+        }
+    }
+
+    impl Simd for Avx2 {
+        type V = __m256d;
+        const L: usize = 4;
+        #[inline(always)]
+        unsafe fn zero() -> __m256d {
+            _mm256_setzero_pd()
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> __m256d {
+            _mm256_loadu_pd(p)
+        }
+        #[inline(always)]
+        unsafe fn add(a: __m256d, b: __m256d) -> __m256d {
+            _mm256_add_pd(a, b)
+        }
+        #[inline(always)]
+        unsafe fn mul(a: __m256d, b: __m256d) -> __m256d {
+            _mm256_mul_pd(a, b)
+        }
+        #[inline(always)]
+        unsafe fn fma(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
+            _mm256_fmadd_pd(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn hsum(v: __m256d) -> f64 {
+            let mut a = [0.0f64; 4];
+            _mm256_storeu_pd(a.as_mut_ptr(), v);
+            (a[0] + a[2]) + (a[1] + a[3])
+        }
+    }
+
+    /// Σ_x u·v·q_k (v = None: Σ_x u·q_k), two vectors per step so 2N FMA chains are in flight.
+    /// Every slice must hold at least `u.len()` values.
+    #[inline(always)]
+    unsafe fn sums<S: Simd, const N: usize>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
+        let n = u.len();
+        let up = u.as_ptr();
+        let qp: [*const f64; N] = std::array::from_fn(|k| {
+            assert!(q[k].len() >= n);
+            q[k].as_ptr()
+        });
+        let vp = v.map(|v| {
+            assert!(v.len() >= n);
+            v.as_ptr()
+        });
+        let prod = |o: usize| match vp {
+            Some(vp) => S::mul(S::load(up.add(o)), S::load(vp.add(o))),
+            None => S::load(up.add(o)),
+        };
+        let mut a0 = [S::zero(); N];
+        let mut a1 = [S::zero(); N];
+        let mut o = 0;
+        while o + 2 * S::L <= n {
+            let (p0, p1) = (prod(o), prod(o + S::L));
+            for k in 0..N {
+                a0[k] = S::fma(p0, S::load(qp[k].add(o)), a0[k]);
+                a1[k] = S::fma(p1, S::load(qp[k].add(o + S::L)), a1[k]);
+            }
+            o += 2 * S::L;
+        }
+        if o + S::L <= n {
+            let p0 = prod(o);
+            for k in 0..N {
+                a0[k] = S::fma(p0, S::load(qp[k].add(o)), a0[k]);
+            }
+            o += S::L;
+        }
+        let mut out = [0.0; N];
+        for k in 0..N {
+            let mut tail = 0.0;
+            for x in o..n {
+                let p = match vp {
+                    Some(vp) => *up.add(x) * *vp.add(x),
+                    None => *up.add(x),
+                };
+                tail = p.mul_add(*qp[k].add(x), tail);
+            }
+            out[k] = S::hsum(S::add(a0[k], a1[k])) + tail;
+        }
+        out
+    }
+
+    #[inline(always)]
+    unsafe fn block<S: Simd>(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+        let slice = |y: usize, d: Disp| -> &[f64] {
+            let start = (y as isize + d.0 as isize) as usize * width + (blk.x0 as isize + d.1 as isize) as usize;
+            &data[start..start + blk.nx]
+        };
+        for y in blk.y0..blk.y1 {
+            let u = slice(y, (0, 0));
+            for g in &plan.groups {
+                if let Some(i) = g.order0 {
+                    out[i] += super::sum1(u);
+                    continue;
+                }
+                let v = g.first.map(|d| slice(y, d));
+                let s = &g.seconds;
+                macro_rules! run {
+                    ($n:literal) => {{
+                        let q: [&[f64]; $n] = std::array::from_fn(|j| slice(y, s[j].1));
+                        let r = sums::<S, $n>(u, v, q);
+                        for j in 0..$n {
+                            out[s[j].0] += r[j];
+                        }
+                    }};
+                }
+                match s.len() {
+                    1 => run!(1),
+                    2 => run!(2),
+                    3 => run!(3),
+                    4 => run!(4),
+                    n => unreachable!("group of {n} masks"),
+                }
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn block_avx512(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+        block::<Avx512>(plan, data, width, blk, out)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn block_avx2(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+        block::<Avx2>(plan, data, width, blk, out)
+    }
 }
 
 /// Adds the raw sums S(m) of the reference points in `blk` of a row-major band to `out`
@@ -282,20 +435,12 @@ pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, ou
     assert!(blk.x0 >= r && blk.y0 >= r && blk.x0 + blk.nx + r <= width);
     assert!((blk.y1 + r) * width <= data.len() || blk.y0 == blk.y1);
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-            && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the features the function enables were detected on this CPU.
-            return unsafe { block_sums_avx512(plan, data, width, blk, out) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above.
-            return unsafe { block_sums_avx2(plan, data, width, blk, out) };
-        }
+    match crate::isa::isa() {
+        // SAFETY: isa() only reports features detected on this CPU, and the asserts above keep
+        // every displaced row inside `data`.
+        crate::isa::Isa::Avx512 => return unsafe { simd::block_avx512(plan, data, width, blk, out) },
+        crate::isa::Isa::Avx2 => return unsafe { simd::block_avx2(plan, data, width, blk, out) },
+        crate::isa::Isa::Baseline => {}
     }
     block_sums_impl::<false>(plan, data, width, blk, out)
 }

@@ -50,7 +50,8 @@ impl FramePlan {
         for (b, &(w, h)) in spec.bands.iter().enumerate() {
             let blocks = match cfg.border {
                 Border::Valid => {
-                    work.push(Plane::zeros(w, h));
+                    let direct = cfg.features == FeatureKind::Acf;
+                    work.push(if direct { Plane::default() } else { Plane::zeros(w, h) });
                     row_blocks(r, h - r, r, w - 2 * r, BLOCK_PIXELS)
                 }
                 Border::Zero => {
@@ -111,10 +112,19 @@ impl FramePlan {
         if halvings > 0 {
             base = &self.sub[(halvings - 1) % 2];
         }
-        self.pyramid.build(base);
+        self.pyramid.parallel = pool.is_some();
+        match pool {
+            Some(p) => p.install(|| self.pyramid.build(base)),
+            None => self.pyramid.build(base),
+        }
 
-        // The planes the sums read.
+        // The planes the sums read: the bands themselves for acf with the valid border, else
+        // centred and/or zero-padded copies.
+        let direct = cfg.features == FeatureKind::Acf && cfg.border == Border::Valid;
         for (band, work) in self.pyramid.bands.iter().zip(self.work.iter_mut()) {
+            if direct {
+                break;
+            }
             let mean = match cfg.features {
                 FeatureKind::Acf => 0.0,
                 FeatureKind::Acv => band.data.iter().sum::<f64>() / band.data.len() as f64,
@@ -140,10 +150,10 @@ impl FramePlan {
         // Sums over fixed row blocks, in parallel, then added in block order.
         let stride = masks.len() + 1;
         let rms = cfg.intensity == Intensity::Rms;
-        let work = &self.work;
+        let planes = if direct { &self.pyramid.bands } else { &self.work };
         let job = |(&(b, blk), part): (&(usize, RowBlock), &mut [f64])| {
             part.fill(0.0);
-            let plane = &work[b];
+            let plane = &planes[b];
             block_sums(
                 masks,
                 &plane.data,

@@ -13,6 +13,7 @@
 
 use crate::config::{Filter, ScaleDist};
 use crate::plane::Plane;
+use rayon::prelude::*;
 
 /// The binomial kernel taps, the one source for CPU and GPU.
 pub const BINOMIAL5: [f64; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
@@ -40,6 +41,7 @@ fn tap5_reflect(s: &[f64], x: isize) -> f64 {
 }
 
 /// Horizontal binomial pass of one row.
+#[inline(always)]
 fn blur_row(src: &[f64], dst: &mut [f64]) {
     let n = src.len();
     let [k0, k1, k2, _, _] = BINOMIAL5;
@@ -64,27 +66,125 @@ fn blur_row(src: &[f64], dst: &mut [f64]) {
     }
 }
 
-/// Vertical binomial pass producing output row y of `dst` from `src` (same size).
-fn blur_col_row(src: &Plane, y: usize, out: &mut [f64]) {
-    let h = src.height as isize;
+/// Output rows per parallel chunk: about 16k values, at least 8 rows.
+fn rows_per_chunk(width: usize) -> usize {
+    (16384 / width.max(1)).max(8)
+}
+
+/// Output rows [y0, y1) of dst = B ∗ src, streaming: horizontally blurred source rows live in
+/// a ring of 5 rows (`ring`, 5·width values), so the source is read once and the destination
+/// written once, with no full-size intermediate plane (the pyramid is memory-bound otherwise).
+fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], diff: Diff) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], diff: Diff) {
+            blur_rows_impl(src, y0, y1, out, ring, diff)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], diff: Diff) {
+            blur_rows_impl(src, y0, y1, out, ring, diff)
+        }
+        match crate::isa::isa() {
+            // SAFETY: isa() only reports features detected on this CPU.
+            crate::isa::Isa::Avx512 => return unsafe { avx512(src, y0, y1, out, ring, diff) },
+            crate::isa::Isa::Avx2 => return unsafe { avx2(src, y0, y1, out, ring, diff) },
+            crate::isa::Isa::Baseline => {}
+        }
+    }
+    blur_rows_impl(src, y0, y1, out, ring, diff)
+}
+
+#[inline(always)]
+fn blur_rows_impl(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], mut diff: Diff) {
+    let (w, h) = (src.width, src.height);
     let [k0, k1, k2, _, _] = BINOMIAL5;
-    let r = |d: isize| src.row(reflect101(y as isize + d, h as usize));
-    let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = (rm2[i] + rp2[i]) * k0 + (rm1[i] + rp1[i]) * k1 + r0[i] * k2;
+    // Rows an output row reads all lie in [y − 2, y + 2] ∩ [0, h): slot = row % 5 is unique.
+    let lo = y0.saturating_sub(2);
+    let mut next = lo; // next source row to blur horizontally
+    for y in y0..y1 {
+        let need = (y + 2).min(h - 1);
+        while next <= need {
+            let slot = next % 5;
+            blur_row(src.row(next), &mut ring[slot * w..(slot + 1) * w]);
+            next += 1;
+        }
+        let r = |d: isize| {
+            let s = reflect101(y as isize + d, h) % 5;
+            &ring[s * w..(s + 1) * w]
+        };
+        let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
+        let o = &mut out[(y - y0) * w..(y - y0 + 1) * w];
+        for (((o, (a, e)), (b, d)), c) in o
+            .iter_mut()
+            .zip(rm2.iter().zip(rp2))
+            .zip(rm1.iter().zip(rp1))
+            .zip(r0)
+        {
+            *o = (a + e) * k0 + (b + d) * k1 + c * k2;
+        }
+        if let Some((minuend, band)) = diff.as_mut() {
+            let i = (y - y0) * w..(y - y0 + 1) * w;
+            sub_into(&mut band[i], &minuend[y * w..(y + 1) * w], o);
+        }
+    }
+}
+
+/// A band written along with a blur: band = minuend − blurred, row by row while both are hot.
+type Diff<'a> = Option<(&'a [f64], &'a mut [f64])>;
+
+/// dst = B ∗ src (same size, reflect-101). `tmp` holds the rings of horizontally blurred rows
+/// (grown, never shrunk). Row chunks are spread over the current rayon pool when `parallel`.
+pub fn blur_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>, parallel: bool) {
+    blur_diff(src, dst, None, tmp, parallel)
+}
+
+/// [`blur_with`], also writing `band = minuend − dst` when `band` is given (minuend, band and
+/// src of one size).
+fn blur_diff(src: &Plane, dst: &mut Plane, band: Option<(&Plane, &mut Plane)>, tmp: &mut Vec<f64>, parallel: bool) {
+    let (w, h) = (src.width, src.height);
+    dst.resize(w, h);
+    let rows = if parallel { rows_per_chunk(w) } else { h.max(1) };
+    let chunks = h.div_ceil(rows);
+    if tmp.len() < chunks * 5 * w {
+        tmp.resize(chunks * 5 * w, 0.0);
+    }
+    let rings = &mut tmp[..chunks * 5 * w];
+    let (minuend, band): (&[f64], &mut [f64]) = match band {
+        Some((m, b)) => {
+            debug_assert!(m.width == w && m.height == h && b.width == w && b.height == h);
+            (&m.data, &mut b.data)
+        }
+        None => (&[], &mut []),
+    };
+    let with_band = !band.is_empty();
+    if chunks > 1 {
+        // An empty band splits into no chunks: pad the zip with empty slices instead.
+        let mut bands: Vec<&mut [f64]> = if with_band {
+            band.chunks_mut(rows * w).collect()
+        } else {
+            Vec::new()
+        };
+        bands.resize_with(chunks, Default::default);
+        dst.data
+            .par_chunks_mut(rows * w)
+            .zip(rings.par_chunks_mut(5 * w))
+            .zip(bands.into_par_iter())
+            .enumerate()
+            .for_each(|(c, ((out, ring), b))| {
+                let y0 = c * rows;
+                let diff = if with_band { Some((minuend, b)) } else { None };
+                blur_rows(src, y0, (y0 + rows).min(h), out, ring, diff)
+            });
+    } else if h > 0 {
+        let diff = if with_band { Some((minuend, band)) } else { None };
+        blur_rows(src, 0, h, &mut dst.data, rings, diff);
     }
 }
 
 /// dst = B ∗ src (same size, reflect-101); `tmp` holds the horizontal pass.
 pub fn blur(src: &Plane, dst: &mut Plane, tmp: &mut Plane) {
-    tmp.resize(src.width, src.height);
-    dst.resize(src.width, src.height);
-    for y in 0..src.height {
-        blur_row(src.row(y), tmp.row_mut(y));
-    }
-    for y in 0..src.height {
-        blur_col_row(tmp, y, dst.row_mut(y));
-    }
+    blur_with(src, dst, &mut tmp.data, false);
 }
 
 /// Keeps even rows and columns: size ceil(h/2) x ceil(w/2).
@@ -101,22 +201,31 @@ pub fn decimate(src: &Plane, dst: &mut Plane) {
 
 /// OpenCV `pyrDown`: blur with B (reflect-101), keep even rows and columns.
 pub fn pyr_down(src: &Plane, dst: &mut Plane, tmp: &mut Plane) {
+    pyr_down_with(src, dst, &mut tmp.data);
+}
+
+/// [`pyr_down`] with a horizontal-pass buffer that is grown, never shrunk.
+pub fn pyr_down_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     // Horizontal pass at even columns only, then vertical at even rows.
-    tmp.resize(w, src.height);
-    for y in 0..src.height {
-        let s = src.row(y);
-        let t = tmp.row_mut(y);
+    if tmp.len() < w * src.height {
+        tmp.resize(w * src.height, 0.0);
+    }
+    let tmp = &mut tmp[..w * src.height];
+    for (t, s) in tmp.chunks_mut(w).zip(src.data.chunks(src.width)) {
         for (x, o) in t.iter_mut().enumerate() {
             *o = tap5_reflect(s, 2 * x as isize);
         }
     }
     dst.resize(w, h);
     let [k0, k1, k2, _, _] = BINOMIAL5;
-    for y in 0..h {
-        let r = |d: isize| tmp.row(reflect101(2 * y as isize + d, src.height));
+    for (y, d) in dst.data.chunks_mut(w).enumerate() {
+        let r = |dy: isize| {
+            let yy = reflect101(2 * y as isize + dy, src.height);
+            &tmp[yy * w..(yy + 1) * w]
+        };
         let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
-        for (i, o) in dst.row_mut(y).iter_mut().enumerate() {
+        for (i, o) in d.iter_mut().enumerate() {
             *o = (rm2[i] + rp2[i]) * k0 + (rm1[i] + rp1[i]) * k1 + r0[i] * k2;
         }
     }
@@ -154,24 +263,41 @@ fn expand_line(
 /// OpenCV `pyrUp(src, dstsize = (width, height))` for width ∈ {2w_s − 1, 2w_s} (likewise height):
 /// zeros inserted, filtered with 4·B⊗B, left/top reflect-101, right/bottom last sample repeated.
 pub fn pyr_up(src: &Plane, width: usize, height: usize, dst: &mut Plane, tmp: &mut Plane) {
+    pyr_up_with(src, width, height, dst, &mut tmp.data);
+}
+
+/// [`pyr_up`] with a horizontal-pass buffer that is grown, never shrunk.
+pub fn pyr_up_with(src: &Plane, width: usize, height: usize, dst: &mut Plane, tmp: &mut Vec<f64>) {
     debug_assert!(width.div_ceil(2) == src.width && height.div_ceil(2) == src.height);
-    tmp.resize(width, src.height);
-    for y in 0..src.height {
-        let s = src.row(y);
-        let t = &mut tmp.data[y * width..(y + 1) * width];
+    let n = width * src.height;
+    if tmp.len() < n {
+        tmp.resize(n, 0.0);
+    }
+    let tmp = &mut tmp[..n];
+    for (t, s) in tmp.chunks_mut(width).zip(src.data.chunks(src.width)) {
         expand_line(|i| s[i], src.width, |x, v| t[x] = v, width);
     }
     dst.resize(width, height);
+    // The vertical pass, a row at a time: rows 2i and 2i+1 from source rows i−1, i, i+1.
     let scale = 1.0 / 64.0;
-    for x in 0..width {
-        let t = &*tmp;
-        let d = &mut dst.data;
-        expand_line(
-            |i| t.data[i * width + x],
-            src.height,
-            |y, v| d[y * width + x] = v * scale,
-            height,
-        );
+    let sh = src.height;
+    let row = |i: usize| &tmp[i * width..(i + 1) * width];
+    for i in 0..sh {
+        let cur = row(i);
+        let prev = row(if i > 0 { i - 1 } else if sh > 1 { 1 } else { 0 });
+        let next = row(if i + 1 < sh { i + 1 } else { i });
+        if 2 * i < height {
+            let d = &mut dst.data[2 * i * width..(2 * i + 1) * width];
+            for (((o, p), c), n) in d.iter_mut().zip(prev).zip(cur).zip(next) {
+                *o = (p + 6.0 * c + n) * scale;
+            }
+        }
+        if 2 * i + 1 < height {
+            let d = &mut dst.data[(2 * i + 1) * width..(2 * i + 2) * width];
+            for ((o, c), n) in d.iter_mut().zip(cur).zip(next) {
+                *o = 4.0 * (c + n) * scale;
+            }
+        }
     }
 }
 
@@ -211,7 +337,8 @@ pub fn min_size_for(m: usize, halvings: u32) -> usize {
     (m.max(1) - 1) * (1usize << halvings) + 1
 }
 
-/// A pyramid plan for one base size: owns every level, band and scratch plane.
+/// A pyramid plan for one base size: owns every level, band and scratch plane, each at its
+/// fixed size, so building allocates nothing.
 #[derive(Debug, Clone)]
 pub struct Pyramid {
     dist: ScaleDist,
@@ -221,39 +348,38 @@ pub struct Pyramid {
     height: usize,
     /// The bands, finest first.
     pub bands: Vec<Plane>,
-    cur: Plane,
-    next: Plane,
-    n1: Plane,
-    n2: Plane,
-    tmp: Plane,
+    /// Gauss levels G_0..G_S (octave: G_0 is the image itself and levels[0] stays empty).
+    levels: Vec<Plane>,
+    /// Per level: B∗G_k (half-octave) or pyr_up(G_{k+1}) (octave).
+    n1: Vec<Plane>,
+    /// Per odd level: B∗B∗G_k (half-octave).
+    n2: Vec<Plane>,
+    tmp: Vec<f64>,
+    /// Split blur rows across the current rayon pool.
+    pub parallel: bool,
 }
 
 impl Pyramid {
     /// A plan for `width` x `height` base images (sizes are checked by [`crate::FeatureSpec`]).
-    pub fn new(
-        dist: ScaleDist,
-        filter: Filter,
-        scales: usize,
-        width: usize,
-        height: usize,
-    ) -> Self {
-        let bands = band_sizes(dist, scales, width, height)
-            .into_iter()
-            .map(|(w, h)| Plane::zeros(w, h))
-            .collect();
-        let z = || Plane::zeros(width, height);
+    pub fn new(dist: ScaleDist, filter: Filter, scales: usize, width: usize, height: usize) -> Self {
+        let sizes = band_sizes(dist, scales + 1, width, height);
+        let planes = |n: usize| -> Vec<Plane> { sizes[..n].iter().map(|&(w, h)| Plane::zeros(w, h)).collect() };
+        let mut levels = planes(scales + 1);
+        if dist == ScaleDist::Octave {
+            levels[0] = Plane::default();
+        }
         Pyramid {
             dist,
             filter,
             scales,
             width,
             height,
-            bands,
-            cur: z(),
-            next: z(),
-            n1: z(),
-            n2: z(),
-            tmp: z(),
+            bands: planes(scales),
+            levels,
+            n1: planes(scales),
+            n2: planes(scales),
+            tmp: vec![0.0; width * height],
+            parallel: false,
         }
     }
 
@@ -277,60 +403,65 @@ impl Pyramid {
 
     fn build_octave(&mut self, image: &Plane) {
         let laplace = self.filter == Filter::Laplace;
-        self.cur.clone_from(image);
         for k in 0..self.scales {
-            let last = k + 1 == self.scales;
-            if laplace || !last {
-                pyr_down(&self.cur, &mut self.next, &mut self.tmp);
+            let (lo, hi) = self.levels.split_at_mut(k + 1);
+            let g: &Plane = if k == 0 { image } else { &lo[k] };
+            if laplace || k + 1 < self.scales {
+                pyr_down_with(g, &mut hi[0], &mut self.tmp);
             }
             let band = &mut self.bands[k];
             if laplace {
-                pyr_up(
-                    &self.next,
-                    self.cur.width,
-                    self.cur.height,
-                    &mut self.n1,
-                    &mut self.tmp,
-                );
-                for ((b, g), u) in band.data.iter_mut().zip(&self.cur.data).zip(&self.n1.data) {
-                    *b = g - u;
-                }
+                let up = &mut self.n1[k];
+                pyr_up_with(&hi[0], g.width, g.height, up, &mut self.tmp);
+                sub_into(&mut band.data, &g.data, &up.data);
             } else {
-                band.data.copy_from_slice(&self.cur.data);
+                band.data.copy_from_slice(&g.data);
             }
-            std::mem::swap(&mut self.cur, &mut self.next);
         }
     }
 
     fn build_half_octave(&mut self, image: &Plane) {
         let laplace = self.filter == Filter::Laplace;
-        blur(image, &mut self.cur, &mut self.tmp);
+        let par = self.parallel;
+        blur_with(image, &mut self.levels[0], &mut self.tmp, par);
         for k in 0..self.scales {
             let last = k + 1 == self.scales;
-            let need_next = laplace || !last;
             let odd = k % 2 == 1;
-            if need_next {
-                blur(&self.cur, &mut self.n1, &mut self.tmp);
-                if odd {
-                    blur(&self.n1, &mut self.n2, &mut self.tmp);
-                }
-            }
+            let (lo, hi) = self.levels.split_at_mut(k + 1);
+            let g = &lo[k];
             let band = &mut self.bands[k];
             if laplace {
-                let low = if odd { &self.n2 } else { &self.n1 };
-                for ((b, g), l) in band.data.iter_mut().zip(&self.cur.data).zip(&low.data) {
-                    *b = g - l;
+                // The band is written by the blur that makes the next level's input.
+                if odd {
+                    blur_with(g, &mut self.n1[k], &mut self.tmp, par);
+                    blur_diff(&self.n1[k], &mut self.n2[k], Some((g, band)), &mut self.tmp, par);
+                } else {
+                    blur_diff(g, &mut self.n1[k], Some((g, band)), &mut self.tmp, par);
                 }
             } else {
-                band.data.copy_from_slice(&self.cur.data);
+                band.data.copy_from_slice(&g.data);
+                if !last {
+                    blur_with(g, &mut self.n1[k], &mut self.tmp, par);
+                    if odd {
+                        blur_with(&self.n1[k], &mut self.n2[k], &mut self.tmp, par);
+                    }
+                }
             }
-            if need_next && !last {
+            if !last {
                 if odd {
-                    decimate(&self.n2, &mut self.cur);
+                    decimate(&self.n2[k], &mut hi[0]);
                 } else {
-                    std::mem::swap(&mut self.cur, &mut self.n1);
+                    // Same grid: the blurred level is the next level; swap instead of copying.
+                    std::mem::swap(&mut hi[0], &mut self.n1[k]);
                 }
             }
         }
+    }
+}
+
+/// out = a − b, element-wise.
+fn sub_into(out: &mut [f64], a: &[f64], b: &[f64]) {
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        *o = x - y;
     }
 }
