@@ -1,1 +1,38 @@
-fn main() {}
+//! Whole-frame feature extraction (pyramid + autocorrelation sums), swept by image size, scale
+//! count and grid, one thread and all threads; throughput is frames.
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use vctx::config::Grid;
+use vctx::{CpuExtractor, FeatureConfig};
+
+fn autocorr(c: &mut Criterion) {
+    let mut g = c.benchmark_group("features");
+    g.sample_size(20);
+    for (w, h) in [(160, 120), (320, 240), (640, 480), (1280, 960)] {
+        let img = vctx::bench::synthetic_frame(w, h, 0);
+        for grid in [Grid::G3x3, Grid::G5x5] {
+            for scales in [1, 3, 6] {
+                for threads in [1, 0] {
+                    let cfg = FeatureConfig {
+                        grid,
+                        scales,
+                        ..FeatureConfig::default()
+                    };
+                    let mut ex = CpuExtractor::with_threads(&cfg, threads).unwrap();
+                    let mut out = vec![0.0; ex.descriptor_len()];
+                    g.throughput(Throughput::Elements(1));
+                    let id = BenchmarkId::new(
+                        format!("{grid}-{scales}s-{}t", ex.threads()),
+                        format!("{w}x{h}"),
+                    );
+                    g.bench_with_input(id, &img, |b, img| {
+                        b.iter(|| ex.extract_into(img, &mut out).unwrap())
+                    });
+                }
+            }
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, autocorr);
+criterion_main!(benches);

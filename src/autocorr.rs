@@ -332,7 +332,11 @@ mod simd {
     /// Σ_x u·v·q_k (v = None: Σ_x u·q_k), two vectors per step so 2N FMA chains are in flight.
     /// Every slice must hold at least `u.len()` values.
     #[inline(always)]
-    unsafe fn sums<S: Simd, const N: usize>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
+    unsafe fn sums<S: Simd, const N: usize>(
+        u: &[f64],
+        v: Option<&[f64]>,
+        q: [&[f64]; N],
+    ) -> [f64; N] {
         let n = u.len();
         let up = u.as_ptr();
         let qp: [*const f64; N] = std::array::from_fn(|k| {
@@ -381,9 +385,16 @@ mod simd {
     }
 
     #[inline(always)]
-    unsafe fn block<S: Simd>(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+    unsafe fn block<S: Simd>(
+        plan: &MaskPlan,
+        data: &[f64],
+        width: usize,
+        blk: RowBlock,
+        out: &mut [f64],
+    ) {
         let slice = |y: usize, d: Disp| -> &[f64] {
-            let start = (y as isize + d.0 as isize) as usize * width + (blk.x0 as isize + d.1 as isize) as usize;
+            let start = (y as isize + d.0 as isize) as usize * width
+                + (blk.x0 as isize + d.1 as isize) as usize;
             &data[start..start + blk.nx]
         };
         for y in blk.y0..blk.y1 {
@@ -416,12 +427,24 @@ mod simd {
     }
 
     #[target_feature(enable = "avx512f,avx2,fma")]
-    pub unsafe fn block_avx512(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+    pub unsafe fn block_avx512(
+        plan: &MaskPlan,
+        data: &[f64],
+        width: usize,
+        blk: RowBlock,
+        out: &mut [f64],
+    ) {
         block::<Avx512>(plan, data, width, blk, out)
     }
 
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn block_avx2(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
+    pub unsafe fn block_avx2(
+        plan: &MaskPlan,
+        data: &[f64],
+        width: usize,
+        blk: RowBlock,
+        out: &mut [f64],
+    ) {
         block::<Avx2>(plan, data, width, blk, out)
     }
 }
@@ -438,7 +461,9 @@ pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, ou
     match crate::isa::isa() {
         // SAFETY: isa() only reports features detected on this CPU, and the asserts above keep
         // every displaced row inside `data`.
-        crate::isa::Isa::Avx512 => return unsafe { simd::block_avx512(plan, data, width, blk, out) },
+        crate::isa::Isa::Avx512 => {
+            return unsafe { simd::block_avx512(plan, data, width, blk, out) }
+        }
         crate::isa::Isa::Avx2 => return unsafe { simd::block_avx2(plan, data, width, blk, out) },
         crate::isa::Isa::Baseline => {}
     }

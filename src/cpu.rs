@@ -51,7 +51,11 @@ impl FramePlan {
             let blocks = match cfg.border {
                 Border::Valid => {
                     let direct = cfg.features == FeatureKind::Acf;
-                    work.push(if direct { Plane::default() } else { Plane::zeros(w, h) });
+                    work.push(if direct {
+                        Plane::default()
+                    } else {
+                        Plane::zeros(w, h)
+                    });
                     row_blocks(r, h - r, r, w - 2 * r, BLOCK_PIXELS)
                 }
                 Border::Zero => {
@@ -150,7 +154,11 @@ impl FramePlan {
         // Sums over fixed row blocks, in parallel, then added in block order.
         let stride = masks.len() + 1;
         let rms = cfg.intensity == Intensity::Rms;
-        let planes = if direct { &self.pyramid.bands } else { &self.work };
+        let planes = if direct {
+            &self.pyramid.bands
+        } else {
+            &self.work
+        };
         let job = |(&(b, blk), part): (&(usize, RowBlock), &mut [f64])| {
             part.fill(0.0);
             let plane = &planes[b];
@@ -203,7 +211,7 @@ impl FramePlan {
                 Normalize::Sum => base_pixels,
             };
             let rms_value = (sums[nm] / n).sqrt();
-            if rms && !(rms_value > 0.0) {
+            if rms && (rms_value.is_nan() || rms_value <= 0.0) {
                 return Err(Error::NonFinite {
                     source_name: "image".into(),
                     message: format!(

@@ -78,11 +78,25 @@ fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn avx512(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], diff: Diff) {
+        unsafe fn avx512(
+            src: &Plane,
+            y0: usize,
+            y1: usize,
+            out: &mut [f64],
+            ring: &mut [f64],
+            diff: Diff,
+        ) {
             blur_rows_impl(src, y0, y1, out, ring, diff)
         }
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], diff: Diff) {
+        unsafe fn avx2(
+            src: &Plane,
+            y0: usize,
+            y1: usize,
+            out: &mut [f64],
+            ring: &mut [f64],
+            diff: Diff,
+        ) {
             blur_rows_impl(src, y0, y1, out, ring, diff)
         }
         match crate::isa::isa() {
@@ -96,7 +110,14 @@ fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64
 }
 
 #[inline(always)]
-fn blur_rows_impl(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], mut diff: Diff) {
+fn blur_rows_impl(
+    src: &Plane,
+    y0: usize,
+    y1: usize,
+    out: &mut [f64],
+    ring: &mut [f64],
+    mut diff: Diff,
+) {
     let (w, h) = (src.width, src.height);
     let [k0, k1, k2, _, _] = BINOMIAL5;
     // Rows an output row reads all lie in [y − 2, y + 2] ∩ [0, h): slot = row % 5 is unique.
@@ -141,10 +162,20 @@ pub fn blur_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>, parallel: boo
 
 /// [`blur_with`], also writing `band = minuend − dst` when `band` is given (minuend, band and
 /// src of one size).
-fn blur_diff(src: &Plane, dst: &mut Plane, band: Option<(&Plane, &mut Plane)>, tmp: &mut Vec<f64>, parallel: bool) {
+fn blur_diff(
+    src: &Plane,
+    dst: &mut Plane,
+    band: Option<(&Plane, &mut Plane)>,
+    tmp: &mut Vec<f64>,
+    parallel: bool,
+) {
     let (w, h) = (src.width, src.height);
     dst.resize(w, h);
-    let rows = if parallel { rows_per_chunk(w) } else { h.max(1) };
+    let rows = if parallel {
+        rows_per_chunk(w)
+    } else {
+        h.max(1)
+    };
     let chunks = h.div_ceil(rows);
     if tmp.len() < chunks * 5 * w {
         tmp.resize(chunks * 5 * w, 0.0);
@@ -177,7 +208,11 @@ fn blur_diff(src: &Plane, dst: &mut Plane, band: Option<(&Plane, &mut Plane)>, t
                 blur_rows(src, y0, (y0 + rows).min(h), out, ring, diff)
             });
     } else if h > 0 {
-        let diff = if with_band { Some((minuend, band)) } else { None };
+        let diff = if with_band {
+            Some((minuend, band))
+        } else {
+            None
+        };
         blur_rows(src, 0, h, &mut dst.data, rings, diff);
     }
 }
@@ -284,7 +319,13 @@ pub fn pyr_up_with(src: &Plane, width: usize, height: usize, dst: &mut Plane, tm
     let row = |i: usize| &tmp[i * width..(i + 1) * width];
     for i in 0..sh {
         let cur = row(i);
-        let prev = row(if i > 0 { i - 1 } else if sh > 1 { 1 } else { 0 });
+        let prev = row(if i > 0 {
+            i - 1
+        } else if sh > 1 {
+            1
+        } else {
+            0
+        });
         let next = row(if i + 1 < sh { i + 1 } else { i });
         if 2 * i < height {
             let d = &mut dst.data[2 * i * width..(2 * i + 1) * width];
@@ -361,9 +402,20 @@ pub struct Pyramid {
 
 impl Pyramid {
     /// A plan for `width` x `height` base images (sizes are checked by [`crate::FeatureSpec`]).
-    pub fn new(dist: ScaleDist, filter: Filter, scales: usize, width: usize, height: usize) -> Self {
+    pub fn new(
+        dist: ScaleDist,
+        filter: Filter,
+        scales: usize,
+        width: usize,
+        height: usize,
+    ) -> Self {
         let sizes = band_sizes(dist, scales + 1, width, height);
-        let planes = |n: usize| -> Vec<Plane> { sizes[..n].iter().map(|&(w, h)| Plane::zeros(w, h)).collect() };
+        let planes = |n: usize| -> Vec<Plane> {
+            sizes[..n]
+                .iter()
+                .map(|&(w, h)| Plane::zeros(w, h))
+                .collect()
+        };
         let mut levels = planes(scales + 1);
         if dist == ScaleDist::Octave {
             levels[0] = Plane::default();
@@ -434,7 +486,13 @@ impl Pyramid {
                 // The band is written by the blur that makes the next level's input.
                 if odd {
                     blur_with(g, &mut self.n1[k], &mut self.tmp, par);
-                    blur_diff(&self.n1[k], &mut self.n2[k], Some((g, band)), &mut self.tmp, par);
+                    blur_diff(
+                        &self.n1[k],
+                        &mut self.n2[k],
+                        Some((g, band)),
+                        &mut self.tmp,
+                        par,
+                    );
                 } else {
                     blur_diff(g, &mut self.n1[k], Some((g, band)), &mut self.tmp, par);
                 }

@@ -1,0 +1,261 @@
+//! End-to-end tests through the built `vctx` binary.
+
+mod common;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn vctx(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vctx"))
+        .args(args)
+        .output()
+        .expect("vctx runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vctx-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn sample() -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("data/camera.png")
+        .display()
+        .to_string()
+}
+
+fn write_png(path: &Path, w: u32, h: u32, seed: u64) {
+    let p = common::random_plane(w as usize, h as usize, seed);
+    let px: Vec<u8> = p.data.iter().map(|v| (v * 255.0) as u8).collect();
+    image::GrayImage::from_raw(w, h, px)
+        .unwrap()
+        .save(path)
+        .unwrap();
+}
+
+#[test]
+fn masks_prints_the_table() {
+    let (ok, out, _) = vctx(&["masks"]);
+    assert!(ok);
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 35);
+    assert_eq!(lines[0], "0 0");
+    assert_eq!(lines[1], "1 1 (-1,-1)");
+    assert_eq!(lines[6], "6 2 (-1,-1) (-1,-1)");
+    let (ok, out, _) = vctx(&["masks", "--grid", "5x5"]);
+    assert!(ok);
+    assert_eq!(out.lines().count(), 219);
+    let (ok, _, err) = vctx(&["masks", "--grid", "4x4"]);
+    assert!(!ok && err.contains("3x3 | 5x5"), "{err}");
+}
+
+#[test]
+fn features_csv_matches_the_library_and_round_trips() {
+    let d = tempdir("features");
+    let (a, b) = (d.join("a.png"), d.join("b,odd name.png"));
+    write_png(&a, 64, 48, 1);
+    write_png(&b, 50, 41, 2);
+    let list = d.join("list.txt");
+    std::fs::write(&list, format!("# frames\n{}\n\n", b.display())).unwrap();
+    let out = d.join("f.csv");
+    let (ok, stdout, err) = vctx(&[
+        "features",
+        a.to_str().unwrap(),
+        "--list",
+        list.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(stdout.is_empty());
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3);
+    let header: Vec<&str> = rows[0].split(',').collect();
+    assert_eq!(header.len(), 36);
+    assert_eq!((header[0], header[1], header[35]), ("path", "f0", "f34"));
+    assert!(
+        rows[2].starts_with(&format!("\"{}\",", b.display())),
+        "a path with a comma is quoted"
+    );
+    let img = vctx::image::load_gray(&a).unwrap();
+    let want = vctx::CpuExtractor::new(&vctx::FeatureConfig::default())
+        .unwrap()
+        .extract(&img)
+        .unwrap();
+    let got: Vec<f64> = rows[1]
+        .split(',')
+        .skip(1)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(got, want, "values are written in round-trip form");
+    // stdout without --output
+    let (ok, stdout, _) = vctx(&["features", a.to_str().unwrap()]);
+    assert!(ok);
+    assert_eq!(stdout.lines().nth(1), Some(rows[1]));
+}
+
+#[test]
+fn features_headers_for_concat_and_stereo() {
+    let d = tempdir("stereo");
+    let (l, r) = (d.join("l.png"), d.join("r.png"));
+    write_png(&l, 40, 40, 3);
+    write_png(&r, 40, 40, 4);
+    let cfg = d.join("c.toml");
+    std::fs::write(
+        &cfg,
+        "[features]\nstereo = \"concat\"\ncombine = \"concat\"\nscales = 2\n",
+    )
+    .unwrap();
+    let (ok, out, err) = vctx(&[
+        "features",
+        "--config",
+        cfg.to_str().unwrap(),
+        l.to_str().unwrap(),
+        "--right",
+        r.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let header: Vec<&str> = out.lines().next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 1 + 2 * 2 * 35);
+    assert_eq!(
+        (header[1], header[36], header[71], header[140]),
+        ("l_s0_f0", "l_s1_f0", "r_s0_f0", "r_s1_f34")
+    );
+    // pair: two rows, one per image
+    std::fs::write(&cfg, "[features]\nstereo = \"pair\"\n").unwrap();
+    let (ok, out, _) = vctx(&[
+        "features",
+        "--config",
+        cfg.to_str().unwrap(),
+        l.to_str().unwrap(),
+        "--right",
+        r.to_str().unwrap(),
+    ]);
+    assert!(ok);
+    let rows: Vec<&str> = out.lines().collect();
+    assert_eq!(rows.len(), 3);
+    assert!(rows[1].starts_with(l.to_str().unwrap()) && rows[2].starts_with(r.to_str().unwrap()));
+    // a stereo mode without right images is an error
+    let (ok, _, err) = vctx(&[
+        "features",
+        "--config",
+        cfg.to_str().unwrap(),
+        l.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("--right"), "{err}");
+}
+
+#[test]
+fn errors_are_one_clear_line_naming_the_file() {
+    let d = tempdir("errors");
+    let tiny = d.join("tiny.png");
+    write_png(&tiny, 8, 20, 5);
+    let (ok, _, err) = vctx(&["features", tiny.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(
+        err.contains("tiny.png") && err.contains("8x20") && err.contains("9x9"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+
+    let corrupt = d.join("corrupt.png");
+    std::fs::write(&corrupt, b"\x89PNG\r\n\x1a\n garbage").unwrap();
+    let (ok, _, err) = vctx(&["features", corrupt.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("corrupt.png") && err.contains("decode"),
+        "{err}"
+    );
+
+    let (ok, _, err) = vctx(&["features", d.join("missing.png").to_str().unwrap()]);
+    assert!(!ok && err.contains("missing.png"), "{err}");
+
+    let toml = d.join("bad.toml");
+    std::fs::write(&toml, "[features]\nscales = 6\nfilterr = \"gauss\"\n").unwrap();
+    let (ok, _, err) = vctx(&["features", "--config", toml.to_str().unwrap(), &sample()]);
+    assert!(
+        !ok && err.contains("bad.toml:3") && err.contains("filterr"),
+        "{err}"
+    );
+
+    let cfg = d.join("recog.cfg");
+    std::fs::write(&cfg, "Scales=6\nFilterType=MEXICAN\n").unwrap();
+    let (ok, _, err) = vctx(&["features", "--config", cfg.to_str().unwrap(), &sample()]);
+    assert!(
+        !ok && err.contains("recog.cfg:2") && err.contains("GAUSS, LAPLACE"),
+        "{err}"
+    );
+
+    let other = d.join("conf.yaml");
+    std::fs::write(&other, "scales: 3").unwrap();
+    let (ok, _, err) = vctx(&["features", "--config", other.to_str().unwrap(), &sample()]);
+    assert!(
+        !ok && err.contains(".toml") && err.contains(".cfg"),
+        "{err}"
+    );
+
+    let (ok, _, err) = vctx(&["features", "--backend", "tpu", &sample()]);
+    assert!(!ok && err.contains("cpu | gpu | auto"), "{err}");
+    let (ok, _, err) = vctx(&["features"]);
+    assert!(!ok && err.contains("image"), "{err}");
+}
+
+#[test]
+fn bench_reports_json() {
+    let (ok, out, err) = vctx(&[
+        "bench",
+        "--width",
+        "96",
+        "--height",
+        "64",
+        "--frames",
+        "4",
+        "--threads",
+        "1",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let last = out.lines().last().unwrap();
+    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    assert_eq!(v["width"], 96);
+    assert_eq!(v["height"], 64);
+    assert_eq!(v["features"], 35);
+    assert_eq!(v["backend"], "cpu");
+    assert_eq!(v["threads"], 1);
+    assert!(v["fps"].as_f64().unwrap() > 0.0);
+    assert!(
+        (v["ms_per_frame"].as_f64().unwrap() * v["fps"].as_f64().unwrap() - 1000.0).abs() < 1e-6
+    );
+    let (ok, _, err) = vctx(&["bench", "--width", "8", "--height", "8", "--frames", "1"]);
+    assert!(!ok && err.contains("9x9"), "{err}");
+}
+
+#[test]
+fn every_cpu_kernel_variant_gives_the_same_features() {
+    // VCTX_ISA caps the SIMD variant; they differ only in summation order.
+    let run = |isa: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_vctx"))
+            .args(["features", &sample()])
+            .env("VCTX_ISA", isa)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let text = String::from_utf8(out.stdout).unwrap();
+        let row = text.lines().nth(1).unwrap().to_string();
+        row.split(',')
+            .skip(1)
+            .map(|v| v.parse::<f64>().unwrap())
+            .collect::<Vec<f64>>()
+    };
+    let base = run("baseline");
+    for isa in ["avx2", "avx512"] {
+        let v = run(isa);
+        let (e, i) = common::max_rel_err(&v, &base, 1e-9);
+        assert!(e < 1e-10, "{isa}: feature {i}: {} vs {}", v[i], base[i]);
+    }
+}

@@ -1,0 +1,285 @@
+//! Configuration: TOML and legacy recog.cfg forms, and every error of SPEC §8 and §1.
+
+use vctx::config::*;
+use vctx::{Config, CpuExtractor, Error, FeatureConfig, FeatureSpec, Plane};
+
+#[test]
+fn toml_defaults_and_overrides() {
+    let c = Config::from_toml("", "empty.toml").unwrap();
+    assert_eq!(c, Config::default());
+    assert_eq!(c.features.scales, 6);
+    assert_eq!(c.features.scale_dist, ScaleDist::HalfOctave);
+    let c = Config::from_toml(
+        "[features]\ngrid = \"5x5\"\nscales = 3\nscale_dist = \"octave\"\nfeatures = \"acv\"\ncrop = [1, 2, 3, 4]\n[classifier]\nmode = \"complete\"\n[cluster]\nborder = \"within\"\n",
+        "x.toml",
+    )
+    .unwrap();
+    assert_eq!(c.features.grid, Grid::G5x5);
+    assert_eq!(c.features.scales, 3);
+    assert_eq!(c.features.crop, [1, 2, 3, 4]);
+    assert_eq!(c.classifier.mode, Mode::Complete);
+    assert_eq!(c.cluster.border, ClusterBorder::Within);
+    // Round trip through the serialiser.
+    assert_eq!(Config::from_toml(&c.to_toml(), "rt.toml").unwrap(), c);
+}
+
+fn config_err(text: &str) -> String {
+    match Config::from_toml(text, "bad.toml") {
+        Err(e @ Error::Config { .. }) => e.to_string(),
+        other => panic!("expected a config error, got {other:?}"),
+    }
+}
+
+#[test]
+fn toml_errors_name_the_file_the_key_and_what_is_accepted() {
+    let e = config_err("[features]\nscalez = 3\n");
+    assert!(e.starts_with("bad.toml:2"), "{e}");
+    assert!(e.contains("scalez") && e.contains("scales"), "{e}");
+    let e = config_err("[features]\ngrid = \"7x7\"\n");
+    assert!(
+        e.contains("7x7") && e.contains("3x3") && e.contains("5x5"),
+        "{e}"
+    );
+    let e = config_err("[features]\nscales = 13\n");
+    assert!(
+        e.contains("features.scales") && e.contains("1 to 12"),
+        "{e}"
+    );
+    let e = config_err("[features]\norders = [3]\n");
+    assert!(e.contains("features.orders"), "{e}");
+    let e = config_err("[nonsense]\n");
+    assert!(e.contains("nonsense"), "{e}");
+    let e = config_err("[classifier]\nshrinkage = 1.5\n");
+    assert!(
+        e.contains("shrinkage") && e.contains("0 <= alpha < 1"),
+        "{e}"
+    );
+    let e = config_err("[features\n");
+    assert!(e.starts_with("bad.toml:1"), "{e}");
+}
+
+#[test]
+fn legacy_recog_cfg_maps_every_key() {
+    let text = "# a recog.cfg of the thesis\n\
+        Features=ACV_5X5\nScales=3\nScaleDist=OCTAVE\nFilterType=GAUSS\nClasses=10\n\
+        Stereo=1\nAddFeatures=no\nMode=complete\nBorder Choice=within\nUpdate=new\n\
+        Subsample=3\nLeftOffset=1\nRightOffset=2\nTopOffset=3\nBottomOffset=4\n\
+        use_classifier=in.vctx\nsave_classifier=out.vctx\nlogfile=log.txt\n\
+        save_distances=d.txt\nsave_features=f.txt\n";
+    let c = Config::from_legacy(text, "recog.cfg").unwrap();
+    let f = &c.features;
+    assert_eq!(
+        (f.features, f.grid, f.scales),
+        (FeatureKind::Acv, Grid::G5x5, 3)
+    );
+    assert_eq!((f.scale_dist, f.filter), (ScaleDist::Octave, Filter::Gauss));
+    assert_eq!(f.stereo, Stereo::Concat);
+    assert_eq!(f.subsample, 2, "Subsample = n >= 2 means n - 1 halvings");
+    assert_eq!(f.crop, [1, 2, 3, 4]);
+    assert_eq!(c.classifier.max_classes, 10);
+    assert_eq!(c.classifier.mode, Mode::Complete);
+    assert_eq!(c.cluster.border, ClusterBorder::Within);
+    assert_eq!(c.cluster.update, Update::New);
+    assert_eq!(
+        c.files.use_classifier.as_deref(),
+        Some(std::path::Path::new("in.vctx"))
+    );
+    assert_eq!(
+        c.files.save_features.as_deref(),
+        Some(std::path::Path::new("f.txt"))
+    );
+    // Stereo = 1 with AddFeatures = yes adds; 2 pairs; Subsample 0 and 1 mean none.
+    let c = Config::from_legacy("Stereo=1\nAddFeatures=yes\nSubsample=1\n", "a.cfg").unwrap();
+    assert_eq!((c.features.stereo, c.features.subsample), (Stereo::Add, 0));
+    let c = Config::from_legacy("Stereo=2\nScaleDist=HALF-OCTAVE\n", "a.cfg").unwrap();
+    assert_eq!(
+        (c.features.stereo, c.features.scale_dist),
+        (Stereo::Pair, ScaleDist::HalfOctave)
+    );
+}
+
+fn legacy_err(text: &str) -> String {
+    match Config::from_legacy(text, "recog.cfg") {
+        Err(e @ Error::Config { .. }) => e.to_string(),
+        other => panic!("expected a config error, got {other:?}"),
+    }
+}
+
+#[test]
+fn legacy_errors_name_the_line_and_accepted_values() {
+    let e = legacy_err("Scales=3\nFeatures=ACF_7X7\n");
+    assert!(e.starts_with("recog.cfg:2") && e.contains("ACF_3X3"), "{e}");
+    let e = legacy_err("Colour=yes\n");
+    assert!(
+        e.starts_with("recog.cfg:1") && e.contains("unknown key") && e.contains("ScaleDist"),
+        "{e}"
+    );
+    let e = legacy_err("\nScales 3\n");
+    assert!(
+        e.starts_with("recog.cfg:2") && e.contains("Key=Value"),
+        "{e}"
+    );
+    let e = legacy_err("Scales=13\n");
+    assert!(e.contains("1 to 12"), "{e}");
+    let e = legacy_err("Classes=1\n");
+    assert!(e.contains("2 to 200"), "{e}");
+    let e = legacy_err("Stereo=3\n");
+    assert!(e.contains("0, 1, 2"), "{e}");
+    let e = legacy_err("Scales=3\nScales=6\n");
+    assert!(e.contains("twice"), "{e}");
+}
+
+#[test]
+fn too_small_images_are_an_error_with_the_smallest_accepted_size() {
+    let cfg = FeatureConfig::default(); // 6 half-octave scales, 3x3: two halvings, 3 px bands
+    assert_eq!(FeatureSpec::min_input_size(&cfg), (9, 9));
+    let big = FeatureConfig {
+        grid: Grid::G5x5,
+        scale_dist: ScaleDist::Octave,
+        scales: 3,
+        crop: [1, 1, 2, 0],
+        subsample: 1,
+        ..cfg.clone()
+    };
+    // 5 px after 2 + 1 halvings: 4·8 + 1 = 33, plus the crop.
+    assert_eq!(FeatureSpec::min_input_size(&big), (35, 35));
+    for (w, h) in [(8, 9), (9, 8), (1, 1)] {
+        let mut ex = CpuExtractor::new(&cfg).unwrap();
+        match ex.extract(&Plane::zeros(w, h)) {
+            Err(Error::ImageTooSmall {
+                width,
+                height,
+                min_width: 9,
+                min_height: 9,
+                ..
+            }) => {
+                assert_eq!((width, height), (w, h));
+            }
+            other => panic!("{w}x{h}: {other:?}"),
+        }
+    }
+    let mut ex = CpuExtractor::new(&cfg).unwrap();
+    assert!(
+        ex.extract(&Plane::zeros(9, 9)).is_ok(),
+        "the smallest accepted size works"
+    );
+    let e = CpuExtractor::new(&big)
+        .unwrap()
+        .extract(&Plane::zeros(34, 40))
+        .unwrap_err();
+    let msg = e.for_source("frame.png").to_string();
+    assert!(
+        msg.contains("frame.png") && msg.contains("34x40") && msg.contains("35x35"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn non_finite_pixels_and_constant_bands_under_rms_are_errors() {
+    let mut img = Plane::zeros(20, 20);
+    img.data[5] = f64::NAN;
+    let mut ex = CpuExtractor::new(&FeatureConfig::default()).unwrap();
+    assert!(matches!(ex.extract(&img), Err(Error::NonFinite { .. })));
+    let rms = FeatureConfig {
+        intensity: Intensity::Rms,
+        ..FeatureConfig::default()
+    };
+    let e = CpuExtractor::new(&rms)
+        .unwrap()
+        .extract(&Plane::zeros(20, 20))
+        .unwrap_err();
+    assert!(e.to_string().contains("rms"), "{e}");
+}
+
+#[test]
+fn stereo_modes_combine_left_and_right() {
+    let l = Plane::from_vec(
+        24,
+        20,
+        (0..480).map(|i| ((i * 7919) % 97) as f64 / 97.0).collect(),
+    )
+    .unwrap();
+    let r = Plane::from_vec(
+        24,
+        20,
+        (0..480)
+            .map(|i| ((i * 104729) % 89) as f64 / 89.0)
+            .collect(),
+    )
+    .unwrap();
+    let mono = FeatureConfig::default();
+    let fl = CpuExtractor::new(&mono).unwrap().extract(&l).unwrap();
+    let fr = CpuExtractor::new(&mono).unwrap().extract(&r).unwrap();
+    let run = |stereo| {
+        CpuExtractor::new(&FeatureConfig {
+            stereo,
+            ..mono.clone()
+        })
+        .unwrap()
+        .extract_pair(&l, &r)
+        .unwrap()
+    };
+    assert_eq!(run(Stereo::Mono), vec![fl.clone()]);
+    let add: Vec<f64> = fl.iter().zip(&fr).map(|(a, b)| a + b).collect();
+    assert_eq!(run(Stereo::Add), vec![add]);
+    assert_eq!(run(Stereo::Concat), vec![[fl.clone(), fr.clone()].concat()]);
+    assert_eq!(run(Stereo::Pair), vec![fl, fr]);
+    let small = Plane::zeros(20, 20);
+    let mut ex = CpuExtractor::new(&FeatureConfig {
+        stereo: Stereo::Add,
+        ..mono
+    })
+    .unwrap();
+    assert!(matches!(
+        ex.extract_pair(&l, &small),
+        Err(Error::Stereo { .. })
+    ));
+}
+
+#[test]
+fn images_decode_to_unit_range_for_8_and_16_bit() {
+    use image::{ImageBuffer, Luma, Rgb};
+    let dir = std::env::temp_dir().join(format!("vctx-decode-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p8 = dir.join("g8.png");
+    ImageBuffer::<Luma<u8>, _>::from_raw(2, 1, vec![0u8, 255])
+        .unwrap()
+        .save(&p8)
+        .unwrap();
+    assert_eq!(vctx::image::load_gray(&p8).unwrap().data, vec![0.0, 1.0]);
+    let p16 = dir.join("g16.png");
+    ImageBuffer::<Luma<u16>, _>::from_raw(2, 1, vec![65535u16, 32768])
+        .unwrap()
+        .save(&p16)
+        .unwrap();
+    let g = vctx::image::load_gray(&p16).unwrap();
+    assert_eq!(g.data, vec![1.0, 32768.0 / 65535.0]);
+    let prgb = dir.join("rgb.ppm");
+    ImageBuffer::<Rgb<u8>, _>::from_raw(1, 1, vec![255u8, 0, 0])
+        .unwrap()
+        .save(&prgb)
+        .unwrap();
+    let want =
+        image::DynamicImage::ImageRgb8(ImageBuffer::from_raw(1, 1, vec![255u8, 0, 0]).unwrap())
+            .to_luma8();
+    assert_eq!(
+        vctx::image::load_gray(&prgb).unwrap().data,
+        vec![want.as_raw()[0] as f64 / 255.0]
+    );
+    // Truncated and garbage files are decode errors naming the file.
+    let png = std::fs::read(&p16).unwrap();
+    let trunc = dir.join("trunc.png");
+    std::fs::write(&trunc, &png[..png.len() / 2]).unwrap();
+    let e = vctx::image::load_gray(&trunc).unwrap_err();
+    assert!(
+        matches!(e, Error::Decode { .. }) && e.to_string().contains("trunc.png"),
+        "{e}"
+    );
+    let junk = dir.join("junk.png");
+    std::fs::write(&junk, b"not an image at all").unwrap();
+    assert!(matches!(
+        vctx::image::load_gray(&junk),
+        Err(Error::Decode { .. })
+    ));
+    std::fs::remove_dir_all(&dir).ok();
+}
