@@ -64,6 +64,14 @@ pub enum Error {
         message: String,
     },
 
+    /// The classifier cannot do what was asked with what it was trained on.
+    #[error("{0}")]
+    Classifier(String),
+
+    /// A model file is corrupt, truncated, of another version or does not fit its use.
+    #[error("{path}: {message}")]
+    Model { path: PathBuf, message: String },
+
     /// A feature vector or intermediate value is NaN or infinite.
     #[error("{source_name}: {message}")]
     NonFinite {

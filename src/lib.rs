@@ -2,18 +2,24 @@
 
 pub mod autocorr;
 pub mod bench;
+pub mod classify;
 pub mod config;
 pub mod cpu;
+pub mod dataset;
+pub mod demo;
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod image;
 pub mod io;
 pub mod isa;
 pub mod masks;
 pub mod plane;
+pub mod plot;
 pub mod pyramid;
 pub mod spec;
 
+pub use classify::Model;
 pub use config::{Config, FeatureConfig};
 pub use cpu::CpuExtractor;
 pub use engine::{Backend, Extractor};

@@ -1,10 +1,14 @@
 //! The `vctx` command line: argument parsing and calls into the library.
 
 use clap::{Parser, Subcommand};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use vctx::config::{Config, Grid, Stereo};
+use vctx::config::{Config, Grid, Mode, Stereo};
+use vctx::dataset::{extract_files, load_labels};
 use vctx::error::{Error, Result};
+use vctx::eval::evaluate;
+use vctx::Model;
 use vctx::{io, Backend, Extractor};
 
 #[derive(Parser)]
@@ -48,6 +52,74 @@ enum Command {
         threads: usize,
         /// Images (left images of stereo pairs).
         images: Vec<PathBuf>,
+    },
+    /// Train a model on labelled images (creates it, or continues training an existing one).
+    Train {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A manifest CSV `path,label` or a directory DIR/<label>/<images>.
+        #[arg(long)]
+        labels: PathBuf,
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Classify images with a model; CSV to stdout or --output.
+    Classify {
+        #[arg(long)]
+        model: PathBuf,
+        /// transformed | complete | euclidean (default: the model's configuration).
+        #[arg(long)]
+        mode: Option<String>,
+        #[arg(long)]
+        list: Option<PathBuf>,
+        #[arg(long)]
+        output: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        images: Vec<PathBuf>,
+    },
+    /// Train on one labelled set, test on another: recognition rates and confusion matrix.
+    Eval {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        train: PathBuf,
+        #[arg(long)]
+        test: PathBuf,
+        /// The three modes side by side.
+        #[arg(long)]
+        compare: bool,
+        #[arg(long)]
+        json: bool,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Merge two models trained under the same feature configuration.
+    Merge {
+        a: PathBuf,
+        b: PathBuf,
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+    },
+    /// Plot labelled samples on the first two discriminant axes (PNG).
+    Plot {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        labels: PathBuf,
+        /// Held-out samples, drawn hollow.
+        #[arg(long)]
+        test: Option<PathBuf>,
+        #[arg(long)]
+        output: PathBuf,
+    },
+    /// The scale-invariance demo on the bundled CC0 textures (recognition table and a plot).
+    Demo {
+        /// Folder for the plot (default: the current folder).
+        #[arg(long, default_value = ".")]
+        output: PathBuf,
     },
     /// Measure the feature engine's frames per second on a synthetic frame.
     Bench {
@@ -144,6 +216,219 @@ fn run(cli: Cli) -> Result<()> {
             let backend: Backend = backend.parse()?;
             let mut ex = Extractor::new(&cfg.features, backend, threads)?;
             features_csv(&mut ex, &images, &right, stereo, output.as_deref())
+        }
+        Command::Train {
+            config,
+            labels,
+            model,
+            threads,
+        } => {
+            let cfg = load_config(config.as_deref())?;
+            let mut m = if model.exists() {
+                let m = Model::load(&model)?;
+                if config.is_some() && m.config.features != cfg.features {
+                    return Err(Error::Model {
+                        path: model.clone(),
+                        message: format!(
+                            "trained under another feature configuration ({}); --config gives ({})",
+                            m.config.features.summary(),
+                            cfg.features.summary()
+                        ),
+                    });
+                }
+                m
+            } else {
+                Model::new(cfg)
+            };
+            let set = load_labels(&labels)?;
+            let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
+            let paths: Vec<PathBuf> = set.iter().map(|(p, _)| p.clone()).collect();
+            let feats = extract_files(&mut ex, &paths, "train")?;
+            for ((p, label), v) in set.iter().zip(&feats) {
+                m.train(label, v, &p.display().to_string())?;
+            }
+            m.save(&model)?;
+            eprintln!(
+                "vctx: trained {} samples; {} has {} classes, {} samples",
+                feats.len(),
+                model.display(),
+                m.class_names().len(),
+                m.stats().total()
+            );
+            Ok(())
+        }
+        Command::Classify {
+            model,
+            mode,
+            list,
+            output,
+            threads,
+            images,
+        } => {
+            let mut m = Model::load(&model)?;
+            let mode = match mode {
+                Some(s) => Mode::parse("--mode", &s)?,
+                None => m.config.classifier.mode,
+            };
+            let mut images = images;
+            if let Some(l) = &list {
+                images.extend(io::read_list(l)?);
+            }
+            if images.is_empty() {
+                return Err(Error::invalid(
+                    "images",
+                    "none",
+                    "at least one image path (arguments or --list)",
+                ));
+            }
+            let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
+            let feats = extract_files(&mut ex, &images, "classify")?;
+            let names = m.class_names();
+            let mut out = io::open_output(output.as_deref())?;
+            let out_name = output.clone().unwrap_or_else(|| PathBuf::from("<stdout>"));
+            let wio = |e: std::io::Error| Error::io(&out_name, e);
+            let mut text = String::from("path,class,distance,posterior");
+            for n in &names {
+                text.push_str(&format!(",d_{}", io::csv_field(n)));
+            }
+            text.push('\n');
+            for (p, v) in images.iter().zip(&feats) {
+                let name = p.display().to_string();
+                let d = m.classify(v, mode, &name)?;
+                text.push_str(&format!(
+                    "{},{},{},{}",
+                    io::csv_field(&name),
+                    io::csv_field(&names[d.class]),
+                    io::fmt_f64(d.distances[d.class]),
+                    io::fmt_f64(d.posteriors[d.class])
+                ));
+                for dist in &d.distances {
+                    text.push(',');
+                    text.push_str(&io::fmt_f64(*dist));
+                }
+                text.push('\n');
+            }
+            out.write_all(text.as_bytes()).map_err(wio)?;
+            out.flush().map_err(wio)
+        }
+        Command::Eval {
+            config,
+            train,
+            test,
+            compare,
+            json,
+            threads,
+        } => {
+            let cfg = load_config(config.as_deref())?;
+            let mut ex = Extractor::new(&cfg.features, Backend::Cpu, threads)?;
+            let tr = load_labels(&train)?;
+            let te = load_labels(&test)?;
+            let trf = extract_files(
+                &mut ex,
+                &tr.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+                "train",
+            )?;
+            let tef = extract_files(
+                &mut ex,
+                &te.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+                "test",
+            )?;
+            let mut m = Model::new(cfg.clone());
+            for ((p, label), v) in tr.iter().zip(&trf) {
+                m.train(label, v, &p.display().to_string())?;
+            }
+            let samples: Vec<(String, Vec<f64>)> = te
+                .iter()
+                .zip(tef)
+                .map(|((p, _), v)| (p.display().to_string(), v))
+                .collect();
+            let labels: Vec<String> = te.iter().map(|(_, l)| l.clone()).collect();
+            let modes: Vec<Mode> = if compare {
+                vec![Mode::Transformed, Mode::Complete, Mode::Euclidean]
+            } else {
+                vec![cfg.classifier.mode]
+            };
+            let mut reports = Vec::new();
+            for mode in modes {
+                let r = evaluate(&mut m, &samples, &labels, mode)?;
+                print!("{}", r.table());
+                reports.push(r);
+            }
+            if json {
+                let line = if compare {
+                    let modes: serde_json::Map<String, serde_json::Value> = reports
+                        .iter()
+                        .map(|r| {
+                            (
+                                r.mode.to_string(),
+                                serde_json::to_value(r).expect("report serialises"),
+                            )
+                        })
+                        .collect();
+                    serde_json::json!({ "modes": modes })
+                } else {
+                    serde_json::to_value(&reports[0]).expect("report serialises")
+                };
+                println!("{line}");
+            }
+            Ok(())
+        }
+        Command::Merge { a, b, output } => {
+            let mut ma = Model::load(&a)?;
+            let mb = Model::load(&b)?;
+            ma.merge(&mb).map_err(|e| Error::Model {
+                path: b.clone(),
+                message: e.to_string(),
+            })?;
+            ma.save(&output)
+        }
+        Command::Plot {
+            model,
+            labels,
+            test,
+            output,
+        } => {
+            let mut m = Model::load(&model)?;
+            let mut ex = Extractor::new(&m.config.features, Backend::Cpu, 0)?;
+            let names = m.class_names();
+            let mut sets = vec![(load_labels(&labels)?, false)];
+            if let Some(t) = &test {
+                sets.push((load_labels(t)?, true));
+            }
+            let mut feats = Vec::new();
+            for (set, hollow) in &sets {
+                let f = extract_files(
+                    &mut ex,
+                    &set.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+                    "plot",
+                )?;
+                feats.push((f, *hollow));
+            }
+            let lda = m.lda()?;
+            let mut pts = Vec::new();
+            for ((set, _), (f, hollow)) in sets.iter().zip(&feats) {
+                for ((_, label), v) in set.iter().zip(f) {
+                    let z = lda.transform(v)?;
+                    let class = names.iter().position(|n| n == label).unwrap_or(names.len());
+                    pts.push(vctx::plot::Point {
+                        x: z[0],
+                        y: z.get(1).copied().unwrap_or(0.0),
+                        class,
+                        hollow: *hollow,
+                    });
+                }
+            }
+            let protos: Vec<(f64, f64, usize)> = lda
+                .prototypes()
+                .iter()
+                .zip(lda.classes())
+                .map(|(p, &k)| (p[0], p.get(1).copied().unwrap_or(0.0), k))
+                .collect();
+            vctx::plot::scatter_png(&output, &pts, &protos)
+        }
+        Command::Demo { output } => {
+            print!("{}", vctx::demo::run(&output)?);
+            Ok(())
         }
         Command::Bench {
             config,

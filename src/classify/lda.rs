@@ -1,0 +1,311 @@
+//! The derived transform of the linear Bayesian classifier (SPEC §4.2-§4.3): Fisher LDA by
+//! rank-truncated whitening of the pooled within-class covariance and an eigendecomposition of
+//! the between-class scatter in the whitened space, both with faer's symmetric solver.
+
+use super::stats::{check_sample, packed_index, Stats};
+use crate::config::{ClassifierConfig, Mode, Priors};
+use crate::error::{Error, Result};
+use faer::{Mat, Side};
+
+/// What a classification returns: the class, its distance, and all distances and posteriors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    pub class: usize,
+    pub distances: Vec<f64>,
+    pub posteriors: Vec<f64>,
+}
+
+/// The transform derived from [`Stats`].
+#[derive(Clone, Debug)]
+pub struct Lda {
+    dim: usize,
+    shift: Vec<f64>,
+    /// Indices (into Stats::classes) of the classes with samples.
+    classes: Vec<usize>,
+    log_priors: Vec<f64>,
+    /// Class means minus the shift, D values each.
+    means: Vec<Vec<f64>>,
+    /// Whitening P = Γ_r Λ_r^(−1/2), D x r (None with fewer than two classes).
+    whiten: Option<Mat<f64>>,
+    /// Discriminant axes T = P Γ_b, D x q.
+    axes: Option<Mat<f64>>,
+    /// Pᵀ (μ_k − c) and Tᵀ (μ_k − c).
+    whitened_means: Vec<Vec<f64>>,
+    prototypes: Vec<Vec<f64>>,
+    /// Eigenvalues of Pᵀ S_b P on the kept axes (descending).
+    pub discriminant_values: Vec<f64>,
+    /// Rank r kept by the whitening.
+    pub rank: usize,
+}
+
+fn sym_from_packed(d: usize, packed: &[f64]) -> Mat<f64> {
+    Mat::from_fn(d, d, |i, j| {
+        let (a, b) = if i <= j { (i, j) } else { (j, i) };
+        packed[packed_index(d, a, b)]
+    })
+}
+
+impl Lda {
+    /// Derives the transform. With fewer than two trained classes only the euclidean mode is
+    /// available (the whitening is left out); `min_shrinkage` raises α (the SPEC §5 bootstrap).
+    pub fn fit(stats: &Stats, cfg: &ClassifierConfig, min_shrinkage: f64) -> Result<Lda> {
+        let d = stats.dim();
+        let classes: Vec<usize> = (0..stats.classes.len())
+            .filter(|&k| stats.classes[k].count > 0)
+            .collect();
+        let m = classes.len();
+        let n: f64 = classes.iter().map(|&k| stats.classes[k].count as f64).sum();
+        let means: Vec<Vec<f64>> = classes
+            .iter()
+            .map(|&k| {
+                let c = &stats.classes[k];
+                c.sum.iter().map(|s| s / c.count as f64).collect()
+            })
+            .collect();
+        let log_priors = classes
+            .iter()
+            .map(|&k| match cfg.priors {
+                Priors::Empirical => (stats.classes[k].count as f64 / n).ln(),
+                Priors::Uniform => -(m as f64).ln(),
+            })
+            .collect();
+        let mut lda = Lda {
+            dim: d,
+            shift: stats.shift.clone(),
+            classes: classes.clone(),
+            log_priors,
+            means,
+            whiten: None,
+            axes: None,
+            whitened_means: Vec::new(),
+            prototypes: Vec::new(),
+            discriminant_values: Vec::new(),
+            rank: 0,
+        };
+        let alpha = cfg.shrinkage.max(min_shrinkage);
+        // The pooled covariance needs N > M; with one class it is that class's covariance.
+        if m == 0 {
+            return Ok(lda);
+        }
+        if (n as usize) <= m {
+            if m >= 2 {
+                return Err(Error::Classifier(format!(
+                    "need more samples than classes for the pooled covariance: have N = {n} samples in M = {m} classes"
+                )));
+            }
+            return Ok(lda);
+        }
+        // Within scatter S_w = Σ_k (R_k − s_k s_kᵀ / N_k) and the class-mean outer products.
+        let mut sw = Mat::<f64>::zeros(d, d);
+        let mut sb = Mat::<f64>::zeros(d, d);
+        let total: Vec<f64> = (0..d)
+            .map(|i| classes.iter().map(|&k| stats.classes[k].sum[i]).sum())
+            .collect();
+        for &k in &classes {
+            let c = &stats.classes[k];
+            let nk = c.count as f64;
+            let r = sym_from_packed(d, &c.scatter);
+            for j in 0..d {
+                for i in 0..d {
+                    let o = c.sum[i] * c.sum[j] / nk;
+                    sw[(i, j)] += r[(i, j)] - o;
+                    sb[(i, j)] += o;
+                }
+            }
+        }
+        for j in 0..d {
+            for i in 0..d {
+                sb[(i, j)] -= total[i] * total[j] / n;
+            }
+        }
+        let dof = if m >= 2 { n - m as f64 } else { n - 1.0 };
+        let mut w = sw * faer::Scale(1.0 / dof);
+        if alpha > 0.0 {
+            let tr: f64 = (0..d).map(|i| w[(i, i)]).sum::<f64>() / d as f64;
+            w = w * faer::Scale(1.0 - alpha);
+            for i in 0..d {
+                w[(i, i)] += alpha * tr;
+            }
+        }
+        let evd = w
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| Error::NonFinite {
+                source_name: "classifier".into(),
+                message: format!("eigendecomposition of the within covariance failed: {e:?}"),
+            })?;
+        let (lam, gam) = (evd.S(), evd.U());
+        let lmax = (0..d).map(|i| lam[i]).fold(0.0, f64::max);
+        if lmax.is_nan() || lmax <= 0.0 {
+            return Err(Error::NonFinite {
+                source_name: "classifier".into(),
+                message: "the within-class covariance is zero: every class's samples are identical (add samples or shrinkage)".into(),
+            });
+        }
+        let keep: Vec<usize> = (0..d)
+            .rev()
+            .filter(|&i| lam[i] > cfg.epsilon * lmax)
+            .collect();
+        let r = keep.len();
+        let p = Mat::from_fn(d, r, |i, j| gam[(i, keep[j])] / lam[keep[j]].sqrt());
+        lda.rank = r;
+        lda.whitened_means = lda.means.iter().map(|mu| project(&p, mu)).collect();
+        if m >= 2 {
+            let b = p.transpose() * &sb * &p;
+            let evd_b = b
+                .self_adjoint_eigen(Side::Lower)
+                .map_err(|e| Error::NonFinite {
+                    source_name: "classifier".into(),
+                    message: format!("eigendecomposition of the between scatter failed: {e:?}"),
+                })?;
+            let (mu, gb) = (evd_b.S(), evd_b.U());
+            let bmax = (0..r).map(|i| mu[i]).fold(0.0, f64::max);
+            let q = (m - 1).min(r);
+            let idx: Vec<usize> = (0..r)
+                .rev()
+                .filter(|&i| mu[i] > 1e-12 * bmax)
+                .take(q)
+                .collect();
+            let t = &p * Mat::from_fn(r, idx.len(), |i, j| gb[(i, idx[j])]);
+            lda.discriminant_values = idx.iter().map(|&i| mu[i]).collect();
+            lda.prototypes = lda.means.iter().map(|mu| project(&t, mu)).collect();
+            lda.axes = Some(t);
+        }
+        lda.whiten = Some(p);
+        Ok(lda)
+    }
+
+    /// Indices (into the statistics' classes) of the classes this transform knows.
+    pub fn classes(&self) -> &[usize] {
+        &self.classes
+    }
+
+    /// The discriminant axes T (D x q), if there are two or more classes.
+    pub fn axes(&self) -> Option<&Mat<f64>> {
+        self.axes.as_ref()
+    }
+
+    /// Projects a raw feature vector into the LDA space: Tᵀ (x − c).
+    pub fn transform(&self, x: &[f64]) -> Result<Vec<f64>> {
+        let t = self
+            .axes
+            .as_ref()
+            .ok_or_else(|| too_few(self.classes.len()))?;
+        Ok(project(t, &self.shifted(x)))
+    }
+
+    /// Prototypes m_k in the LDA space, in the order of [`Lda::classes`].
+    pub fn prototypes(&self) -> &[Vec<f64>] {
+        &self.prototypes
+    }
+
+    fn shifted(&self, x: &[f64]) -> Vec<f64> {
+        x.iter().zip(&self.shift).map(|(a, c)| a - c).collect()
+    }
+
+    /// Distances d_k(x) to every known class under `mode` (SPEC §4.3).
+    pub fn distances(&self, x: &[f64], mode: Mode, source: &str) -> Result<Vec<f64>> {
+        check_sample(x, self.dim, source)?;
+        if self.classes.is_empty() {
+            return Err(too_few(0));
+        }
+        let y = self.shifted(x);
+        let dist = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(u, v)| (u - v) * (u - v))
+                .sum::<f64>()
+                .sqrt()
+        };
+        Ok(match mode {
+            Mode::Euclidean => self.means.iter().map(|mu| dist(&y, mu)).collect(),
+            Mode::Transformed => {
+                let t = self
+                    .axes
+                    .as_ref()
+                    .ok_or_else(|| too_few(self.classes.len()))?;
+                let z = project(t, &y);
+                self.prototypes.iter().map(|m| dist(&z, m)).collect()
+            }
+            Mode::Complete => {
+                if self.classes.len() < 2 {
+                    return Err(too_few(self.classes.len()));
+                }
+                let p = self
+                    .whiten
+                    .as_ref()
+                    .ok_or_else(|| too_few(self.classes.len()))?;
+                let z = project(p, &y);
+                self.whitened_means.iter().map(|m| dist(&z, m)).collect()
+            }
+        })
+    }
+
+    /// Mahalanobis distances under the (shrunk) covariance, for any class count ≥ 1 with N > M:
+    /// the SPEC §5 bootstrap metric.
+    pub fn whitened_distances(&self, x: &[f64], source: &str) -> Result<Option<Vec<f64>>> {
+        check_sample(x, self.dim, source)?;
+        let Some(p) = self.whiten.as_ref() else {
+            return Ok(None);
+        };
+        let z = project(p, &self.shifted(x));
+        Ok(Some(
+            self.whitened_means
+                .iter()
+                .map(|m| {
+                    z.iter()
+                        .zip(m)
+                        .map(|(a, b)| (a - b) * (a - b))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .collect(),
+        ))
+    }
+
+    /// Classifies: argmin distance, with posteriors p(k | x) ∝ π_k exp(−d_k² / 2).
+    pub fn decide(&self, x: &[f64], mode: Mode, source: &str) -> Result<Decision> {
+        let distances = self.distances(x, mode, source)?;
+        let class = argmin(&distances);
+        Ok(Decision {
+            class,
+            posteriors: posteriors(&distances, &self.log_priors),
+            distances,
+        })
+    }
+}
+
+/// Index of the smallest value (the first on ties).
+pub fn argmin(v: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, x) in v.iter().enumerate() {
+        if *x < v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// p_k ∝ exp(log π_k − d_k² / 2), computed stably.
+pub fn posteriors(d: &[f64], log_priors: &[f64]) -> Vec<f64> {
+    let logs: Vec<f64> = d
+        .iter()
+        .zip(log_priors)
+        .map(|(d, lp)| lp - d * d / 2.0)
+        .collect();
+    let mx = logs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let e: Vec<f64> = logs.iter().map(|l| (l - mx).exp()).collect();
+    let s: f64 = e.iter().sum();
+    e.into_iter().map(|v| v / s).collect()
+}
+
+fn project(m: &Mat<f64>, y: &[f64]) -> Vec<f64> {
+    (0..m.ncols())
+        .map(|j| (0..m.nrows()).map(|i| m[(i, j)] * y[i]).sum())
+        .collect()
+}
+
+fn too_few(have: usize) -> Error {
+    Error::Classifier(format!(
+        "need at least 2 trained classes, have {have} (the transformed and complete modes need 2 or more classes and more samples than classes)"
+    ))
+}

@@ -1,0 +1,277 @@
+//! Model files (SPEC §4.4): format version, the full configuration, class names and training
+//! statistics, checksummed, written atomically (temporary file, then rename).
+//!
+//! Layout: magic `VCTXMDL\0`, u32 version, u64 header length, header (JSON: configuration,
+//! dimension, shift, classes), u64 data length, data (little-endian f64: each class's sum, then
+//! its packed scatter), u64 FNV-1a checksum of everything before it.
+
+use super::lda::{Decision, Lda};
+use super::stats::{ClassStats, Stats};
+use crate::config::{Config, Mode};
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::Path;
+
+const MAGIC: &[u8; 8] = b"VCTXMDL\0";
+/// Model format version.
+pub const VERSION: u32 = 1;
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    config: Config,
+    dim: usize,
+    shift: Vec<f64>,
+    classes: Vec<ClassStats>,
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// A classifier: its configuration, training statistics and the lazily derived transform.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub config: Config,
+    stats: Stats,
+    /// Recomputed only after training changed the statistics (the thesis's MODIFIED flag).
+    lda: Option<Lda>,
+}
+
+impl Model {
+    /// An empty model for a configuration.
+    pub fn new(config: Config) -> Model {
+        let dim = crate::spec::descriptor_len(&config.features);
+        Model {
+            config,
+            stats: Stats::new(dim),
+            lda: None,
+        }
+    }
+
+    /// Feature dimension.
+    pub fn dim(&self) -> usize {
+        self.stats.dim()
+    }
+
+    /// The training statistics.
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// Class names in model order.
+    pub fn class_names(&self) -> Vec<String> {
+        self.stats.classes.iter().map(|c| c.name.clone()).collect()
+    }
+
+    /// Trains one sample into class `name` (created if new).
+    pub fn train(&mut self, name: &str, x: &[f64], source: &str) -> Result<usize> {
+        self.train_as(name, x, source, false)
+    }
+
+    /// Trains one sample; `clustered` marks a class created by on-line clustering.
+    pub fn train_as(
+        &mut self,
+        name: &str,
+        x: &[f64],
+        source: &str,
+        clustered: bool,
+    ) -> Result<usize> {
+        super::stats::check_sample(x, self.stats.dim(), source)?;
+        let max = self.config.classifier.max_classes as usize;
+        if self.stats.class_index(name).is_none() && self.stats.classes.len() >= max {
+            return Err(Error::Classifier(format!(
+                "cannot add class {name:?}: the model already has max_classes = {max} classes"
+            )));
+        }
+        let k = self.stats.class_or_new(name, clustered);
+        self.stats.train(k, x, source)?;
+        self.lda = None;
+        Ok(k)
+    }
+
+    /// Adds another model's statistics; their feature configurations must be equal.
+    pub fn merge(&mut self, other: &Model) -> Result<()> {
+        if other.config.features != self.config.features {
+            return Err(Error::Classifier(format!(
+                "cannot merge models with different feature configurations ({} vs {})",
+                self.config.features.summary(),
+                other.config.features.summary()
+            )));
+        }
+        self.stats.merge(&other.stats)?;
+        self.lda = None;
+        Ok(())
+    }
+
+    /// The derived transform (computed now if training changed the statistics).
+    pub fn lda(&mut self) -> Result<&Lda> {
+        if self.lda.is_none() {
+            self.lda = Some(Lda::fit(&self.stats, &self.config.classifier, 0.0)?);
+        }
+        Ok(self.lda.as_ref().expect("just computed"))
+    }
+
+    /// Classifies a feature vector under `mode`; the returned class indexes `class_names()`.
+    pub fn classify(&mut self, x: &[f64], mode: Mode, source: &str) -> Result<Decision> {
+        let lda = self.lda()?;
+        let mut d = lda.decide(x, mode, source)?;
+        // Map transform-local indices back to model class indices (classes without samples
+        // have no distance: they are absent from the decision).
+        let map = lda.classes().to_vec();
+        if map.len() != self.stats.classes.len() {
+            let n = self.stats.classes.len();
+            let mut dist = vec![f64::INFINITY; n];
+            let mut post = vec![0.0; n];
+            for (i, &k) in map.iter().enumerate() {
+                dist[k] = d.distances[i];
+                post[k] = d.posteriors[i];
+            }
+            d = Decision {
+                class: map[d.class],
+                distances: dist,
+                posteriors: post,
+            };
+        }
+        Ok(d)
+    }
+
+    /// Serialises the model to bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let header = Header {
+            config: self.config.clone(),
+            dim: self.stats.dim(),
+            shift: self.stats.shift.clone(),
+            classes: self.stats.classes.clone(),
+        };
+        let hjson = serde_json::to_vec(&header).expect("header serialises");
+        let mut data = Vec::new();
+        for c in &self.stats.classes {
+            for v in c.sum.iter().chain(&c.scatter) {
+                data.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        let mut out = Vec::with_capacity(hjson.len() + data.len() + 40);
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(hjson.len() as u64).to_le_bytes());
+        out.extend_from_slice(&hjson);
+        out.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        out.extend_from_slice(&data);
+        let sum = fnv1a(&out);
+        out.extend_from_slice(&sum.to_le_bytes());
+        out
+    }
+
+    /// Parses a model from bytes; `path` names it in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Model> {
+        let bad = |message: String| Error::Model {
+            path: path.to_path_buf(),
+            message,
+        };
+        if bytes.len() < 8 + 4 + 8 || &bytes[..8] != MAGIC {
+            return Err(bad("not a vctx model file (bad magic)".into()));
+        }
+        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+        if version != VERSION {
+            return Err(bad(format!(
+                "model format version {version}; this vctx reads version {VERSION}"
+            )));
+        }
+        let u64_at = |o: usize| -> Result<u64> {
+            bytes
+                .get(o..o + 8)
+                .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+                .ok_or_else(|| bad(format!("truncated: {} bytes", bytes.len())))
+        };
+        let hlen = u64_at(12)? as usize;
+        let hstart = 20usize;
+        let dlen_at = hstart
+            .checked_add(hlen)
+            .ok_or_else(|| bad("corrupt header length".into()))?;
+        let dlen = u64_at(dlen_at)? as usize;
+        let dstart = dlen_at + 8;
+        let end = dstart
+            .checked_add(dlen)
+            .ok_or_else(|| bad("corrupt data length".into()))?;
+        let stored = u64_at(end)?;
+        if bytes.len() != end + 8 {
+            return Err(bad(format!(
+                "truncated or padded: {} bytes, expected {}",
+                bytes.len(),
+                end + 8
+            )));
+        }
+        if fnv1a(&bytes[..end]) != stored {
+            return Err(bad("checksum mismatch: the file is corrupted".into()));
+        }
+        let header: Header = serde_json::from_slice(&bytes[hstart..dlen_at])
+            .map_err(|e| bad(format!("corrupt header: {e}")))?;
+        header
+            .config
+            .validate()
+            .map_err(|e| bad(format!("bad configuration: {e}")))?;
+        let d = header.dim;
+        if d != crate::spec::descriptor_len(&header.config.features) {
+            return Err(bad(
+                "dimension does not match the feature configuration".into()
+            ));
+        }
+        let per = d + d * (d + 1) / 2;
+        if dlen != header.classes.len() * per * 8
+            || (!header.classes.is_empty() && header.shift.len() != d)
+        {
+            return Err(bad("data length does not match the classes".into()));
+        }
+        let mut vals = bytes[dstart..end]
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")));
+        let mut stats = Stats::new(d);
+        stats.shift = header.shift;
+        for mut c in header.classes {
+            c.sum = vals.by_ref().take(d).collect();
+            c.scatter = vals.by_ref().take(d * (d + 1) / 2).collect();
+            stats.classes.push(c);
+        }
+        Ok(Model {
+            config: header.config,
+            stats,
+            lda: None,
+        })
+    }
+
+    /// Reads a model file.
+    pub fn load(path: &Path) -> Result<Model> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Model::from_bytes(&bytes, path)
+    }
+
+    /// Writes the model atomically: a temporary file beside `path`, synced, then renamed over
+    /// it. A failed save leaves any previous file untouched.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "model".into());
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let write = || -> std::io::Result<()> {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(&self.to_bytes())?;
+            f.sync_all()?;
+            std::fs::rename(&tmp, path)
+        };
+        write().map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            Error::io(path, e)
+        })
+    }
+}

@@ -1,0 +1,173 @@
+//! `vctx demo`: the scale-invariance experiment on the bundled CC0 textures (brick, grass,
+//! gravel). Train on 128x128 windows of the upper half of each texture at one zoom; classify
+//! windows of the lower half seen from 1x, √2x and 2x the distance (a window √2 or 2 times
+//! larger, resampled to 128x128); compare 1 scale with 6 half-octave scales (SPEC §9).
+
+use crate::classify::Model;
+use crate::config::{Config, Mode};
+use crate::cpu::CpuExtractor;
+use crate::error::Result;
+use crate::eval::evaluate;
+use crate::image::decode_gray;
+use crate::plane::Plane;
+use crate::plot::{scatter_png, Point};
+use std::path::Path;
+
+const TEXTURES: [(&str, &[u8]); 3] = [
+    ("brick", include_bytes!("../data/brick.png")),
+    ("grass", include_bytes!("../data/grass.png")),
+    ("gravel", include_bytes!("../data/gravel.png")),
+];
+const WIN: usize = 128;
+/// Zoom factors (distance ratios) of the test windows.
+pub const ZOOMS: [(&str, f64); 3] = [
+    ("1x", 1.0),
+    ("sqrt2x", std::f64::consts::SQRT_2),
+    ("2x", 2.0),
+];
+
+fn crop(img: &Plane, x: usize, y: usize, side: usize) -> Plane {
+    let mut p = Plane::default();
+    p.copy_rect_from(img, x, y, side, side);
+    p
+}
+
+/// A window `side` px wide resampled to WIN x WIN (bilinear, the `image` crate's Triangle).
+fn view(img: &Plane, x: usize, y: usize, side: usize) -> Plane {
+    let c = crop(img, x, y, side);
+    if side == WIN {
+        return c;
+    }
+    let buf = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_raw(
+        side as u32,
+        side as u32,
+        c.data.iter().map(|v| *v as f32).collect(),
+    )
+    .expect("buffer size");
+    let r = image::imageops::resize(
+        &buf,
+        WIN as u32,
+        WIN as u32,
+        image::imageops::FilterType::Triangle,
+    );
+    Plane {
+        width: WIN,
+        height: WIN,
+        data: r.into_raw().into_iter().map(f64::from).collect(),
+    }
+}
+
+/// Training windows (upper half) and test windows per zoom (lower half) of each texture.
+#[allow(clippy::type_complexity)]
+fn windows() -> Result<(Vec<(String, Plane)>, Vec<Vec<(String, Plane)>>)> {
+    let mut train = Vec::new();
+    let mut test = vec![Vec::new(); ZOOMS.len()];
+    for (name, bytes) in TEXTURES {
+        let img = decode_gray(bytes).map_err(|m| crate::Error::Decode {
+            path: format!("<embedded {name}.png>").into(),
+            message: m,
+        })?;
+        let half = img.height / 2;
+        for y in (0..=half - WIN).step_by(64) {
+            for x in (0..=img.width - WIN).step_by(64) {
+                train.push((name.to_string(), crop(&img, x, y, WIN)));
+            }
+        }
+        for (zi, (_, z)) in ZOOMS.iter().enumerate() {
+            let side = (WIN as f64 * z).round() as usize;
+            for y in (half..=img.height - side).step_by(40) {
+                for x in (0..=img.width - side).step_by(48) {
+                    test[zi].push((name.to_string(), view(&img, x, y, side)));
+                }
+            }
+        }
+    }
+    Ok((train, test))
+}
+
+/// Runs the demo, prints the recognition table and writes `demo_lda.png` into `out_dir`.
+pub fn run(out_dir: &Path) -> Result<String> {
+    let (train, test) = windows()?;
+    let mut report = format!(
+        "vctx demo: 3 CC0 textures, {} training windows of {WIN}x{WIN} at 1x; test windows of the other half\n\n",
+        train.len()
+    );
+    report.push_str(&format!("{:<28}", "config \\ test distance"));
+    for (zn, _) in ZOOMS {
+        report.push_str(&format!("{zn:>9}"));
+    }
+    report.push('\n');
+    let configs = [("1 scale", 1u32), ("6 half-octave scales", 6)];
+    let mut plot_model = None;
+    for (label, scales) in configs {
+        let mut cfg = Config::default();
+        cfg.features.scales = scales;
+        let mut ex = CpuExtractor::new(&cfg.features)?;
+        let mut model = Model::new(cfg);
+        for (i, (name, img)) in train.iter().enumerate() {
+            let v = ex.extract(img)?;
+            model.train(name, &v, &format!("train window {i}"))?;
+        }
+        report.push_str(&format!("{label:<28}"));
+        let mut test_feats = Vec::new();
+        for (zi, set) in test.iter().enumerate() {
+            let mut samples = Vec::new();
+            let mut labels = Vec::new();
+            for (i, (name, img)) in set.iter().enumerate() {
+                samples.push((format!("test window {i}"), ex.extract(img)?));
+                labels.push(name.clone());
+            }
+            let r = evaluate(&mut model, &samples, &labels, Mode::Transformed)?;
+            report.push_str(&format!("{:>8.1}%", 100.0 * r.accuracy));
+            test_feats.push((samples, labels, zi));
+        }
+        report.push('\n');
+        if scales == 6 {
+            let train_feats: Vec<(String, Vec<f64>)> = train
+                .iter()
+                .map(|(n, img)| Ok((n.clone(), ex.extract(img)?)))
+                .collect::<Result<_>>()?;
+            plot_model = Some((model, train_feats, test_feats));
+        }
+    }
+    if let Some((mut model, train_feats, test_feats)) = plot_model {
+        let names = model.class_names();
+        let lda = model.lda()?;
+        let mut pts = Vec::new();
+        for (name, v) in &train_feats {
+            let z = lda.transform(v)?;
+            pts.push(Point {
+                x: z[0],
+                y: z[1],
+                class: names.iter().position(|n| n == name).unwrap_or(0),
+                hollow: false,
+            });
+        }
+        // Held-out windows from twice the distance, hollow.
+        if let Some((samples, labels, _)) = test_feats.last() {
+            for ((_, v), l) in samples.iter().zip(labels) {
+                let z = lda.transform(v)?;
+                pts.push(Point {
+                    x: z[0],
+                    y: z[1],
+                    class: names.iter().position(|n| n == l).unwrap_or(0),
+                    hollow: true,
+                });
+            }
+        }
+        let protos: Vec<(f64, f64, usize)> = lda
+            .prototypes()
+            .iter()
+            .zip(lda.classes())
+            .map(|(p, &k)| (p[0], p[1], k))
+            .collect();
+        std::fs::create_dir_all(out_dir).map_err(|e| crate::Error::io(out_dir, e))?;
+        let path = out_dir.join("demo_lda.png");
+        scatter_png(&path, &pts, &protos)?;
+        report.push_str(&format!(
+            "\nplot: {} (6 scales; first two discriminant axes; filled: training windows, hollow: test windows at 2x; crosses: prototypes; blue brick, orange grass, green gravel)\n",
+            path.display()
+        ));
+    }
+    Ok(report)
+}
