@@ -259,3 +259,238 @@ fn every_cpu_kernel_variant_gives_the_same_features() {
         assert!(e < 1e-10, "{isa}: feature {i}: {} vs {}", v[i], base[i]);
     }
 }
+
+fn textures(split: &str) -> String {
+    common::data(&format!("textures/{split}"))
+        .display()
+        .to_string()
+}
+
+#[test]
+fn train_classify_eval_merge_end_to_end() {
+    let d = tempdir("e2e");
+    let model = d.join("m.vctx");
+    let m = model.to_str().unwrap();
+    let (ok, _, err) = vctx(&["train", "--labels", &textures("train"), "--model", m]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("18 samples") && err.contains("3 classes"),
+        "{err}"
+    );
+    // classify the brick test windows: header, one row each, the class with the least distance
+    let bricks: Vec<String> = (0..3)
+        .map(|i| format!("{}/brick/{i:02}.png", textures("test")))
+        .collect();
+    let mut args = vec!["classify", "--model", m];
+    args.extend(bricks.iter().map(String::as_str));
+    let (ok, out, err) = vctx(&args);
+    assert!(ok, "{err}");
+    let rows: Vec<&str> = out.lines().collect();
+    assert_eq!(
+        rows[0],
+        "path,class,distance,posterior,d_brick,d_grass,d_gravel"
+    );
+    assert_eq!(rows.len(), 4);
+    for r in &rows[1..] {
+        let f: Vec<&str> = r.split(',').collect();
+        assert_eq!(f[1], "brick", "{r}");
+        let ds: Vec<f64> = f[4..].iter().map(|v| v.parse().unwrap()).collect();
+        let dist: f64 = f[2].parse().unwrap();
+        assert_eq!(dist, ds[0]);
+        assert!(ds.iter().all(|v| *v >= dist));
+        let p: f64 = f[3].parse().unwrap();
+        assert!(p > 0.0 && p <= 1.0);
+    }
+    // the library gives the same distances
+    let mut lib = vctx::Model::load(&model).unwrap();
+    let img = vctx::image::load_gray(std::path::Path::new(&bricks[0])).unwrap();
+    let x = vctx::CpuExtractor::new(&lib.config.features)
+        .unwrap()
+        .extract(&img)
+        .unwrap();
+    let dec = lib
+        .classify(&x, vctx::config::Mode::Transformed, "b")
+        .unwrap();
+    let first: Vec<f64> = rows[1]
+        .split(',')
+        .skip(4)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(first, dec.distances);
+
+    // continue training with another feature configuration: an error, the model untouched
+    let before = std::fs::read(&model).unwrap();
+    let cfg = d.join("c.toml");
+    std::fs::write(&cfg, "[features]\ngrid = \"5x5\"\n").unwrap();
+    let (ok, _, err) = vctx(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--labels",
+        &textures("train"),
+        "--model",
+        m,
+    ]);
+    assert!(
+        !ok && err.contains("another feature configuration"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&model).unwrap(), before);
+    // continue with the same configuration: twice the samples
+    let (ok, _, err) = vctx(&["train", "--labels", &textures("train"), "--model", m]);
+    assert!(ok && err.contains("36 samples"), "{err}");
+
+    // eval --json, and --compare with all three modes
+    let (ok, out, err) = vctx(&[
+        "eval",
+        "--train",
+        &textures("train"),
+        "--test",
+        &textures("test"),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    assert_eq!(
+        v["classes"],
+        serde_json::json!(["brick", "grass", "gravel"])
+    );
+    assert_eq!(v["mode"], "transformed");
+    let conf: Vec<Vec<u64>> = serde_json::from_value(v["confusion"].clone()).unwrap();
+    let total: u64 = conf.iter().flatten().sum();
+    let diag: u64 = (0..3).map(|i| conf[i][i]).sum();
+    assert_eq!(total, 9);
+    assert!((v["accuracy"].as_f64().unwrap() - diag as f64 / 9.0).abs() < 1e-12);
+    assert_eq!(v["per_class"]["brick"], 1.0);
+    let (ok, out, _) = vctx(&[
+        "eval",
+        "--train",
+        &textures("train"),
+        "--test",
+        &textures("test"),
+        "--compare",
+        "--json",
+    ]);
+    assert!(ok);
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    for mode in ["transformed", "complete", "euclidean"] {
+        assert_eq!(v["modes"][mode]["mode"], mode);
+    }
+
+    // merge: a manifest-trained half and a directory-trained model
+    let manifest = d.join("labels.csv");
+    let mut text = String::from("path,label\n");
+    for label in ["brick", "grass"] {
+        for i in 0..6 {
+            text.push_str(&format!(
+                "{}/{label}/{i:02}.png,{label}\n",
+                textures("train")
+            ));
+        }
+    }
+    std::fs::write(&manifest, text).unwrap();
+    let half = d.join("half.vctx");
+    let (ok, _, err) = vctx(&[
+        "train",
+        "--labels",
+        manifest.to_str().unwrap(),
+        "--model",
+        half.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let merged = d.join("merged.vctx");
+    let (ok, _, err) = vctx(&[
+        "merge",
+        m,
+        half.to_str().unwrap(),
+        "-o",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let mm = vctx::Model::load(&merged).unwrap();
+    assert_eq!(mm.stats().total(), 36 + 12);
+    assert_eq!(mm.class_names(), vec!["brick", "grass", "gravel"]);
+
+    // a damaged model file is an error naming it
+    let bytes = std::fs::read(&model).unwrap();
+    let broken = d.join("broken.vctx");
+    std::fs::write(&broken, &bytes[..bytes.len() - 9]).unwrap();
+    let (ok, _, err) = vctx(&["classify", "--model", broken.to_str().unwrap(), &bricks[0]]);
+    assert!(
+        !ok && err.contains("broken.vctx") && err.contains("truncated"),
+        "{err}"
+    );
+
+    // one class: transformed mode is an error, euclidean works
+    let one = d.join("one.csv");
+    std::fs::write(
+        &one,
+        format!("path,label\n{},brick\n{},brick\n", bricks[0], bricks[1]),
+    )
+    .unwrap();
+    let onem = d.join("one.vctx");
+    assert!(
+        vctx(&[
+            "train",
+            "--labels",
+            one.to_str().unwrap(),
+            "--model",
+            onem.to_str().unwrap()
+        ])
+        .0
+    );
+    let (ok, _, err) = vctx(&["classify", "--model", onem.to_str().unwrap(), &bricks[2]]);
+    assert!(
+        !ok && err.contains("need at least 2 trained classes, have 1"),
+        "{err}"
+    );
+    let (ok, out, _) = vctx(&[
+        "classify",
+        "--model",
+        onem.to_str().unwrap(),
+        "--mode",
+        "euclidean",
+        &bricks[2],
+    ]);
+    assert!(ok && out.lines().nth(1).unwrap().contains(",brick,"));
+
+    // plot writes a PNG
+    let png = d.join("p.png");
+    let (ok, _, err) = vctx(&[
+        "plot",
+        "--model",
+        m,
+        "--labels",
+        &textures("train"),
+        "--test",
+        &textures("test"),
+        "--output",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (800, 600));
+}
+
+#[test]
+fn demo_prints_the_recognition_table_and_writes_the_plot() {
+    let d = tempdir("demo");
+    let (ok, out, err) = vctx(&["demo", "--output", d.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let rates = |label: &str| -> Vec<f64> {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(label))
+            .unwrap_or_else(|| panic!("{out}"));
+        line[label.len()..]
+            .split_whitespace()
+            .map(|v| v.trim_end_matches('%').parse().unwrap())
+            .collect()
+    };
+    for label in ["1 scale", "6 half-octave scales"] {
+        let r = rates(label);
+        assert_eq!(r.len(), 3, "{out}");
+        assert!(r[0] >= 90.0, "{label}: at the training distance {r:?}");
+    }
+    assert!(d.join("demo_lda.png").exists());
+}

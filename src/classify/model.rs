@@ -2,8 +2,8 @@
 //! statistics, checksummed, written atomically (temporary file, then rename).
 //!
 //! Layout: magic `VCTXMDL\0`, u32 version, u64 header length, header (JSON: configuration,
-//! dimension, shift, classes), u64 data length, data (little-endian f64: each class's sum, then
-//! its packed scatter), u64 FNV-1a checksum of everything before it.
+//! dimension, class names and counts), u64 data length, data (little-endian f64, bit-exact: the
+//! shift, then each class's sum and packed scatter), u64 FNV-1a checksum of everything before.
 
 use super::lda::{Decision, Lda};
 use super::stats::{ClassStats, Stats};
@@ -21,7 +21,8 @@ pub const VERSION: u32 = 1;
 struct Header {
     config: Config,
     dim: usize,
-    shift: Vec<f64>,
+    /// Whether the shift (the first sample) is set.
+    has_shift: bool,
     classes: Vec<ClassStats>,
 }
 
@@ -146,11 +147,14 @@ impl Model {
         let header = Header {
             config: self.config.clone(),
             dim: self.stats.dim(),
-            shift: self.stats.shift.clone(),
+            has_shift: !self.stats.shift.is_empty(),
             classes: self.stats.classes.clone(),
         };
         let hjson = serde_json::to_vec(&header).expect("header serialises");
         let mut data = Vec::new();
+        for v in &self.stats.shift {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
         for c in &self.stats.classes {
             for v in c.sum.iter().chain(&c.scatter) {
                 data.extend_from_slice(&v.to_le_bytes());
@@ -223,8 +227,9 @@ impl Model {
             ));
         }
         let per = d + d * (d + 1) / 2;
-        if dlen != header.classes.len() * per * 8
-            || (!header.classes.is_empty() && header.shift.len() != d)
+        let shift_len = if header.has_shift { d } else { 0 };
+        if dlen != (shift_len + header.classes.len() * per) * 8
+            || (!header.classes.is_empty() && !header.has_shift)
         {
             return Err(bad("data length does not match the classes".into()));
         }
@@ -232,7 +237,7 @@ impl Model {
             .chunks_exact(8)
             .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")));
         let mut stats = Stats::new(d);
-        stats.shift = header.shift;
+        stats.shift = vals.by_ref().take(shift_len).collect();
         for mut c in header.classes {
             c.sum = vals.by_ref().take(d).collect();
             c.scatter = vals.by_ref().take(d * (d + 1) / 2).collect();
