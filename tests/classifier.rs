@@ -7,8 +7,7 @@ use vctx::{Error, Model};
 
 /// A configuration whose descriptor has `d` features (orders [0, 1] of 3x3 give 6, 5x5 14...).
 fn model_with_dim(d: usize) -> Model {
-    let mut cfg = Config::default();
-    cfg.features = match d {
+    let features = match d {
         6 => FeatureConfig {
             orders: vec![0, 1],
             ..FeatureConfig::default()
@@ -16,7 +15,10 @@ fn model_with_dim(d: usize) -> Model {
         35 => FeatureConfig::default(),
         _ => panic!("no configuration with {d} features in these tests"),
     };
-    Model::new(cfg)
+    Model::new(Config {
+        features,
+        ..Config::default()
+    })
 }
 
 struct Rng(u64);

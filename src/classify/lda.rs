@@ -122,7 +122,7 @@ impl Lda {
         let mut w = sw * faer::Scale(1.0 / dof);
         if alpha > 0.0 {
             let tr: f64 = (0..d).map(|i| w[(i, i)]).sum::<f64>() / d as f64;
-            w = w * faer::Scale(1.0 - alpha);
+            w *= faer::Scale(1.0 - alpha);
             for i in 0..d {
                 w[(i, i)] += alpha * tr;
             }
