@@ -95,29 +95,28 @@ impl Lda {
             }
             return Ok(lda);
         }
-        // Within scatter S_w = Σ_k (R_k − s_k s_kᵀ / N_k) and the class-mean outer products.
-        let mut sw = Mat::<f64>::zeros(d, d);
-        let mut sb = Mat::<f64>::zeros(d, d);
-        let total: Vec<f64> = (0..d)
-            .map(|i| classes.iter().map(|&k| stats.classes[k].sum[i]).sum())
-            .collect();
+        // R = Σ_k R_k (packed, element-wise), then with A = [s_k / √N_k] (D x M):
+        // S_w = R − A Aᵀ and S_b = A Aᵀ − s sᵀ / N, one matrix product for all classes.
+        let mut r_total = vec![0.0; d * (d + 1) / 2];
         for &k in &classes {
-            let c = &stats.classes[k];
-            let nk = c.count as f64;
-            let r = sym_from_packed(d, &c.scatter);
-            for j in 0..d {
-                for i in 0..d {
-                    let o = c.sum[i] * c.sum[j] / nk;
-                    sw[(i, j)] += r[(i, j)] - o;
-                    sb[(i, j)] += o;
-                }
+            for (t, v) in r_total.iter_mut().zip(&stats.classes[k].scatter) {
+                *t += v;
             }
         }
-        for j in 0..d {
-            for i in 0..d {
-                sb[(i, j)] -= total[i] * total[j] / n;
-            }
-        }
+        let a = Mat::from_fn(d, m, |i, j| {
+            let c = &stats.classes[classes[j]];
+            c.sum[i] / (c.count as f64).sqrt()
+        });
+        let total = Mat::from_fn(d, 1, |i, _| {
+            classes
+                .iter()
+                .map(|&k| stats.classes[k].sum[i])
+                .sum::<f64>()
+                / n.sqrt()
+        });
+        let aat = &a * a.transpose();
+        let sw = sym_from_packed(d, &r_total) - &aat;
+        let sb = aat - &total * total.transpose();
         let dof = if m >= 2 { n - m as f64 } else { n - 1.0 };
         let mut w = sw * faer::Scale(1.0 / dof);
         if alpha > 0.0 {
@@ -298,10 +297,35 @@ pub fn posteriors(d: &[f64], log_priors: &[f64]) -> Vec<f64> {
     e.into_iter().map(|v| v / s).collect()
 }
 
+/// mᵀ y, column by column (faer stores columns contiguously).
 fn project(m: &Mat<f64>, y: &[f64]) -> Vec<f64> {
     (0..m.ncols())
-        .map(|j| (0..m.nrows()).map(|i| m[(i, j)] * y[i]).sum())
+        .map(|j| {
+            let col = m
+                .col(j)
+                .try_as_col_major()
+                .expect("owned Mat columns are contiguous");
+            dot(col.as_slice(), y)
+        })
         .collect()
+}
+
+/// Dot product with eight independent accumulators (a single running sum is latency-bound).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7])) + tail
 }
 
 fn too_few(have: usize) -> Error {
