@@ -128,13 +128,10 @@ pub fn row_blocks(y0: usize, y1: usize, x0: usize, nx: usize, target: usize) -> 
         .collect()
 }
 
+/// a·b + c, unfused: the portable path runs on CPUs without FMA, where `mul_add` is a libm call.
 #[inline(always)]
-fn mac<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
-    if FMA {
-        a.mul_add(b, c)
-    } else {
-        a * b + c
-    }
+fn mac(a: f64, b: f64, c: f64) -> f64 {
+    a * b + c
 }
 
 /// Pairwise sum of the lane accumulators.
@@ -151,7 +148,7 @@ fn lanes(s: &[f64], o: usize) -> &[f64; LANES] {
 
 /// Σ_x u v q_j for N rows q_j (v = None: Σ_x u q_j).
 #[inline(always)]
-fn sums<const N: usize, const FMA: bool>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
+fn sums<const N: usize>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
     let n = u.len();
     let mut acc = [[0.0f64; LANES]; N];
     let chunks = n / LANES;
@@ -169,7 +166,7 @@ fn sums<const N: usize, const FMA: bool>(u: &[f64], v: Option<&[f64]>, q: [&[f64
             let qc = lanes(q[k], o);
             let a = &mut acc[k];
             for l in 0..LANES {
-                a[l] = mac::<FMA>(p[l], qc[l], a[l]);
+                a[l] = mac(p[l], qc[l], a[l]);
             }
         }
     }
@@ -181,7 +178,7 @@ fn sums<const N: usize, const FMA: bool>(u: &[f64], v: Option<&[f64]>, q: [&[f64
                 Some(v) => u[x] * v[x],
                 None => u[x],
             };
-            tail = mac::<FMA>(p, q[k][x], tail);
+            tail = mac(p, q[k][x], tail);
         }
         out[k] = hsum(&acc[k]) + tail;
     }
@@ -204,13 +201,7 @@ fn sum1(u: &[f64]) -> f64 {
 
 /// Raw sums of one block of rows of a band (data row-major, `width` wide), added into `out`.
 #[inline(always)]
-fn block_sums_impl<const FMA: bool>(
-    plan: &MaskPlan,
-    data: &[f64],
-    width: usize,
-    blk: RowBlock,
-    out: &mut [f64],
-) {
+fn block_sums_impl(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
     let slice = |y: usize, d: Disp| -> &[f64] {
         let start = (y as isize + d.0 as isize) as usize * width
             + (blk.x0 as isize + d.1 as isize) as usize;
@@ -228,7 +219,7 @@ fn block_sums_impl<const FMA: bool>(
             macro_rules! run {
                 ($n:literal) => {{
                     let q: [&[f64]; $n] = std::array::from_fn(|j| slice(y, s[j].1));
-                    let r = sums::<$n, FMA>(u, v, q);
+                    let r = sums::<$n>(u, v, q);
                     for j in 0..$n {
                         out[s[j].0] += r[j];
                     }
@@ -467,7 +458,7 @@ pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, ou
         crate::isa::Isa::Avx2 => return unsafe { simd::block_avx2(plan, data, width, blk, out) },
         crate::isa::Isa::Baseline => {}
     }
-    block_sums_impl::<false>(plan, data, width, blk, out)
+    block_sums_impl(plan, data, width, blk, out)
 }
 
 /// Σ b² over the block (for `intensity = "rms"`).

@@ -187,17 +187,7 @@ fn run(cli: Cli) -> Result<()> {
             images,
         } => {
             let cfg = load_config(config.as_deref())?;
-            let mut images = images;
-            if let Some(l) = &list {
-                images.extend(io::read_list(l)?);
-            }
-            if images.is_empty() {
-                return Err(Error::invalid(
-                    "images",
-                    "none",
-                    "at least one image path (arguments or --list)",
-                ));
-            }
+            let images = gather_images(images, list.as_deref())?;
             let stereo = cfg.features.stereo;
             if stereo != Stereo::Mono && right.len() != images.len() {
                 return Err(Error::invalid(
@@ -270,17 +260,7 @@ fn run(cli: Cli) -> Result<()> {
                 Some(s) => Mode::parse("--mode", &s)?,
                 None => m.config.classifier.mode,
             };
-            let mut images = images;
-            if let Some(l) = &list {
-                images.extend(io::read_list(l)?);
-            }
-            if images.is_empty() {
-                return Err(Error::invalid(
-                    "images",
-                    "none",
-                    "at least one image path (arguments or --list)",
-                ));
-            }
+            let images = gather_images(images, list.as_deref())?;
             let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
             let feats = extract_files(&mut ex, &images, "classify")?;
             let names = m.class_names();
@@ -457,6 +437,21 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The IMAGES arguments followed by the paths of `--list`; none at all is an error.
+fn gather_images(mut images: Vec<PathBuf>, list: Option<&Path>) -> Result<Vec<PathBuf>> {
+    if let Some(l) = list {
+        images.extend(io::read_list(l)?);
+    }
+    if images.is_empty() {
+        return Err(Error::invalid(
+            "images",
+            "none",
+            "at least one image path (arguments or --list)",
+        ));
+    }
+    Ok(images)
 }
 
 /// Features of every image (or pair) as CSV rows, decoding a chunk of files in parallel while
