@@ -30,6 +30,9 @@
 //! within_sigmas = 2.0
 //! update = "all"          # all | new
 //!
+//! [stabilize]     # SPEC §6, for streams: beta, or tau_filter with dt
+//! beta = 0.2              # 0 < beta <= 1
+//!
 //! [files]         # the legacy file keys
 //! use_classifier = "model.vctx"
 //! ```
@@ -277,6 +280,50 @@ impl Default for ClusterConfig {
     }
 }
 
+/// Temporal stabilisation of a frame stream (SPEC §6): `beta` directly, or `tau_filter`
+/// seconds with frames `dt` seconds apart (β = dt / tau_filter clamped to (0, 1]); neither
+/// gives β = 0.2.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StabilizeConfig {
+    pub beta: Option<f64>,
+    pub tau_filter: Option<f64>,
+    pub dt: Option<f64>,
+}
+
+impl StabilizeConfig {
+    /// The filter these settings describe (errors name the key and what is accepted).
+    pub fn stabilizer(&self) -> Result<crate::stabilize::Stabilizer> {
+        use crate::stabilize::{Stabilizer, DEFAULT_BETA};
+        let named = |e: Error, key: &str| match e {
+            Error::InvalidValue {
+                value, accepted, ..
+            } => Error::InvalidValue {
+                name: format!("stabilize.{key}"),
+                value,
+                accepted,
+            },
+            other => other,
+        };
+        match (self.beta, self.tau_filter, self.dt) {
+            (Some(b), None, None) => Stabilizer::new(b).map_err(|e| named(e, "beta")),
+            (None, Some(tau), Some(dt)) => Stabilizer::from_time(dt, tau).map_err(|e| match &e {
+                Error::InvalidValue { name, .. } if name == "dt" => named(e, "dt"),
+                _ => named(e, "tau_filter"),
+            }),
+            (None, None, None) => Stabilizer::new(DEFAULT_BETA),
+            _ => Err(Error::invalid(
+                "stabilize",
+                format!(
+                    "beta = {:?}, tau_filter = {:?}, dt = {:?}",
+                    self.beta, self.tau_filter, self.dt
+                ),
+                "either beta alone, or tau_filter together with dt",
+            )),
+        }
+    }
+}
+
 /// The legacy file keys: model to load / save, append-only logs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -295,6 +342,7 @@ pub struct Config {
     pub features: FeatureConfig,
     pub classifier: ClassifierConfig,
     pub cluster: ClusterConfig,
+    pub stabilize: StabilizeConfig,
     pub files: FilesConfig,
 }
 
@@ -347,6 +395,7 @@ impl Config {
                 "a finite number >= 0",
             ));
         }
+        self.stabilize.stabilizer()?;
         Ok(())
     }
 

@@ -2,6 +2,7 @@
 //! incremental training, merging, persistence and its errors (SPEC §4).
 
 mod common;
+use common::Rng;
 use vctx::config::{Config, FeatureConfig, Mode, Priors};
 use vctx::{Error, Model};
 
@@ -19,21 +20,6 @@ fn model_with_dim(d: usize) -> Model {
         features,
         ..Config::default()
     })
-}
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let (u, v) = (self.uniform().max(1e-300), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    }
 }
 
 /// Seeded Gaussian classes: means `spread` apart, unit noise, a large common offset.

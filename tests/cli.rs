@@ -1,26 +1,9 @@
 //! End-to-end tests through the built `vctx` binary.
 
 mod common;
+use common::{tempdir, vctx};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn vctx(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_vctx"))
-        .args(args)
-        .output()
-        .expect("vctx runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vctx-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn sample() -> String {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -46,9 +46,9 @@ fn sym_from_packed(d: usize, packed: &[f64]) -> Mat<f64> {
 }
 
 impl Lda {
-    /// Derives the transform. With fewer than two trained classes only the euclidean mode is
-    /// available (the whitening is left out); `min_shrinkage` raises α (the SPEC §5 bootstrap).
-    pub fn fit(stats: &Stats, cfg: &ClassifierConfig, min_shrinkage: f64) -> Result<Lda> {
+    /// Class means and priors only: the raw feature space (euclidean mode), defined for any
+    /// number of samples. The SPEC §5 bootstrap falls back to it while no covariance exists.
+    pub fn raw(stats: &Stats, cfg: &ClassifierConfig) -> Lda {
         let d = stats.dim();
         let classes: Vec<usize> = (0..stats.classes.len())
             .filter(|&k| stats.classes[k].count > 0)
@@ -69,10 +69,10 @@ impl Lda {
                 Priors::Uniform => -(m as f64).ln(),
             })
             .collect();
-        let mut lda = Lda {
+        Lda {
             dim: d,
             shift: stats.shift.clone(),
-            classes: classes.clone(),
+            classes,
             log_priors,
             means,
             whiten: None,
@@ -81,7 +81,17 @@ impl Lda {
             prototypes: Vec::new(),
             discriminant_values: Vec::new(),
             rank: 0,
-        };
+        }
+    }
+
+    /// Derives the transform. With fewer than two trained classes only the euclidean mode is
+    /// available (the whitening is left out); `min_shrinkage` raises α (the SPEC §5 bootstrap).
+    pub fn fit(stats: &Stats, cfg: &ClassifierConfig, min_shrinkage: f64) -> Result<Lda> {
+        let mut lda = Lda::raw(stats, cfg);
+        let d = lda.dim;
+        let classes = lda.classes.clone();
+        let m = classes.len();
+        let n: f64 = classes.iter().map(|&k| stats.classes[k].count as f64).sum();
         let alpha = cfg.shrinkage.max(min_shrinkage);
         // The pooled covariance needs N > M; with one class it is that class's covariance.
         if m == 0 {
@@ -203,62 +213,123 @@ impl Lda {
 
     /// Distances d_k(x) to every known class under `mode` (SPEC §4.3).
     pub fn distances(&self, x: &[f64], mode: Mode, source: &str) -> Result<Vec<f64>> {
+        if mode == Mode::Complete && self.classes.len() < 2 {
+            check_sample(x, self.dim, source)?;
+            return Err(too_few(self.classes.len()));
+        }
+        self.space_distances(x, Space::of(mode), source)
+    }
+
+    /// Mahalanobis distances under the (shrunk) covariance, for any class count ≥ 1 with N > M:
+    /// the SPEC §5 bootstrap metric (None while no covariance exists).
+    pub fn whitened_distances(&self, x: &[f64], source: &str) -> Result<Option<Vec<f64>>> {
+        if self.whiten.is_none() {
+            check_sample(x, self.dim, source)?;
+            return Ok(None);
+        }
+        self.space_distances(x, Space::Whitened, source).map(Some)
+    }
+
+    /// The projection of a space (None: the identity of the raw space).
+    fn projection(&self, space: Space) -> Result<Option<&Mat<f64>>> {
+        let n = self.classes.len();
+        match space {
+            Space::Raw => Ok(None),
+            Space::Whitened => self.whiten.as_ref().map(Some).ok_or_else(|| too_few(n)),
+            Space::Discriminant => self.axes.as_ref().map(Some).ok_or_else(|| too_few(n)),
+        }
+    }
+
+    /// The class prototypes in a space (order of [`Lda::classes`]).
+    fn space_prototypes(&self, space: Space) -> &[Vec<f64>] {
+        match space {
+            Space::Raw => &self.means,
+            Space::Whitened => &self.whitened_means,
+            Space::Discriminant => &self.prototypes,
+        }
+    }
+
+    /// Whether a space is defined for the current statistics.
+    pub fn has_space(&self, space: Space) -> bool {
+        !self.classes.is_empty() && self.projection(space).is_ok()
+    }
+
+    /// Dimension q of a space: D, the whitening rank r, or the number of discriminant axes.
+    pub fn space_dim(&self, space: Space) -> Result<usize> {
+        Ok(self.projection(space)?.map_or(self.dim, |p| p.ncols()))
+    }
+
+    /// Euclidean distances to every prototype in a space.
+    pub fn space_distances(&self, x: &[f64], space: Space, source: &str) -> Result<Vec<f64>> {
         check_sample(x, self.dim, source)?;
         if self.classes.is_empty() {
             return Err(too_few(0));
         }
         let y = self.shifted(x);
-        let dist = |a: &[f64], b: &[f64]| {
-            a.iter()
-                .zip(b)
-                .map(|(u, v)| (u - v) * (u - v))
-                .sum::<f64>()
-                .sqrt()
+        let z = match self.projection(space)? {
+            Some(p) => project(p, &y),
+            None => y,
         };
-        Ok(match mode {
-            Mode::Euclidean => self.means.iter().map(|mu| dist(&y, mu)).collect(),
-            Mode::Transformed => {
-                let t = self
-                    .axes
-                    .as_ref()
-                    .ok_or_else(|| too_few(self.classes.len()))?;
-                let z = project(t, &y);
-                self.prototypes.iter().map(|m| dist(&z, m)).collect()
-            }
-            Mode::Complete => {
-                if self.classes.len() < 2 {
-                    return Err(too_few(self.classes.len()));
-                }
-                let p = self
-                    .whiten
-                    .as_ref()
-                    .ok_or_else(|| too_few(self.classes.len()))?;
-                let z = project(p, &y);
-                self.whitened_means.iter().map(|m| dist(&z, m)).collect()
-            }
-        })
+        Ok(self
+            .space_prototypes(space)
+            .iter()
+            .map(|m| euclid(&z, m))
+            .collect())
     }
 
-    /// Mahalanobis distances under the (shrunk) covariance, for any class count ≥ 1 with N > M:
-    /// the SPEC §5 bootstrap metric.
-    pub fn whitened_distances(&self, x: &[f64], source: &str) -> Result<Option<Vec<f64>>> {
-        check_sample(x, self.dim, source)?;
-        let Some(p) = self.whiten.as_ref() else {
-            return Ok(None);
+    /// SPEC §5 `between` border of class `i` (index into [`Lda::classes`]): the mean distance
+    /// from its prototype to the other prototypes (inf with a single class).
+    pub fn between_border(&self, i: usize, space: Space) -> f64 {
+        let protos = self.space_prototypes(space);
+        if protos.len() < 2 {
+            return f64::INFINITY;
+        }
+        let sum: f64 = protos
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .map(|(_, m)| euclid(&protos[i], m))
+            .sum();
+        sum / (protos.len() - 1) as f64
+    }
+
+    /// The rms distance ρ_k = sqrt(tr(Qᵀ S_k Q) / N_k) of class `i`'s samples to its prototype
+    /// in a space with projection Q, from the sufficient statistics (S_k = R_k − s_k s_kᵀ / N_k).
+    pub fn class_rms(&self, stats: &Stats, i: usize, space: Space) -> Result<f64> {
+        let c = &stats.classes[self.classes[i]];
+        let nk = c.count as f64;
+        let d = self.dim;
+        let tr = match self.projection(space)? {
+            None => {
+                let diag: f64 = (0..d).map(|a| c.scatter[packed_index(d, a, a)]).sum();
+                diag - dot(&c.sum, &c.sum) / nk
+            }
+            Some(q) => {
+                let mut tr = 0.0;
+                let mut rq = vec![0.0; d];
+                for j in 0..q.ncols() {
+                    let col = q
+                        .col(j)
+                        .try_as_col_major()
+                        .expect("owned Mat columns are contiguous");
+                    let v = col.as_slice();
+                    packed_mul(d, &c.scatter, v, &mut rq);
+                    let qs = dot(v, &c.sum);
+                    tr += dot(v, &rq) - qs * qs / nk;
+                }
+                tr
+            }
         };
-        let z = project(p, &self.shifted(x));
-        Ok(Some(
-            self.whitened_means
-                .iter()
-                .map(|m| {
-                    z.iter()
-                        .zip(m)
-                        .map(|(a, b)| (a - b) * (a - b))
-                        .sum::<f64>()
-                        .sqrt()
-                })
-                .collect(),
-        ))
+        // Rounding can leave a zero-spread class (one sample) slightly negative.
+        Ok((tr.max(0.0) / nk).sqrt())
+    }
+
+    /// SPEC §5 `within` border of class `i`: ρ_k (1 + within_sigmas / sqrt(2q)), the mean plus
+    /// `sigmas` standard deviations of a χ_q distance with rms ρ_k.
+    pub fn within_border(&self, stats: &Stats, i: usize, space: Space, sigmas: f64) -> Result<f64> {
+        let rho = self.class_rms(stats, i, space)?;
+        let q = self.space_dim(space)?.max(1) as f64;
+        Ok(rho * (1.0 + sigmas / (2.0 * q).sqrt()))
     }
 
     /// Classifies: argmin distance, with posteriors p(k | x) ∝ π_k exp(−d_k² / 2).
@@ -295,6 +366,56 @@ pub fn posteriors(d: &[f64], log_priors: &[f64]) -> Vec<f64> {
     let e: Vec<f64> = logs.iter().map(|l| (l - mx).exp()).collect();
     let s: f64 = e.iter().sum();
     e.into_iter().map(|v| v / s).collect()
+}
+
+/// Which space distances are measured in: the raw features (euclidean mode), the whitened
+/// space of the pooled covariance (complete mode, and the SPEC §5 one-class bootstrap), or the
+/// discriminant axes (transformed mode).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Space {
+    Raw,
+    Whitened,
+    Discriminant,
+}
+
+impl Space {
+    /// The space of a classification mode.
+    pub fn of(mode: Mode) -> Space {
+        match mode {
+            Mode::Euclidean => Space::Raw,
+            Mode::Complete => Space::Whitened,
+            Mode::Transformed => Space::Discriminant,
+        }
+    }
+}
+
+fn euclid(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(u, v)| (u - v) * (u - v))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// out = R v for a symmetric R stored as a packed upper triangle.
+fn packed_mul(d: usize, packed: &[f64], v: &[f64], out: &mut [f64]) {
+    out.iter_mut().for_each(|o| *o = 0.0);
+    let mut off = 0;
+    for i in 0..d {
+        let row = &packed[off..off + d - i];
+        // Diagonal once, then each off-diagonal entry for both (i, j) and (j, i).
+        out[i] += row[0] * v[i];
+        let mut acc = 0.0;
+        for (r, (vj, oj)) in row[1..]
+            .iter()
+            .zip(v[i + 1..].iter().zip(out[i + 1..].iter_mut()))
+        {
+            acc += r * vj;
+            *oj += r * v[i];
+        }
+        out[i] += acc;
+        off += d - i;
+    }
 }
 
 /// mᵀ y, column by column (faer stores columns contiguously).

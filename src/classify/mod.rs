@@ -1,10 +1,12 @@
 //! The linear Bayesian classifier (SPEC §4): sufficient statistics, the Fisher LDA transform,
 //! model files.
 
+pub mod cluster;
 pub mod lda;
 pub mod model;
 pub mod stats;
 
-pub use lda::{Decision, Lda};
+pub use cluster::Clustered;
+pub use lda::{Decision, Lda, Space};
 pub use model::Model;
 pub use stats::Stats;

@@ -39,9 +39,9 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 #[derive(Clone, Debug)]
 pub struct Model {
     pub config: Config,
-    stats: Stats,
+    pub(super) stats: Stats,
     /// Recomputed only after training changed the statistics (the thesis's MODIFIED flag).
-    lda: Option<Lda>,
+    pub(super) lda: Option<Lda>,
 }
 
 impl Model {

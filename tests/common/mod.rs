@@ -55,3 +55,47 @@ pub fn max_rel_err(a: &[f64], b: &[f64], floor: f64) -> (f64, usize) {
         .map(|(i, (x, y))| ((x - y).abs() / (y.abs() + floor), i))
         .fold((0.0, 0), |m, v| if v.0 > m.0 { v } else { m })
 }
+
+/// A seeded normal/uniform generator (splitmix64, Box-Muller).
+pub struct Rng(pub u64);
+impl Rng {
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn normal(&mut self) -> f64 {
+        let (u, v) = (self.uniform().max(1e-300), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+}
+
+/// Runs the built `vctx` binary: (success, stdout, stderr).
+pub fn vctx(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
+        .args(args)
+        .output()
+        .expect("vctx runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A fresh folder under the system temp folder for one test.
+pub fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vctx-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A file of the bundled texture set: tests/data/textures/<split>/<label>/<NN>.png.
+pub fn texture(split: &str, label: &str, n: usize) -> String {
+    data(&format!("textures/{split}/{label}/{n:02}.png"))
+        .display()
+        .to_string()
+}

@@ -1,10 +1,13 @@
 //! The `vctx` command line: argument parsing and calls into the library.
 
+mod cluster;
+mod serve;
+
 use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use vctx::config::{Config, Grid, Mode, Stereo};
+use vctx::config::{ClusterBorder, Config, Grid, Mode, Stereo, Update};
 use vctx::dataset::{extract_files, load_labels};
 use vctx::error::{Error, Result};
 use vctx::eval::evaluate;
@@ -78,7 +81,54 @@ enum Command {
         output: Option<PathBuf>,
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Treat the images as a frame stream: add a `stable_class` column (SPEC §6).
+        #[arg(long)]
+        stream: bool,
+        /// Low-pass gain 0 < beta <= 1 of the stream filter (default: the model's
+        /// `[stabilize]` setting, 0.2 unless configured). Needs --stream.
+        #[arg(long)]
+        beta: Option<f64>,
         images: Vec<PathBuf>,
+    },
+    /// On-line unsupervised learning: assign each image to a class or found a new one.
+    Cluster {
+        /// The model (created when missing; saved at the end).
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// none | between | within (default: the configuration's `[cluster] border`).
+        #[arg(long)]
+        border: Option<String>,
+        /// all | new (default: the configuration's `[cluster] update`).
+        #[arg(long)]
+        update: Option<String>,
+        /// Train the N images after each new-class event into that class.
+        #[arg(long, default_value_t = 0)]
+        extra: usize,
+        #[arg(long)]
+        list: Option<PathBuf>,
+        #[arg(long)]
+        output: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        images: Vec<PathBuf>,
+    },
+    /// The recognition service: JSON-lines requests on stdin (or a socket), responses out.
+    Serve {
+        /// The model (created when missing; default: the configuration's `use_classifier`).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Listen on a Unix socket instead of stdin/stdout.
+        #[arg(long, conflicts_with = "listen")]
+        socket: Option<PathBuf>,
+        /// Listen on TCP, e.g. 127.0.0.1:7878.
+        #[arg(long)]
+        listen: Option<String>,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
     },
     /// Train on one labelled set, test on another: recognition rates and confusion matrix.
     Eval {
@@ -214,22 +264,7 @@ fn run(cli: Cli) -> Result<()> {
             threads,
         } => {
             let cfg = load_config(config.as_deref())?;
-            let mut m = if model.exists() {
-                let m = Model::load(&model)?;
-                if config.is_some() && m.config.features != cfg.features {
-                    return Err(Error::Model {
-                        path: model.clone(),
-                        message: format!(
-                            "trained under another feature configuration ({}); --config gives ({})",
-                            m.config.features.summary(),
-                            cfg.features.summary()
-                        ),
-                    });
-                }
-                m
-            } else {
-                Model::new(cfg)
-            };
+            let mut m = open_or_create(&model, config.is_some(), &cfg)?;
             let set = load_labels(&labels)?;
             let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
             let paths: Vec<PathBuf> = set.iter().map(|(p, _)| p.clone()).collect();
@@ -253,9 +288,26 @@ fn run(cli: Cli) -> Result<()> {
             list,
             output,
             threads,
+            stream,
+            beta,
             images,
         } => {
             let mut m = Model::load(&model)?;
+            let mut stab = match (stream, beta) {
+                (false, Some(b)) => {
+                    return Err(Error::invalid(
+                        "--beta",
+                        b,
+                        "--beta together with --stream only",
+                    ))
+                }
+                (false, None) => None,
+                (true, Some(b)) => Some(
+                    vctx::Stabilizer::new(b)
+                        .map_err(|_| Error::invalid("--beta", b, "a number 0 < beta <= 1"))?,
+                ),
+                (true, None) => Some(m.config.stabilize.stabilizer()?),
+            };
             let mode = match mode {
                 Some(s) => Mode::parse("--mode", &s)?,
                 None => m.config.classifier.mode,
@@ -268,6 +320,9 @@ fn run(cli: Cli) -> Result<()> {
             let out_name = output.clone().unwrap_or_else(|| PathBuf::from("<stdout>"));
             let wio = |e: std::io::Error| Error::io(&out_name, e);
             let mut text = String::from("path,class,distance,posterior");
+            if stab.is_some() {
+                text.push_str(",stable_class");
+            }
             for n in &names {
                 text.push_str(&format!(",d_{}", io::csv_field(n)));
             }
@@ -282,6 +337,11 @@ fn run(cli: Cli) -> Result<()> {
                     io::fmt_f64(d.distances[d.class]),
                     io::fmt_f64(d.posteriors[d.class])
                 ));
+                if let Some(st) = stab.as_mut() {
+                    let k = st.update(&d.distances).unwrap_or(d.class);
+                    text.push(',');
+                    text.push_str(&io::csv_field(&names[k]));
+                }
                 for dist in &d.distances {
                     text.push(',');
                     text.push_str(&io::fmt_f64(*dist));
@@ -290,6 +350,83 @@ fn run(cli: Cli) -> Result<()> {
             }
             out.write_all(text.as_bytes()).map_err(wio)?;
             out.flush().map_err(wio)
+        }
+        Command::Cluster {
+            model,
+            config,
+            border,
+            update,
+            extra,
+            list,
+            output,
+            threads,
+            images,
+        } => {
+            let cfg = load_config(config.as_deref())?;
+            let m = open_or_create(&model, config.is_some(), &cfg)?;
+            let images = gather_images(images, list.as_deref())?;
+            // The service settings come from --config when given, else from the model.
+            let mut settings = if config.is_some() {
+                cfg
+            } else {
+                m.config.clone()
+            };
+            if let Some(b) = border {
+                settings.cluster.border = ClusterBorder::parse("--border", &b)?;
+            }
+            if let Some(u) = update {
+                settings.cluster.update = Update::parse("--update", &u)?;
+            }
+            cluster::run(
+                m,
+                &model,
+                &settings,
+                extra,
+                &images,
+                output.as_deref(),
+                threads,
+            )
+        }
+        Command::Serve {
+            model,
+            config,
+            socket,
+            listen,
+            threads,
+        } => {
+            let cfg = load_config(config.as_deref())?;
+            let load = model
+                .clone()
+                .or_else(|| cfg.files.use_classifier.clone())
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "--model",
+                        "missing",
+                        "a model path (--model, or use_classifier in the configuration)",
+                    )
+                })?;
+            let m = open_or_create(&load, config.is_some(), &cfg)?;
+            let save = cfg.files.save_classifier.clone().unwrap_or(load);
+            let settings = if config.is_some() {
+                cfg
+            } else {
+                m.config.clone()
+            };
+            let logs = vctx::logs::Logs::open(&settings.files)?;
+            let service = vctx::service::Service::new(
+                m,
+                save,
+                settings.cluster.clone(),
+                settings.stabilize.clone(),
+                logs,
+                threads,
+            )?;
+            let transport = match (socket, listen) {
+                (Some(p), _) => serve::Transport::Socket(p),
+                (None, Some(a)) => serve::Transport::Listen(a),
+                (None, None) => serve::Transport::Stdio,
+            };
+            serve::run(service, transport)
         }
         Command::Eval {
             config,
@@ -437,6 +574,26 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The model at `path`, or a new one under `cfg` when the file does not exist. A `--config`
+/// given for an existing model must agree with it on the features.
+fn open_or_create(path: &Path, config_given: bool, cfg: &Config) -> Result<Model> {
+    if !path.exists() {
+        return Ok(Model::new(cfg.clone()));
+    }
+    let m = Model::load(path)?;
+    if config_given && m.config.features != cfg.features {
+        return Err(Error::Model {
+            path: path.to_path_buf(),
+            message: format!(
+                "trained under another feature configuration ({}); --config gives ({})",
+                m.config.features.summary(),
+                cfg.features.summary()
+            ),
+        });
+    }
+    Ok(m)
 }
 
 /// The IMAGES arguments followed by the paths of `--list`; none at all is an error.

@@ -1,0 +1,363 @@
+//! On-line unsupervised learning (SPEC §5) and temporal stabilisation (SPEC §6).
+
+mod common;
+use common::Rng;
+use vctx::config::{ClusterBorder, ClusterConfig, Config, FeatureConfig, Update};
+use vctx::{Model, Stabilizer};
+
+/// A model over 6 features (3x3 orders 0 and 1).
+fn model6() -> Model {
+    Model::new(Config {
+        features: FeatureConfig {
+            orders: vec![0, 1],
+            ..FeatureConfig::default()
+        },
+        ..Config::default()
+    })
+}
+
+/// Five well-separated Gaussian contexts in 6-D (unit noise, a large common offset): 0..2
+/// close together, 3 and 4 far from them.
+fn means() -> Vec<Vec<f64>> {
+    let at = |a: f64, b: f64| {
+        let mut v = vec![1e3; 6];
+        v[0] += a;
+        v[1] += b;
+        v
+    };
+    vec![
+        at(0.0, 0.0),
+        at(10.0, 0.0),
+        at(0.0, 10.0),
+        at(40.0, 40.0),
+        at(-40.0, 0.0),
+    ]
+}
+
+fn sample(r: &mut Rng, mean: &[f64]) -> Vec<f64> {
+    mean.iter().map(|m| m + r.normal()).collect()
+}
+
+/// The pretrained model: 20 samples of each of contexts 0..2, named "p0".."p2".
+fn pretrained(seed: u64) -> Model {
+    let mut m = model6();
+    let mut r = Rng(seed);
+    let mu = means();
+    for i in 0..60 {
+        let k = i % 3;
+        m.train(&format!("p{k}"), &sample(&mut r, &mu[k]), "pretrain")
+            .unwrap();
+    }
+    m
+}
+
+/// A stream of blocks: `per` consecutive samples of each context in `order`.
+fn stream(order: &[usize], per: usize, seed: u64) -> Vec<(usize, Vec<f64>)> {
+    let mut r = Rng(seed);
+    let mu = means();
+    let mut out = Vec::new();
+    for &k in order {
+        for _ in 0..per {
+            out.push((k, sample(&mut r, &mu[k])));
+        }
+    }
+    out
+}
+
+fn cfg(border: ClusterBorder, sigmas: f64, update: Update) -> ClusterConfig {
+    ClusterConfig {
+        border,
+        within_sigmas: sigmas,
+        update,
+    }
+}
+
+/// Clusters a stream; returns (true context, assigned class name, new) per sample.
+fn run(m: &mut Model, s: &[(usize, Vec<f64>)], c: &ClusterConfig) -> Vec<(usize, String, bool)> {
+    s.iter()
+        .enumerate()
+        .map(|(i, (k, x))| {
+            let r = m.cluster(x, c, &format!("sample {i}")).unwrap();
+            assert_eq!(
+                r.distances.len(),
+                if r.new {
+                    m.class_names().len() - 1
+                } else {
+                    m.class_names().len()
+                }
+            );
+            (*k, m.class_names()[r.class].clone(), r.new)
+        })
+        .collect()
+}
+
+#[test]
+fn between_border_finds_exactly_the_two_unseen_contexts() {
+    let mut m = pretrained(1);
+    let s = stream(&[0, 3, 1, 4, 2, 3, 0, 4], 10, 2);
+    let out = run(&mut m, &s, &cfg(ClusterBorder::Between, 2.0, Update::All));
+    assert_eq!(m.class_names(), ["p0", "p1", "p2", "3", "4"]);
+    // Every sample lands in its own context's class, and only the first of 3 and 4 are new.
+    let expect = ["p0", "p1", "p2", "3", "4"];
+    for (i, (k, class, new)) in out.iter().enumerate() {
+        assert_eq!(class, expect[*k], "sample {i} of context {k}");
+        assert_eq!(*new, i == 10 || i == 30, "sample {i} new flag");
+    }
+    // update = all trained every sample into its class.
+    let counts: Vec<u64> = m.stats().classes.iter().map(|c| c.count).collect();
+    assert_eq!(counts, [40, 30, 30, 20, 20]);
+}
+
+#[test]
+fn within_border_with_small_sigmas_creates_many_more_classes() {
+    let order = [0, 3, 1, 4, 2, 3, 0, 4];
+    let count = |border, sigmas| {
+        let mut m = pretrained(1);
+        m.config.classifier.max_classes = 200;
+        run(
+            &mut m,
+            &stream(&order, 10, 2),
+            &cfg(border, sigmas, Update::All),
+        );
+        m.class_names().len()
+    };
+    let between = count(ClusterBorder::Between, 2.0);
+    let within_small = count(ClusterBorder::Within, 0.0);
+    let within_wide = count(ClusterBorder::Within, 8.0);
+    assert_eq!(between, 5);
+    assert!(
+        within_small >= 3 * between,
+        "within, 0 sigmas: {within_small} classes vs between {between}"
+    );
+    assert!(
+        within_wide < within_small,
+        "wider borders give fewer classes: {within_wide} vs {within_small}"
+    );
+}
+
+#[test]
+fn none_border_never_creates_a_class() {
+    let mut m = pretrained(3);
+    let out = run(
+        &mut m,
+        &stream(&[3, 4], 5, 4),
+        &cfg(ClusterBorder::None, 2.0, Update::All),
+    );
+    assert!(out.iter().all(|(_, _, new)| !new));
+    assert_eq!(m.class_names().len(), 3);
+}
+
+#[test]
+fn update_new_leaves_explicitly_trained_classes_unchanged() {
+    let mut m = pretrained(5);
+    let before = m.stats().classes.clone();
+    let s = stream(&[0, 3, 1, 3, 2], 8, 6);
+    let out = run(&mut m, &s, &cfg(ClusterBorder::Between, 2.0, Update::New));
+    assert_eq!(m.class_names().len(), 4);
+    for k in 0..3 {
+        // Bit for bit: counts, sums, scatters.
+        assert_eq!(
+            m.stats().classes[k],
+            before[k],
+            "explicit class {k} changed"
+        );
+    }
+    // The clustered class took all 16 of its samples.
+    assert!(m.stats().classes[3].clustered);
+    assert_eq!(m.stats().classes[3].count, 16);
+    // Samples of the explicit classes were still assigned to them.
+    assert!(out
+        .iter()
+        .filter(|(k, _, _)| *k < 3)
+        .all(|(k, c, _)| *c == format!("p{k}")));
+    // update = all, same stream: the explicit classes grow.
+    let mut m2 = pretrained(5);
+    run(&mut m2, &s, &cfg(ClusterBorder::Between, 2.0, Update::All));
+    assert_eq!(m2.stats().classes[0].count, 28);
+}
+
+#[test]
+fn bootstrap_from_an_empty_model() {
+    let mut m = model6();
+    let s = stream(&[0, 3], 40, 7);
+    let c = cfg(ClusterBorder::Between, 2.0, Update::All);
+    // The first sample founds class "0"; nothing to compare with.
+    let r = m.cluster(&s[0].1, &c, "first").unwrap();
+    assert!(r.new && r.class == 0 && r.distances.is_empty() && r.distance.is_infinite());
+    assert_eq!(m.class_names(), ["0"]);
+    // A one-sample class has zero spread: a different sample founds the next class.
+    let r = m.cluster(&s[1].1, &c, "second").unwrap();
+    assert!(r.new && r.border == 0.0, "{r:?}");
+    assert_eq!(m.class_names(), ["0", "1"]);
+
+    // The thesis's way: extra views into each new class, then one class clusters by the
+    // Mahalanobis within rule under α = max(α, 0.1). The covariance of one class must be
+    // estimated from many more samples than features (here 30 for 6), or new samples of the
+    // same context look far (the estimate overfits its own samples).
+    let mut m = model6();
+    m.cluster(&s[0].1, &c, "first").unwrap();
+    for (i, (_, x)) in s[1..30].iter().enumerate() {
+        m.train_index(0, x, &format!("extra {i}")).unwrap();
+    }
+    let r = m.cluster(&s[30].1, &c, "same context").unwrap();
+    assert!(!r.new, "{r:?}");
+    assert_eq!(r.space, vctx::Space::Whitened);
+    assert!(r.border > 0.0 && r.distance < r.border);
+    // The bootstrap metric is the Mahalanobis distance under the shrunk class covariance.
+    let lda = vctx::Lda::fit(
+        m.stats(),
+        &m.config.classifier,
+        vctx::classify::cluster::BOOTSTRAP_SHRINKAGE,
+    )
+    .unwrap();
+    let d = lda.whitened_distances(&s[31].1, "probe").unwrap().unwrap();
+    let probe = m.cluster_distances(&s[31].1, "probe").unwrap();
+    assert!(
+        (probe[0] - d[0]).abs() < 1e-9 * d[0],
+        "{} vs {}",
+        probe[0],
+        d[0]
+    );
+    // A far context founds class "1"; from then on the LDA space is used.
+    let r = m.cluster(&s[40].1, &c, "far").unwrap();
+    assert!(r.new && r.class == 1, "{r:?}");
+    for (i, (_, x)) in s[41..45].iter().enumerate() {
+        m.train_index(1, x, &format!("extra {i}")).unwrap();
+    }
+    let r = m.cluster(&s[50].1, &c, "far again").unwrap();
+    assert_eq!(
+        (r.class, r.new, r.space),
+        (1, false, vctx::Space::Discriminant)
+    );
+}
+
+#[test]
+fn within_border_is_the_chi_approximation_of_the_class_spread() {
+    // With the LDA space of 3 classes (q = 2), the within border of a class is
+    // ρ (1 + σ / sqrt(2q)), ρ² the mean squared distance of its own samples to its prototype.
+    let mut m = model6();
+    let mut r = Rng(9);
+    let mu = means();
+    let mut samples: Vec<Vec<Vec<f64>>> = vec![Vec::new(); 3];
+    for i in 0..90 {
+        let k = i % 3;
+        let x = sample(&mut r, &mu[k]);
+        m.train(&format!("p{k}"), &x, "t").unwrap();
+        samples[k].push(x);
+    }
+    let lda = m.lda().unwrap().clone();
+    for (k, own) in samples.iter().enumerate() {
+        let msq: f64 = own
+            .iter()
+            .map(|x| {
+                lda.space_distances(x, vctx::Space::Discriminant, "s")
+                    .unwrap()[k]
+                    .powi(2)
+            })
+            .sum::<f64>()
+            / own.len() as f64;
+        let rho = lda
+            .class_rms(m.stats(), k, vctx::Space::Discriminant)
+            .unwrap();
+        assert!(
+            (rho * rho - msq).abs() < 1e-9 * msq,
+            "class {k}: {rho}² vs {msq}"
+        );
+        let b = lda
+            .within_border(m.stats(), k, vctx::Space::Discriminant, 2.0)
+            .unwrap();
+        assert!((b - rho * (1.0 + 2.0 / 2.0)).abs() < 1e-12 * b);
+        // Raw and whitened spaces too.
+        for space in [vctx::Space::Raw, vctx::Space::Whitened] {
+            let msq: f64 = own
+                .iter()
+                .map(|x| lda.space_distances(x, space, "s").unwrap()[k].powi(2))
+                .sum::<f64>()
+                / own.len() as f64;
+            let rho = lda.class_rms(m.stats(), k, space).unwrap();
+            assert!((rho * rho - msq).abs() < 1e-8 * msq, "{space:?} class {k}");
+        }
+    }
+    // The between border: mean distance from a prototype to the others.
+    let p = lda.prototypes();
+    let dist = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let want = (dist(&p[0], &p[1]) + dist(&p[0], &p[2])) / 2.0;
+    assert!((lda.between_border(0, vctx::Space::Discriminant) - want).abs() < 1e-12 * want);
+}
+
+#[test]
+fn max_classes_stops_clustering_with_an_error_and_no_change() {
+    let mut m = pretrained(1);
+    m.config.classifier.max_classes = 3;
+    let s = stream(&[3], 1, 2);
+    let before = m.stats().clone();
+    let e = m
+        .cluster(
+            &s[0].1,
+            &cfg(ClusterBorder::Between, 2.0, Update::All),
+            "far.png",
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("max_classes = 3"), "{e}");
+    assert_eq!(m.stats(), &before);
+}
+
+#[test]
+fn one_outlier_frame_does_not_flip_the_stable_class() {
+    let mut st = Stabilizer::new(0.2).unwrap();
+    for _ in 0..10 {
+        assert_eq!(st.update(&[1.0, 3.0]), Some(0));
+    }
+    // One frame nearer class 1, then back.
+    assert_eq!(st.update(&[3.0, 1.0]), Some(0));
+    for _ in 0..5 {
+        assert_eq!(st.update(&[1.0, 3.0]), Some(0));
+    }
+}
+
+#[test]
+fn a_sustained_change_flips_after_the_delay_beta_gives() {
+    for (beta, delay) in [(0.2, 4), (0.1, 7), (0.05, 14), (0.5, 2), (0.6, 1), (1.0, 1)] {
+        assert_eq!(Stabilizer::flip_delay(beta), delay, "beta {beta}");
+        let mut st = Stabilizer::new(beta).unwrap();
+        for _ in 0..200 {
+            st.update(&[1.0, 3.0]);
+        }
+        let mut flipped_at = None;
+        for n in 1..=40 {
+            if st.update(&[3.0, 1.0]) == Some(1) && flipped_at.is_none() {
+                flipped_at = Some(n);
+            }
+        }
+        assert_eq!(flipped_at, Some(delay), "beta {beta}");
+    }
+}
+
+#[test]
+fn stabiliser_classes_appearing_mid_stream_and_bad_beta() {
+    let mut st = Stabilizer::new(0.2).unwrap();
+    st.update(&[2.0]);
+    st.update(&[2.0, f64::INFINITY]);
+    // Class 1 gets its first finite distance: it starts there, unfiltered.
+    st.update(&[2.0, 0.5]);
+    assert_eq!(st.filtered(), &[2.0, 0.5]);
+    assert_eq!(st.stable(), Some(1));
+    st.update(&[2.0, 0.5, 0.1]);
+    assert_eq!(st.filtered()[2], 0.1);
+    // β = Δt / τ, clamped to 1.
+    assert!((Stabilizer::from_time(0.04, 0.2).unwrap().beta() - 0.2).abs() < 1e-15);
+    assert_eq!(Stabilizer::from_time(1.0, 0.2).unwrap().beta(), 1.0);
+    for bad in [0.0, -0.1, 1.5, f64::NAN] {
+        let e = Stabilizer::new(bad).unwrap_err().to_string();
+        assert!(e.contains("0 < beta <= 1"), "{e}");
+    }
+    assert!(Stabilizer::from_time(0.0, 1.0).is_err());
+    assert_eq!(Stabilizer::new(0.3).unwrap().stable(), None);
+}
