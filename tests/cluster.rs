@@ -154,13 +154,9 @@ fn update_new_leaves_explicitly_trained_classes_unchanged() {
     let s = stream(&[0, 3, 1, 3, 2], 8, 6);
     let out = run(&mut m, &s, &cfg(ClusterBorder::Between, 2.0, Update::New));
     assert_eq!(m.class_names().len(), 4);
-    for k in 0..3 {
+    for (k, b) in before.iter().enumerate() {
         // Bit for bit: counts, sums, scatters.
-        assert_eq!(
-            m.stats().classes[k],
-            before[k],
-            "explicit class {k} changed"
-        );
+        assert_eq!(&m.stats().classes[k], b, "explicit class {k} changed");
     }
     // The clustered class took all 16 of its samples.
     assert!(m.stats().classes[3].clustered);
