@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod autocorr;
+pub mod behavior;
 pub mod bench;
 pub mod classify;
 pub mod config;

@@ -1,6 +1,7 @@
 //! The `vctx` command line: argument parsing and calls into the library.
 
 mod cluster;
+mod scenario;
 mod serve;
 
 use clap::{Parser, Subcommand};
@@ -129,6 +130,27 @@ enum Command {
         listen: Option<String>,
         #[arg(long, default_value_t = 0)]
         threads: usize,
+    },
+    /// Simulate a behaviour scenario (default: the thesis's door scenario): trace.csv and
+    /// activations.png in --output.
+    Scenario {
+        /// A scenario TOML (behaviours, matrices, timeline, recognition).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Classify real frames with this model instead of the scripted classes.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// A folder of frames (sorted by name), one per classification.
+        #[arg(long)]
+        frames: Option<PathBuf>,
+        /// A file with one frame path per line.
+        #[arg(long)]
+        list: Option<PathBuf>,
+        /// The target class (the right door); default: the scenario's.
+        #[arg(long)]
+        target: Option<String>,
+        #[arg(long)]
+        output: PathBuf,
     },
     /// Train on one labelled set, test on another: recognition rates and confusion matrix.
     Eval {
@@ -428,6 +450,21 @@ fn run(cli: Cli) -> Result<()> {
             };
             serve::run(service, transport)
         }
+        Command::Scenario {
+            config,
+            model,
+            frames,
+            list,
+            target,
+            output,
+        } => scenario::run(scenario::Args {
+            config,
+            model,
+            frames,
+            list,
+            target,
+            output,
+        }),
         Command::Eval {
             config,
             train,
