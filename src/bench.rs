@@ -43,6 +43,8 @@ pub struct BenchReport {
     pub height: usize,
     pub features: usize,
     pub backend: String,
+    /// The GPU adapter (null on the CPU).
+    pub adapter: Option<String>,
     pub threads: usize,
     pub batch: usize,
     pub frames: usize,
@@ -57,6 +59,10 @@ pub fn run(
     batch: usize,
 ) -> Result<BenchReport> {
     let batch = batch.max(1);
+    if let Extractor::Gpu(g) = extractor {
+        // One submission per call: the whole batch.
+        g.set_max_batch(batch);
+    }
     let images: Vec<Plane> = (0..batch)
         .map(|i| synthetic_frame(width, height, i as u64))
         .collect();
@@ -86,6 +92,7 @@ pub fn run(
         height,
         features: d,
         backend: extractor.backend_name().to_string(),
+        adapter: extractor.adapter().map(str::to_string),
         threads: extractor.threads(),
         batch,
         frames: done,

@@ -6,7 +6,7 @@
 //! gives each worker whole frames instead.
 
 use crate::autocorr::{block_sum_squares, block_sums, row_blocks, MaskPlan, RowBlock};
-use crate::config::{Border, Combine, FeatureConfig, FeatureKind, Intensity, Normalize, Stereo};
+use crate::config::{Border, Combine, FeatureConfig, FeatureKind, Intensity, Stereo};
 use crate::error::{Error, Result};
 use crate::plane::Plane;
 use crate::pyramid::{pyr_down, Pyramid};
@@ -197,41 +197,7 @@ impl FramePlan {
         }
 
         // Normalise and combine (SPEC §3.2-§3.3).
-        let base_pixels = (self.spec.base.0 * self.spec.base.1) as f64;
-        let nm = masks.len();
-        out.fill(0.0);
-        for (b, &(w, h)) in self.spec.bands.iter().enumerate() {
-            let n = match cfg.border {
-                Border::Valid => ((w - 2 * r) * (h - 2 * r)) as f64,
-                Border::Zero => (w * h) as f64,
-            };
-            let sums = &self.band_sums[b * stride..(b + 1) * stride];
-            let denom = match cfg.normalize {
-                Normalize::Mean => n,
-                Normalize::Sum => base_pixels,
-            };
-            let rms_value = (sums[nm] / n).sqrt();
-            if rms && (rms_value.is_nan() || rms_value <= 0.0) {
-                return Err(Error::NonFinite {
-                    source_name: "image".into(),
-                    message: format!(
-                        "band {b} ({w}x{h}) is constant (rms 0), so intensity = \"rms\" is undefined"
-                    ),
-                });
-            }
-            let dst = match cfg.combine {
-                Combine::Add => &mut out[..nm],
-                Combine::Concat => &mut out[b * nm..(b + 1) * nm],
-            };
-            for (i, (d, &s)) in dst.iter_mut().zip(&sums[..nm]).enumerate() {
-                let mut v = s / denom;
-                if rms {
-                    v /= rms_value.powi(masks.orders()[i] as i32 + 1);
-                }
-                *d += v;
-            }
-        }
-        Ok(())
+        self.spec.finish(&self.band_sums, masks.orders(), out)
     }
 }
 
@@ -383,12 +349,7 @@ impl CpuExtractor {
         }
         let mut r = vec![0.0; n];
         self.image_into(right, &mut r)?;
-        Ok(match self.config.stereo {
-            Stereo::Add => vec![l.iter().zip(&r).map(|(a, b)| a + b).collect()],
-            Stereo::Concat => vec![l.into_iter().chain(r).collect()],
-            Stereo::Pair => vec![l, r],
-            Stereo::Mono => unreachable!(),
-        })
+        Ok(crate::spec::combine_pair(self.config.stereo, l, r))
     }
 
     /// Feature vectors of a batch of equally sized mono images into `out`

@@ -40,6 +40,10 @@ pub enum Error {
         message: String,
     },
 
+    /// The GPU engine cannot run: no adapter, a device limit, a device error.
+    #[error("GPU: {0}")]
+    Gpu(String),
+
     /// A value given to the library or CLI is out of range.
     #[error("invalid {name} = {value}: accepted {accepted}")]
     InvalidValue {

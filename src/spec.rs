@@ -1,7 +1,7 @@
 //! A validated feature configuration for one input size: it knows the base size after crop and
 //! subsampling, every band's size, the mask table and the descriptor length (SPEC §1-§3).
 
-use crate::config::{Combine, FeatureConfig, Stereo};
+use crate::config::{Border, Combine, FeatureConfig, Intensity, Normalize, Stereo};
 use crate::error::{Error, Result};
 use crate::masks::{mask_table, Mask};
 use crate::pyramid::{band_sizes, halvings_to_last_band, min_size_for};
@@ -80,6 +80,52 @@ impl FeatureSpec {
         descriptor_len(&self.config)
     }
 
+    /// Normalises per-band sums into one image's feature vector (SPEC §3.2-§3.3), the step the
+    /// CPU and GPU engines share. `band_sums` holds, per band, the raw sums of the masks then
+    /// Σ b² over the reference points (used by `intensity = "rms"`); `orders` gives each mask's
+    /// order; `out` has [`Self::image_len`] values.
+    pub fn finish(&self, band_sums: &[f64], orders: &[usize], out: &mut [f64]) -> Result<()> {
+        let cfg = &self.config;
+        let r = cfg.grid.radius();
+        let nm = orders.len();
+        let stride = nm + 1;
+        let rms = cfg.intensity == Intensity::Rms;
+        let base_pixels = (self.base.0 * self.base.1) as f64;
+        out.fill(0.0);
+        for (b, &(w, h)) in self.bands.iter().enumerate() {
+            let n = match cfg.border {
+                Border::Valid => ((w - 2 * r) * (h - 2 * r)) as f64,
+                Border::Zero => (w * h) as f64,
+            };
+            let sums = &band_sums[b * stride..(b + 1) * stride];
+            let denom = match cfg.normalize {
+                Normalize::Mean => n,
+                Normalize::Sum => base_pixels,
+            };
+            let rms_value = (sums[nm] / n).sqrt();
+            if rms && (rms_value.is_nan() || rms_value <= 0.0) {
+                return Err(Error::NonFinite {
+                    source_name: "image".into(),
+                    message: format!(
+                        "band {b} ({w}x{h}) is constant (rms 0), so intensity = \"rms\" is undefined"
+                    ),
+                });
+            }
+            let dst = match cfg.combine {
+                Combine::Add => &mut out[..nm],
+                Combine::Concat => &mut out[b * nm..(b + 1) * nm],
+            };
+            for (i, (d, &s)) in dst.iter_mut().zip(&sums[..nm]).enumerate() {
+                let mut v = s / denom;
+                if rms {
+                    v /= rms_value.powi(orders[i] as i32 + 1);
+                }
+                *d += v;
+            }
+        }
+        Ok(())
+    }
+
     /// Column names of a feature vector: `f{i}`, `s{band}_f{i}` (combine concat), with `l_`/`r_`
     /// prefixes for stereo concat.
     pub fn feature_names(&self) -> Vec<String> {
@@ -116,5 +162,16 @@ pub fn feature_names(config: &FeatureConfig) -> Vec<String> {
             .chain(image.iter().map(|n| format!("r_{n}")))
             .collect(),
         _ => image,
+    }
+}
+
+/// The samples of a stereo pair from its two image vectors (SPEC §1): `add` sums them, `concat`
+/// joins them (left first), `pair` keeps both, `mono` keeps the left.
+pub fn combine_pair(stereo: Stereo, left: Vec<f64>, right: Vec<f64>) -> Vec<Vec<f64>> {
+    match stereo {
+        Stereo::Mono => vec![left],
+        Stereo::Add => vec![left.iter().zip(&right).map(|(a, b)| a + b).collect()],
+        Stereo::Concat => vec![left.into_iter().chain(right).collect()],
+        Stereo::Pair => vec![left, right],
     }
 }

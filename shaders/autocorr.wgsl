@@ -1,0 +1,209 @@
+// Autocorrelation sums (SPEC §3.2) of every band of every frame, in f32, reduced without atomics:
+// `tile_sums` gives one partial sum per (tile, mask) with a fixed-order tree in workgroup memory,
+// `reduce_bands` adds a band's tiles in tile order (compensated), so results are deterministic.
+// Band means for ACV come from `tile_means` + `reduce_means` the same way.
+//
+// A band is read as planes[a] − planes[b] (b = NONE: planes[a] alone; laplace bands are the
+// difference of two pyramid planes), minus its mean when ACV asks, and 0 outside (zero border).
+// A mask is (order, i1, i2): indices of its displacements in the (2r+1)² window, row-major; the
+// table comes from Rust (src/masks.rs), with Σ b² appended as one more "mask" for rms.
+
+const NONE: u32 = 0xffffffffu;
+// Masks per invocation: one chunk covers the 35 of 3x3; 5x5 is split over workgroups (z).
+const CHUNK: u32 = 40u;
+const WG: u32 = 64u;
+
+struct Params {
+    frame_stride: u32,
+    num_bands: u32,
+    num_tiles: u32,
+    num_mtiles: u32,
+    // Masks including the rms slot: the stride of partial and final sums.
+    masks: u32,
+    radius: i32,
+    use_mean: u32,
+    // Frames in the batch (mean partials follow the mask partials of all frames).
+    frames: u32,
+}
+
+struct Band {
+    a: u32,
+    b: u32,
+    w: u32,
+    h: u32,
+    // The reference region: origin and size (valid: [r, h−r) x [r, w−r); zero: the whole band).
+    x0: u32,
+    y0: u32,
+    rw: u32,
+    rh: u32,
+    first_tile: u32,
+    num_tiles: u32,
+    first_mtile: u32,
+    num_mtiles: u32,
+}
+
+struct Tile {
+    band: u32,
+    start: u32,
+    count: u32,
+    pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> planes: array<f32>;
+@group(0) @binding(2) var<storage, read> bands: array<Band>;
+@group(0) @binding(3) var<storage, read> tiles: array<Tile>;
+@group(0) @binding(4) var<storage, read> masks: array<vec4<i32>>;
+@group(0) @binding(5) var<storage, read_write> means: array<f32>;
+@group(0) @binding(6) var<storage, read_write> partials: array<f32>;
+@group(0) @binding(7) var<storage, read_write> sums: array<f32>;
+
+var<workgroup> shared_sums: array<f32, 2560>; // CHUNK * WG
+
+fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
+    if y < 0 || x < 0 || y >= i32(bd.h) || x >= i32(bd.w) {
+        return 0.0;
+    }
+    let idx = u32(y) * bd.w + u32(x);
+    let base = frame * p.frame_stride;
+    var v = planes[base + bd.a + idx];
+    if bd.b != NONE {
+        v -= planes[base + bd.b + idx];
+    }
+    return v - mean;
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn tile_sums(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let tile = tiles[wid.x];
+    let frame = wid.y;
+    let bd = bands[tile.band];
+    var mean = 0.0;
+    if p.use_mean != 0u {
+        mean = means[frame * p.num_bands + tile.band];
+    }
+    let m0 = wid.z * CHUNK;
+    let mcount = min(CHUNK, p.masks - m0);
+    let r = p.radius;
+    let side = 2 * r + 1;
+    let centre = r * side + r;
+    var acc: array<f32, CHUNK>;
+    for (var q = lid; q < tile.count; q += WG) {
+        let t = tile.start + q;
+        let y = i32(bd.y0 + t / bd.rw);
+        let x = i32(bd.x0 + t % bd.rw);
+        var win: array<f32, 25>;
+        for (var dy = -r; dy <= r; dy++) {
+            for (var dx = -r; dx <= r; dx++) {
+                win[(dy + r) * side + dx + r] = band_value(bd, frame, y + dy, x + dx, mean);
+            }
+        }
+        let c = win[centre];
+        for (var m = 0u; m < CHUNK; m++) {
+            if m < mcount {
+                let mk = masks[m0 + m];
+                var v = c;
+                if mk.x >= 1 {
+                    v *= win[mk.y];
+                }
+                if mk.x >= 2 {
+                    v *= win[mk.z];
+                }
+                acc[m] += v;
+            }
+        }
+    }
+    for (var m = 0u; m < CHUNK; m++) {
+        shared_sums[m * WG + lid] = acc[m];
+    }
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if lid < s {
+            for (var m = 0u; m < CHUNK; m++) {
+                shared_sums[m * WG + lid] += shared_sums[m * WG + lid + s];
+            }
+        }
+        workgroupBarrier();
+    }
+    if lid < mcount {
+        partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = shared_sums[lid * WG];
+    }
+}
+
+// Adds a band's tile partials in tile order with Kahan compensation: one workgroup per
+// (band, frame), invocations over the masks.
+@compute @workgroup_size(64, 1, 1)
+fn reduce_bands(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let band = wid.x;
+    let frame = wid.y;
+    let bd = bands[band];
+    for (var m = lid; m < p.masks; m += WG) {
+        var s = 0.0;
+        var comp = 0.0;
+        for (var t = 0u; t < bd.num_tiles; t++) {
+            let v = partials[(frame * p.num_tiles + bd.first_tile + t) * p.masks + m] - comp;
+            let next = s + v;
+            comp = (next - s) - v;
+            s = next;
+        }
+        sums[(frame * p.num_bands + band) * p.masks + m] = s;
+    }
+}
+
+// Partial sums of a band's pixels (all h·w of them) per mean tile.
+@compute @workgroup_size(64, 1, 1)
+fn tile_means(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let tile = tiles[p.num_tiles + wid.x];
+    let frame = wid.y;
+    let bd = bands[tile.band];
+    var acc = 0.0;
+    for (var q = lid; q < tile.count; q += WG) {
+        let t = tile.start + q;
+        acc += band_value(bd, frame, i32(t / bd.w), i32(t % bd.w), 0.0);
+    }
+    shared_sums[lid] = acc;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if lid < s {
+            shared_sums[lid] += shared_sums[lid + s];
+        }
+        workgroupBarrier();
+    }
+    if lid == 0u {
+        // Mean partials follow the mask partials of all frames.
+        partials[p.num_tiles * p.masks * p.frames + frame * p.num_mtiles + wid.x] = shared_sums[0];
+    }
+}
+
+// The mean of each band: its mean-tile partials in order (compensated), over h·w.
+@compute @workgroup_size(64, 1, 1)
+fn reduce_means(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    if lid != 0u {
+        return;
+    }
+    let band = wid.x;
+    let frame = wid.y;
+    let bd = bands[band];
+    let off = p.num_tiles * p.masks * p.frames + frame * p.num_mtiles + bd.first_mtile;
+    var s = 0.0;
+    var comp = 0.0;
+    for (var t = 0u; t < bd.num_mtiles; t++) {
+        let v = partials[off + t] - comp;
+        let next = s + v;
+        comp = (next - s) - v;
+        s = next;
+    }
+    means[frame * p.num_bands + band] = s / f32(bd.w * bd.h);
+}

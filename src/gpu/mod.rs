@@ -1,0 +1,731 @@
+//! The GPU feature engine (wgpu, WGSL compute in `shaders/`): every pyramid stage of every frame
+//! of a batch, then the autocorrelation sums of all bands of all frames in one dispatch, reduced
+//! on the device without float atomics (fixed-order trees and compensated sums), read back as
+//! per-band sums and finished on the host in f64 by the same code as the CPU path
+//! ([`FeatureSpec::finish`]). Arithmetic on the device is f32 (SPEC §3 tolerance).
+//!
+//! Plans are made per (width, height, batch) and own every buffer; the steady state allocates
+//! nothing on the device. Two staging buffers rotate, so reading back one batch overlaps the
+//! computation of the next.
+
+pub mod plan;
+pub mod shaders;
+pub mod uniforms;
+
+use crate::config::{FeatureConfig, Stereo};
+use crate::error::{Error, Result};
+use crate::plane::Plane;
+use crate::spec::FeatureSpec;
+use plan::{Layout, OpKind};
+use std::sync::Arc;
+use uniforms::{Params, CHUNK};
+use wgpu::util::DeviceExt;
+
+/// Largest batch one plan takes; longer batches are processed in chunks of this size.
+pub const DEFAULT_MAX_BATCH: usize = 64;
+
+/// A device and queue, made here or handed in by the host application, and the compiled
+/// pipelines (built once per context, shared by its extractors).
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    /// The adapter's name and backend, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)".
+    pub adapter: String,
+    pipelines: std::sync::OnceLock<Arc<Pipelines>>,
+}
+
+impl std::fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.adapter)
+            .finish_non_exhaustive()
+    }
+}
+
+impl GpuContext {
+    /// The first high-performance adapter of any backend, with the limits this engine needs
+    /// raised to what the adapter allows. No adapter is an error saying so.
+    pub fn new() -> Result<GpuContext> {
+        // The native compute backends (Vulkan, Metal, DX12) unless WGPU_BACKEND says otherwise;
+        // GL would need a display.
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        if std::env::var_os("WGPU_BACKEND").is_none() {
+            desc.backends = wgpu::Backends::PRIMARY;
+        }
+        let instance = wgpu::Instance::new(desc);
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            ..Default::default()
+        }))
+        .map_err(|e| Error::Gpu(format!("no GPU adapter found ({e})")))?;
+        let info = adapter.get_info();
+        let have = adapter.limits();
+        let limits = wgpu::Limits {
+            max_storage_buffer_binding_size: have.max_storage_buffer_binding_size,
+            max_buffer_size: have.max_buffer_size,
+            max_storage_buffers_per_shader_stage: 8.min(have.max_storage_buffers_per_shader_stage),
+            max_compute_workgroup_storage_size: 16384.min(have.max_compute_workgroup_storage_size),
+            ..wgpu::Limits::downlevel_defaults()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("vctx"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits,
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| Error::Gpu(format!("cannot open {}: {e}", info.name)))?;
+        Ok(GpuContext {
+            device,
+            queue,
+            adapter: format!("{} ({:?})", info.name, info.backend),
+            pipelines: Default::default(),
+        })
+    }
+
+    /// A context on a device and queue of the host application (the host requested the limits:
+    /// plans that exceed them are errors naming the limit).
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        adapter: impl Into<String>,
+    ) -> Self {
+        GpuContext {
+            device,
+            queue,
+            adapter: adapter.into(),
+            pipelines: Default::default(),
+        }
+    }
+
+    fn pipelines(&self) -> Arc<Pipelines> {
+        Arc::clone(
+            self.pipelines
+                .get_or_init(|| Arc::new(Pipelines::new(&self.device))),
+        )
+    }
+}
+
+/// The compiled pipelines.
+struct Pipelines {
+    blur: wgpu::ComputePipeline,
+    decimate: wgpu::ComputePipeline,
+    pyr_up: wgpu::ComputePipeline,
+    tile_sums: wgpu::ComputePipeline,
+    reduce_bands: wgpu::ComputePipeline,
+    tile_means: wgpu::ComputePipeline,
+    reduce_means: wgpu::ComputePipeline,
+}
+
+impl Pipelines {
+    fn new(device: &wgpu::Device) -> Pipelines {
+        let module = |label: &str, src: &str| {
+            device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            })
+        };
+        let pyr = module("pyramid.wgsl", shaders::PYRAMID);
+        let ac = module("autocorr.wgsl", shaders::AUTOCORR);
+        let pipe = |m: &wgpu::ShaderModule, entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: None,
+                module: m,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        Pipelines {
+            blur: pipe(&pyr, "blur"),
+            decimate: pipe(&pyr, "decimate"),
+            pyr_up: pipe(&pyr, "pyr_up"),
+            tile_sums: pipe(&ac, "tile_sums"),
+            reduce_bands: pipe(&ac, "reduce_bands"),
+            tile_means: pipe(&ac, "tile_means"),
+            reduce_means: pipe(&ac, "reduce_means"),
+        }
+    }
+}
+
+fn bind(
+    device: &wgpu::Device,
+    pipeline: &wgpu::ComputePipeline,
+    entries: &[(u32, wgpu::BindingResource<'_>)],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry<'_>> = entries
+        .iter()
+        .map(|(b, r)| wgpu::BindGroupEntry {
+            binding: *b,
+            resource: r.clone(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &entries,
+    })
+}
+
+/// Every buffer and bind group of one (width, height, batch).
+struct GpuPlan {
+    spec: FeatureSpec,
+    layout: Layout,
+    batch: usize,
+    planes: wgpu::Buffer,
+    sums: wgpu::Buffer,
+    staging: [wgpu::Buffer; 2],
+    op_groups: Vec<(OpKind, wgpu::BindGroup)>,
+    ops: Vec<uniforms::PlaneOp>,
+    g_tile_sums: wgpu::BindGroup,
+    g_reduce_bands: wgpu::BindGroup,
+    g_tile_means: Option<wgpu::BindGroup>,
+    g_reduce_means: Option<wgpu::BindGroup>,
+    /// Host scratch: one cropped frame in f32, and the per-band sums in f64.
+    upload: Vec<f32>,
+    band_sums: Vec<f64>,
+}
+
+fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
+    let lim = device.limits();
+    let max = lim
+        .max_buffer_size
+        .min(lim.max_storage_buffer_binding_size);
+    if bytes > max {
+        return Err(Error::Gpu(format!(
+            "the {what} buffer needs {bytes} bytes but the device allows {max}: use a smaller batch or image"
+        )));
+    }
+    Ok(())
+}
+
+impl GpuPlan {
+    fn new(ctx: &GpuContext, p: &Pipelines, spec: FeatureSpec, batch: usize) -> Result<GpuPlan> {
+        let device = &ctx.device;
+        let layout = Layout::new(&spec);
+        let max_dim = device.limits().max_compute_workgroups_per_dimension;
+        if layout.num_tiles.max(layout.num_mtiles) > max_dim || batch as u32 > max_dim {
+            return Err(Error::Gpu(format!(
+                "{} tiles of {} pixels exceed the device's {} workgroups per dimension",
+                layout.num_tiles,
+                plan::TILE_PIXELS,
+                max_dim
+            )));
+        }
+        let f32s = |n: usize| (n * 4) as u64;
+        let nb = layout.bands.len();
+        let nm = layout.masks.len();
+        let planes_len = f32s(layout.frame_stride as usize * batch);
+        check_size(device, "planes", planes_len)?;
+        let partial_len =
+            f32s(batch * (layout.num_tiles as usize * nm + layout.num_mtiles as usize)).max(4);
+        check_size(device, "partial sums", partial_len)?;
+        let storage = wgpu::BufferUsages::STORAGE;
+        let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let init = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage,
+            })
+        };
+        let planes = buffer("planes", planes_len, storage | wgpu::BufferUsages::COPY_DST);
+        let sums_len = f32s(batch * nb * nm);
+        let sums = buffer("sums", sums_len, storage | wgpu::BufferUsages::COPY_SRC);
+        let staging = [0, 1].map(|i| {
+            buffer(
+                if i == 0 { "staging 0" } else { "staging 1" },
+                sums_len,
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            )
+        });
+        let means = buffer("means", f32s(batch * nb), storage);
+        let partials = buffer("partials", partial_len, storage);
+        let bands = init("bands", bytemuck::cast_slice(&layout.bands), storage);
+        let tiles = init("tiles", bytemuck::cast_slice(&layout.tiles), storage);
+        let masks = init("masks", bytemuck::cast_slice(&layout.masks), storage);
+        let params = Params {
+            frame_stride: layout.frame_stride,
+            num_bands: nb as u32,
+            num_tiles: layout.num_tiles,
+            num_mtiles: layout.num_mtiles,
+            masks: nm as u32,
+            radius: spec.config.grid.radius() as i32,
+            use_mean: layout.use_mean as u32,
+            frames: batch as u32,
+        };
+        let params = init(
+            "params",
+            bytemuck::bytes_of(&params),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        // One uniform slot per stage, at the device's offset alignment.
+        let align = device.limits().min_uniform_buffer_offset_alignment as usize;
+        let slot = std::mem::size_of::<uniforms::PlaneOp>().next_multiple_of(align);
+        let mut op_bytes = vec![0u8; slot * layout.ops.len().max(1)];
+        for (i, (_, o)) in layout.ops.iter().enumerate() {
+            op_bytes[i * slot..i * slot + 32].copy_from_slice(bytemuck::bytes_of(o));
+        }
+        let op_buf = init("plane ops", &op_bytes, wgpu::BufferUsages::UNIFORM);
+        let op_groups = layout
+            .ops
+            .iter()
+            .enumerate()
+            .map(|(i, (kind, _))| {
+                let pipe = match kind {
+                    OpKind::Blur => &p.blur,
+                    OpKind::Decimate => &p.decimate,
+                    OpKind::PyrUp => &p.pyr_up,
+                };
+                let group = bind(
+                    device,
+                    pipe,
+                    &[
+                        (
+                            0,
+                            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                buffer: &op_buf,
+                                offset: (i * slot) as u64,
+                                size: wgpu::BufferSize::new(32),
+                            }),
+                        ),
+                        (1, planes.as_entire_binding()),
+                    ],
+                );
+                (*kind, group)
+            })
+            .collect();
+        let g_tile_sums = bind(
+            device,
+            &p.tile_sums,
+            &[
+                (0, params.as_entire_binding()),
+                (1, planes.as_entire_binding()),
+                (2, bands.as_entire_binding()),
+                (3, tiles.as_entire_binding()),
+                (4, masks.as_entire_binding()),
+                (5, means.as_entire_binding()),
+                (6, partials.as_entire_binding()),
+            ],
+        );
+        let g_reduce_bands = bind(
+            device,
+            &p.reduce_bands,
+            &[
+                (0, params.as_entire_binding()),
+                (2, bands.as_entire_binding()),
+                (6, partials.as_entire_binding()),
+                (7, sums.as_entire_binding()),
+            ],
+        );
+        let (g_tile_means, g_reduce_means) = if layout.use_mean {
+            (
+                Some(bind(
+                    device,
+                    &p.tile_means,
+                    &[
+                        (0, params.as_entire_binding()),
+                        (1, planes.as_entire_binding()),
+                        (2, bands.as_entire_binding()),
+                        (3, tiles.as_entire_binding()),
+                        (6, partials.as_entire_binding()),
+                    ],
+                )),
+                Some(bind(
+                    device,
+                    &p.reduce_means,
+                    &[
+                        (0, params.as_entire_binding()),
+                        (2, bands.as_entire_binding()),
+                        (5, means.as_entire_binding()),
+                        (6, partials.as_entire_binding()),
+                    ],
+                )),
+            )
+        } else {
+            (None, None)
+        };
+        let nm_cpu = spec.masks.len();
+        Ok(GpuPlan {
+            upload: vec![0.0; layout.input.0 * layout.input.1],
+            band_sums: vec![0.0; nb * (nm_cpu + 1)],
+            ops: layout.ops.iter().map(|(_, o)| *o).collect(),
+            spec,
+            layout,
+            batch,
+            planes,
+            sums,
+            staging,
+            op_groups,
+            g_tile_sums,
+            g_reduce_bands,
+            g_tile_means,
+            g_reduce_means,
+        })
+    }
+
+    /// Uploads `frames` (at most `batch`), records every stage and the copy of the sums into
+    /// staging buffer `slot`, and submits.
+    fn submit(
+        &mut self,
+        ctx: &GpuContext,
+        p: &Pipelines,
+        frames: &[&Plane],
+        slot: usize,
+    ) -> wgpu::SubmissionIndex {
+        let cfg = &self.spec.config;
+        let [cl, _, ct, _] = cfg.crop.map(|v| v as usize);
+        let (w, h) = self.layout.input;
+        let stride = self.layout.frame_stride as u64 * 4;
+        for (f, img) in frames.iter().enumerate() {
+            for y in 0..h {
+                let src = &img.data[(y + ct) * img.width + cl..(y + ct) * img.width + cl + w];
+                for (d, s) in self.upload[y * w..(y + 1) * w].iter_mut().zip(src) {
+                    *d = *s as f32;
+                }
+            }
+            ctx.queue.write_buffer(
+                &self.planes,
+                f as u64 * stride,
+                bytemuck::cast_slice(&self.upload),
+            );
+        }
+        let nf = frames.len() as u32;
+        let mut enc = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("vctx"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("features"),
+                timestamp_writes: None,
+            });
+            for ((kind, group), o) in self.op_groups.iter().zip(&self.ops) {
+                pass.set_pipeline(match kind {
+                    OpKind::Blur => &p.blur,
+                    OpKind::Decimate => &p.decimate,
+                    OpKind::PyrUp => &p.pyr_up,
+                });
+                pass.set_bind_group(0, group, &[]);
+                pass.dispatch_workgroups(o.dst_w.div_ceil(8), o.dst_h.div_ceil(8), nf);
+            }
+            let nb = self.layout.bands.len() as u32;
+            if let (Some(tm), Some(rm)) = (&self.g_tile_means, &self.g_reduce_means) {
+                pass.set_pipeline(&p.tile_means);
+                pass.set_bind_group(0, tm, &[]);
+                pass.dispatch_workgroups(self.layout.num_mtiles, nf, 1);
+                pass.set_pipeline(&p.reduce_means);
+                pass.set_bind_group(0, rm, &[]);
+                pass.dispatch_workgroups(nb, nf, 1);
+            }
+            pass.set_pipeline(&p.tile_sums);
+            pass.set_bind_group(0, &self.g_tile_sums, &[]);
+            pass.dispatch_workgroups(self.layout.num_tiles, nf, self.layout.chunks);
+            pass.set_pipeline(&p.reduce_bands);
+            pass.set_bind_group(0, &self.g_reduce_bands, &[]);
+            pass.dispatch_workgroups(nb, nf, 1);
+        }
+        let bytes = (frames.len() * self.layout.bands.len() * self.layout.masks.len() * 4) as u64;
+        enc.copy_buffer_to_buffer(&self.sums, 0, &self.staging[slot], 0, bytes);
+        ctx.queue.submit([enc.finish()])
+    }
+
+    /// Waits for staging buffer `slot` (holding `n` frames) and finishes their feature vectors
+    /// into `out` (`n` vectors of `image_len`).
+    fn collect(
+        &mut self,
+        ctx: &GpuContext,
+        slot: usize,
+        n: usize,
+        index: wgpu::SubmissionIndex,
+        out: &mut [f64],
+    ) -> Result<()> {
+        let nb = self.layout.bands.len();
+        let nm = self.layout.masks.len();
+        let bytes = (n * nb * nm * 4) as u64;
+        let buf = &self.staging[slot];
+        let (tx, rx) = std::sync::mpsc::channel();
+        buf.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        ctx.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: None,
+            })
+            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
+        rx.recv()
+            .map_err(|e| Error::Gpu(format!("readback never completed: {e}")))?
+            .map_err(|e| Error::Gpu(format!("cannot map the readback buffer: {e}")))?;
+        let orders: Vec<usize> = self.spec.masks.iter().map(|m| m.order()).collect();
+        let nm_cpu = orders.len();
+        let image_len = self.spec.image_len();
+        let result = {
+            let view = buf
+                .slice(..bytes)
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("cannot read the readback buffer: {e}")))?;
+            let sums: &[f32] = bytemuck::cast_slice(&view);
+            let mut result = Ok(());
+            for f in 0..n {
+                let frame = &sums[f * nb * nm..(f + 1) * nb * nm];
+                for b in 0..nb {
+                    let dst = &mut self.band_sums[b * (nm_cpu + 1)..(b + 1) * (nm_cpu + 1)];
+                    for (d, s) in dst.iter_mut().zip(&frame[b * nm..(b + 1) * nm]) {
+                        *d = *s as f64;
+                    }
+                    if nm == nm_cpu {
+                        dst[nm_cpu] = 0.0;
+                    }
+                }
+                let o = &mut out[f * image_len..(f + 1) * image_len];
+                if let Err(e) = self.spec.finish(&self.band_sums, &orders, o) {
+                    result = Err(e);
+                    break;
+                }
+            }
+            result
+        };
+        buf.unmap();
+        result
+    }
+}
+
+/// Builds feature vectors on the GPU. Build it once, call it per frame or per batch.
+pub struct GpuExtractor {
+    ctx: Arc<GpuContext>,
+    pipelines: Arc<Pipelines>,
+    config: FeatureConfig,
+    max_batch: usize,
+    /// Plans by (input width, height, batch), most recent last (at most four kept).
+    plans: Vec<GpuPlan>,
+}
+
+impl GpuExtractor {
+    /// The device context (to share it with more extractors).
+    pub fn context(&self) -> Arc<GpuContext> {
+        Arc::clone(&self.ctx)
+    }
+
+    /// An extractor on a new device (the first high-performance adapter).
+    pub fn new(config: &FeatureConfig) -> Result<GpuExtractor> {
+        Self::with_context(Arc::new(GpuContext::new()?), config)
+    }
+
+    /// An extractor on a given device (e.g. the host application's).
+    pub fn with_context(ctx: Arc<GpuContext>, config: &FeatureConfig) -> Result<GpuExtractor> {
+        config.validate()?;
+        let pipelines = ctx.pipelines();
+        Ok(GpuExtractor {
+            ctx,
+            pipelines,
+            config: config.clone(),
+            max_batch: DEFAULT_MAX_BATCH,
+            plans: Vec::new(),
+        })
+    }
+
+    /// Sets the largest batch one submission takes (at least 1).
+    pub fn set_max_batch(&mut self, n: usize) {
+        self.max_batch = n.max(1);
+    }
+
+    /// The adapter's description.
+    pub fn adapter(&self) -> &str {
+        &self.ctx.adapter
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FeatureConfig {
+        &self.config
+    }
+
+    /// Length of one sample's feature vector.
+    pub fn descriptor_len(&self) -> usize {
+        crate::spec::descriptor_len(&self.config)
+    }
+
+    fn plan(&mut self, width: usize, height: usize, batch: usize) -> Result<usize> {
+        if let Some(i) = self
+            .plans
+            .iter()
+            .position(|p| p.spec.input == (width, height) && p.batch == batch)
+        {
+            return Ok(i);
+        }
+        let spec = FeatureSpec::new(&self.config, width, height)?;
+        if self.plans.len() >= 4 {
+            self.plans.remove(0);
+        }
+        let plan = GpuPlan::new(&self.ctx, &self.pipelines, spec, batch)?;
+        self.plans.push(plan);
+        Ok(self.plans.len() - 1)
+    }
+
+    /// Features of images of one size (ignoring `stereo`): `image_len` values each into `out`,
+    /// in chunks of at most `max_batch` frames, reading one chunk back while the next runs.
+    fn images_into(&mut self, images: &[&Plane], out: &mut [f64]) -> Result<()> {
+        let Some(first) = images.first() else {
+            return Ok(());
+        };
+        for (i, im) in images.iter().enumerate() {
+            if (im.width, im.height) != (first.width, first.height) {
+                return Err(Error::invalid(
+                    format!("batch image {i} size"),
+                    format!("{}x{}", im.width, im.height),
+                    format!(
+                        "{}x{} like the batch's first image",
+                        first.width, first.height
+                    ),
+                ));
+            }
+            if !im.all_finite() {
+                return Err(Error::NonFinite {
+                    source_name: if images.len() == 1 {
+                        "image".into()
+                    } else {
+                        format!("batch image {i}")
+                    },
+                    message: "pixel values must be finite".into(),
+                });
+            }
+        }
+        let batch = images.len().min(self.max_batch);
+        let pi = self.plan(first.width, first.height, batch)?;
+        let ctx = Arc::clone(&self.ctx);
+        let plan = &mut self.plans[pi];
+        let len = plan.spec.image_len();
+        let mut pending: Option<(usize, usize, usize, wgpu::SubmissionIndex)> = None;
+        for (c, chunk) in images.chunks(batch).enumerate() {
+            let slot = c % 2;
+            let index = plan.submit(&ctx, &self.pipelines, chunk, slot);
+            if let Some((s, start, n, idx)) = pending.take() {
+                plan.collect(&ctx, s, n, idx, &mut out[start * len..(start + n) * len])?;
+            }
+            pending = Some((slot, c * batch, chunk.len(), index));
+        }
+        if let Some((s, start, n, idx)) = pending {
+            plan.collect(&ctx, s, n, idx, &mut out[start * len..(start + n) * len])?;
+        }
+        Ok(())
+    }
+
+    fn image_len(&self) -> usize {
+        let nm = crate::masks::mask_table(self.config.grid, &self.config.orders).len();
+        match self.config.combine {
+            crate::config::Combine::Add => nm,
+            crate::config::Combine::Concat => nm * self.config.scales as usize,
+        }
+    }
+
+    /// The feature vector of one mono image into `out` (`stereo` must be `mono`).
+    pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+        if self.config.stereo != Stereo::Mono {
+            return Err(Error::invalid(
+                "features.stereo",
+                self.config.stereo,
+                "mono for a single image; use extract_pair for stereo",
+            ));
+        }
+        if out.len() != self.descriptor_len() {
+            return Err(Error::Length {
+                what: "feature output".into(),
+                expected: self.descriptor_len(),
+                got: out.len(),
+            });
+        }
+        self.images_into(&[image], out)
+    }
+
+    /// The feature vector of one mono image.
+    pub fn extract(&mut self, image: &Plane) -> Result<Vec<f64>> {
+        let mut out = vec![0.0; self.descriptor_len()];
+        self.extract_into(image, &mut out)?;
+        Ok(out)
+    }
+
+    /// The samples of a stereo pair (both images in one submission).
+    pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
+        if (left.width, left.height) != (right.width, right.height) {
+            return Err(Error::Stereo {
+                left: "left".into(),
+                right: "right".into(),
+                message: format!(
+                    "sizes differ: {}x{} and {}x{}",
+                    left.width, left.height, right.width, right.height
+                ),
+            });
+        }
+        let n = self.image_len();
+        if self.config.stereo == Stereo::Mono {
+            let mut l = vec![0.0; n];
+            self.images_into(&[left], &mut l)?;
+            return Ok(vec![l]);
+        }
+        let mut both = vec![0.0; 2 * n];
+        self.images_into(&[left, right], &mut both)?;
+        let r = both.split_off(n);
+        Ok(crate::spec::combine_pair(self.config.stereo, both, r))
+    }
+
+    /// Feature vectors of a batch of equally sized mono images into `out`.
+    pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+        let d = self.descriptor_len();
+        if out.len() != images.len() * d {
+            return Err(Error::Length {
+                what: "batch feature output".into(),
+                expected: images.len() * d,
+                got: out.len(),
+            });
+        }
+        if self.config.stereo != Stereo::Mono {
+            return Err(Error::invalid(
+                "features.stereo",
+                self.config.stereo,
+                "mono for extract_batch",
+            ));
+        }
+        let refs: Vec<&Plane> = images.iter().collect();
+        self.images_into(&refs, out)
+    }
+
+    /// Runs the device stages of `frames` without reading results back (for benchmarks of the
+    /// resident compute): uploads, dispatches, waits.
+    pub fn compute_only(&mut self, frames: &[Plane]) -> Result<()> {
+        let Some(first) = frames.first() else {
+            return Ok(());
+        };
+        let batch = frames.len().min(self.max_batch);
+        let pi = self.plan(first.width, first.height, batch)?;
+        let ctx = Arc::clone(&self.ctx);
+        let refs: Vec<&Plane> = frames.iter().collect();
+        let mut last = None;
+        for chunk in refs.chunks(batch) {
+            last = Some(self.plans[pi].submit(&ctx, &self.pipelines, chunk, 0));
+        }
+        if let Some(idx) = last {
+            ctx.device
+                .poll(wgpu::PollType::Wait {
+                    submission_index: Some(idx),
+                    timeout: None,
+                })
+                .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
+        }
+        Ok(())
+    }
+}
+
+/// Masks per workgroup (for the docs and benches).
+pub const MASKS_PER_WORKGROUP: u32 = CHUNK;

@@ -1,0 +1,245 @@
+//! The device-independent layout of one frame: where every pyramid plane lives in the planes
+//! buffer, the stages that fill them, the bands as (plane − plane), and the tiles the sums run
+//! over. It mirrors the CPU pyramid (src/pyramid.rs) stage by stage.
+
+use super::uniforms::{Band, PlaneOp, Tile, CHUNK, NONE, WG};
+use crate::config::{Border, FeatureKind, Filter, Intensity, ScaleDist};
+use crate::masks::window_index;
+use crate::spec::FeatureSpec;
+
+/// Pixels per workgroup of the sums: 16 per invocation.
+pub const TILE_PIXELS: u32 = WG * 16;
+
+/// Which shader entry point a stage runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OpKind {
+    Blur,
+    Decimate,
+    PyrUp,
+}
+
+/// The layout of one frame (every frame of a batch has the same, `frame_stride` apart).
+#[derive(Clone, Debug)]
+pub struct Layout {
+    /// f32 values per frame in the planes buffer.
+    pub frame_stride: u32,
+    /// The uploaded (cropped) image, at offset 0.
+    pub input: (usize, usize),
+    pub ops: Vec<(OpKind, PlaneOp)>,
+    pub bands: Vec<Band>,
+    /// Mask tiles, then mean tiles.
+    pub tiles: Vec<Tile>,
+    pub num_tiles: u32,
+    pub num_mtiles: u32,
+    /// Per mask (order, window index 1, window index 2, 0); Σ b² last with `intensity = "rms"`.
+    pub masks: Vec<[i32; 4]>,
+    /// Workgroups along z: mask chunks of [`CHUNK`].
+    pub chunks: u32,
+    pub use_mean: bool,
+}
+
+struct Alloc(u32);
+
+impl Alloc {
+    fn plane(&mut self, (w, h): (usize, usize)) -> u32 {
+        let off = self.0;
+        self.0 += (w * h) as u32;
+        off
+    }
+}
+
+fn op(src: u32, dst: u32, s: (usize, usize), d: (usize, usize), step: u32) -> PlaneOp {
+    PlaneOp {
+        src,
+        dst,
+        src_w: s.0 as u32,
+        src_h: s.1 as u32,
+        dst_w: d.0 as u32,
+        dst_h: d.1 as u32,
+        frame_stride: 0,
+        step,
+    }
+}
+
+fn half((w, h): (usize, usize)) -> (usize, usize) {
+    (w.div_ceil(2), h.div_ceil(2))
+}
+
+impl Layout {
+    pub fn new(spec: &FeatureSpec) -> Layout {
+        let cfg = &spec.config;
+        let [l, r, t, b] = cfg.crop.map(|v| v as usize);
+        let input = (spec.input.0 - l - r, spec.input.1 - t - b);
+        let mut alloc = Alloc(0);
+        let mut ops = Vec::new();
+        let mut cur = alloc.plane(input);
+        let mut size = input;
+        // Subsampling: pyr_down halvings (SPEC §1).
+        for _ in 0..cfg.subsample {
+            let next = alloc.plane(half(size));
+            ops.push((OpKind::Blur, op(cur, next, size, half(size), 2)));
+            cur = next;
+            size = half(size);
+        }
+        debug_assert_eq!(size, spec.base);
+        let laplace = cfg.filter == Filter::Laplace;
+        let scales = spec.bands.len();
+        let mut band_planes: Vec<(u32, u32)> = Vec::with_capacity(scales);
+        match cfg.scale_dist {
+            ScaleDist::HalfOctave => {
+                // G_0 = B∗I.
+                let mut g = alloc.plane(size);
+                ops.push((OpKind::Blur, op(cur, g, size, size, 1)));
+                for k in 0..scales {
+                    let last = k + 1 == scales;
+                    let s = spec.bands[k];
+                    let odd = k % 2 == 1;
+                    match (laplace, odd) {
+                        (true, false) => {
+                            let n1 = alloc.plane(s);
+                            ops.push((OpKind::Blur, op(g, n1, s, s, 1)));
+                            band_planes.push((g, n1));
+                            g = n1;
+                        }
+                        (true, true) => {
+                            let n1 = alloc.plane(s);
+                            ops.push((OpKind::Blur, op(g, n1, s, s, 1)));
+                            let n2 = alloc.plane(s);
+                            ops.push((OpKind::Blur, op(n1, n2, s, s, 1)));
+                            band_planes.push((g, n2));
+                            if !last {
+                                let next = alloc.plane(half(s));
+                                ops.push((OpKind::Decimate, op(n2, next, s, half(s), 2)));
+                                g = next;
+                            }
+                        }
+                        (false, odd) => {
+                            band_planes.push((g, NONE));
+                            if !last {
+                                if odd {
+                                    let n1 = alloc.plane(s);
+                                    ops.push((OpKind::Blur, op(g, n1, s, s, 1)));
+                                    let next = alloc.plane(half(s));
+                                    ops.push((OpKind::Blur, op(n1, next, s, half(s), 2)));
+                                    g = next;
+                                } else {
+                                    let next = alloc.plane(s);
+                                    ops.push((OpKind::Blur, op(g, next, s, s, 1)));
+                                    g = next;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            ScaleDist::Octave => {
+                let mut g = cur;
+                for k in 0..scales {
+                    let last = k + 1 == scales;
+                    let s = spec.bands[k];
+                    let mut next = NONE;
+                    if laplace || !last {
+                        next = alloc.plane(half(s));
+                        ops.push((OpKind::Blur, op(g, next, s, half(s), 2)));
+                    }
+                    if laplace {
+                        let up = alloc.plane(s);
+                        ops.push((OpKind::PyrUp, op(next, up, half(s), s, 1)));
+                        band_planes.push((g, up));
+                    } else {
+                        band_planes.push((g, NONE));
+                    }
+                    g = next;
+                }
+            }
+        }
+        let frame_stride = alloc.0;
+        for (_, o) in &mut ops {
+            o.frame_stride = frame_stride;
+        }
+
+        // Bands and tiles.
+        let rad = cfg.grid.radius();
+        let use_mean = cfg.features == FeatureKind::Acv;
+        let mut bands = Vec::with_capacity(scales);
+        let mut tiles = Vec::new();
+        let mut mtiles = Vec::new();
+        for (i, (&(w, h), &(a, bp))) in spec.bands.iter().zip(&band_planes).enumerate() {
+            let (x0, y0, rw, rh) = match cfg.border {
+                Border::Valid => (rad, rad, w - 2 * rad, h - 2 * rad),
+                Border::Zero => (0, 0, w, h),
+            };
+            let first_tile = tiles.len() as u32;
+            push_tiles(&mut tiles, i as u32, (rw * rh) as u32);
+            let first_mtile = mtiles.len() as u32;
+            if use_mean {
+                push_tiles(&mut mtiles, i as u32, (w * h) as u32);
+            }
+            bands.push(Band {
+                a,
+                b: bp,
+                w: w as u32,
+                h: h as u32,
+                x0: x0 as u32,
+                y0: y0 as u32,
+                rw: rw as u32,
+                rh: rh as u32,
+                first_tile,
+                num_tiles: tiles.len() as u32 - first_tile,
+                first_mtile,
+                num_mtiles: mtiles.len() as u32 - first_mtile,
+            });
+        }
+        let (num_tiles, num_mtiles) = (tiles.len() as u32, mtiles.len() as u32);
+        tiles.extend(mtiles);
+
+        let mut masks: Vec<[i32; 4]> = spec
+            .masks
+            .iter()
+            .map(|m| {
+                let idx: Vec<i32> = m
+                    .disps
+                    .iter()
+                    .map(|&d| window_index(rad, d) as i32)
+                    .collect();
+                [
+                    m.order() as i32,
+                    idx.first().copied().unwrap_or(0),
+                    idx.get(1).copied().unwrap_or(0),
+                    0,
+                ]
+            })
+            .collect();
+        if cfg.intensity == Intensity::Rms {
+            let centre = window_index(rad, (0, 0)) as i32;
+            masks.push([1, centre, 0, 0]);
+        }
+        let chunks = (masks.len() as u32).div_ceil(CHUNK);
+        Layout {
+            frame_stride,
+            input,
+            ops,
+            bands,
+            tiles,
+            num_tiles,
+            num_mtiles,
+            masks,
+            chunks,
+            use_mean,
+        }
+    }
+}
+
+fn push_tiles(tiles: &mut Vec<Tile>, band: u32, count: u32) {
+    let mut start = 0;
+    while start < count {
+        let n = TILE_PIXELS.min(count - start);
+        tiles.push(Tile {
+            band,
+            start,
+            count: n,
+            pad: 0,
+        });
+        start += n;
+    }
+}
