@@ -208,8 +208,8 @@ fn gpu_agrees_with_cpu_over_every_option() {
                             intensity: [Intensity::None, Intensity::Rms][(j + k) % 2],
                             combine: [Combine::Add, Combine::Concat][(j + k / 2) % 2],
                             scales: [1, 3, 4][k % 3],
-                            crop: if k % 5 == 0 { [1, 2, 3, 0] } else { [0; 4] },
-                            subsample: if k % 7 == 0 { 1 } else { 0 },
+                            crop: if k.is_multiple_of(5) { [1, 2, 3, 0] } else { [0; 4] },
+                            subsample: if k.is_multiple_of(7) { 1 } else { 0 },
                             ..FeatureConfig::default()
                         };
                         seed += 1;
