@@ -73,6 +73,57 @@ fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
     return v - mean;
 }
 
+// The (2r+1)² window around (y, x), row-major (the host may replace the loop by straight-line
+// loads for its radius, like `accumulate`).
+fn load_window(
+    win: ptr<function, array<f32, 25>>,
+    bd: Band,
+    frame: u32,
+    y: i32,
+    x: i32,
+    mean: f32,
+    r: i32,
+) {
+    // BEGIN GENERIC WINDOW
+    let side = 2 * r + 1;
+    for (var dy = -r; dy <= r; dy++) {
+        for (var dx = -r; dx <= r; dx++) {
+            (*win)[(dy + r) * side + dx + r] = band_value(bd, frame, y + dy, x + dx, mean);
+        }
+    }
+    // END GENERIC WINDOW
+}
+
+// The products of one reference point for the masks m0 .. m0 + mcount (chunk `chunk`) of the
+// table, added to acc. This generic form reads the table from the masks buffer; the host
+// replaces the block between the BEGIN/END markers with straight-line code generated from the
+// same table (src/gpu/shaders.rs), so the window and the sums stay in registers.
+fn accumulate(
+    win: ptr<function, array<f32, 25>>,
+    acc: ptr<function, array<f32, CHUNK>>,
+    chunk: u32,
+    m0: u32,
+    mcount: u32,
+    centre: i32,
+) {
+    // BEGIN GENERIC MASKS
+    let c = (*win)[centre];
+    for (var m = 0u; m < CHUNK; m++) {
+        if m < mcount {
+            let mk = masks[m0 + m];
+            var v = c;
+            if mk.x >= 1 {
+                v *= (*win)[mk.y];
+            }
+            if mk.x >= 2 {
+                v *= (*win)[mk.z];
+            }
+            (*acc)[m] += v;
+        }
+    }
+    // END GENERIC MASKS
+}
+
 @compute @workgroup_size(64, 1, 1)
 fn tile_sums(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -88,33 +139,15 @@ fn tile_sums(
     let m0 = wid.z * CHUNK;
     let mcount = min(CHUNK, p.masks - m0);
     let r = p.radius;
-    let side = 2 * r + 1;
-    let centre = r * side + r;
+    let centre = r * (2 * r + 1) + r;
     var acc: array<f32, CHUNK>;
     for (var q = lid; q < tile.count; q += WG) {
         let t = tile.start + q;
         let y = i32(bd.y0 + t / bd.rw);
         let x = i32(bd.x0 + t % bd.rw);
         var win: array<f32, 25>;
-        for (var dy = -r; dy <= r; dy++) {
-            for (var dx = -r; dx <= r; dx++) {
-                win[(dy + r) * side + dx + r] = band_value(bd, frame, y + dy, x + dx, mean);
-            }
-        }
-        let c = win[centre];
-        for (var m = 0u; m < CHUNK; m++) {
-            if m < mcount {
-                let mk = masks[m0 + m];
-                var v = c;
-                if mk.x >= 1 {
-                    v *= win[mk.y];
-                }
-                if mk.x >= 2 {
-                    v *= win[mk.z];
-                }
-                acc[m] += v;
-            }
-        }
+        load_window(&win, bd, frame, y, x, mean, r);
+        accumulate(&win, &acc, wid.z, m0, mcount, centre);
     }
     for (var m = 0u; m < CHUNK; m++) {
         shared_sums[m * WG + lid] = acc[m];

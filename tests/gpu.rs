@@ -55,6 +55,34 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
             "autocorr.wgsl {c} != {v}"
         );
     }
+    // The sums kernel specialised for every mask table a configuration can give.
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        for orders in [
+            vec![0, 1, 2],
+            vec![0],
+            vec![1],
+            vec![2],
+            vec![0, 2],
+            vec![1, 2],
+        ] {
+            for intensity in [Intensity::None, Intensity::Rms] {
+                let cfg = FeatureConfig {
+                    grid,
+                    orders: orders.clone(),
+                    intensity,
+                    ..FeatureConfig::default()
+                };
+                let rows = vctx::gpu::plan::mask_rows(&cfg);
+                let src = shaders::autocorr_for(&rows, grid.radius());
+                let name = format!("autocorr.wgsl for {grid:?} {orders:?} {intensity:?}");
+                let module = shaders::validate(&name, &src).unwrap_or_else(|e| panic!("{e}"));
+                assert!(module.entry_points.iter().any(|e| e.name == "tile_sums"));
+                // Straight-line code: one accumulation per mask, no table reads.
+                assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
+                assert!(!src.contains("masks[m0 + m]"), "{name}");
+            }
+        }
+    }
     // A broken shader is an error naming its file.
     let e = shaders::validate("broken.wgsl", "fn f() -> u32 { return 1.5; }").unwrap_err();
     assert!(e.contains("broken.wgsl"), "{e}");
@@ -208,7 +236,11 @@ fn gpu_agrees_with_cpu_over_every_option() {
                             intensity: [Intensity::None, Intensity::Rms][(j + k) % 2],
                             combine: [Combine::Add, Combine::Concat][(j + k / 2) % 2],
                             scales: [1, 3, 4][k % 3],
-                            crop: if k.is_multiple_of(5) { [1, 2, 3, 0] } else { [0; 4] },
+                            crop: if k.is_multiple_of(5) {
+                                [1, 2, 3, 0]
+                            } else {
+                                [0; 4]
+                            },
                             subsample: if k.is_multiple_of(7) { 1 } else { 0 },
                             ..FeatureConfig::default()
                         };
@@ -223,6 +255,31 @@ fn gpu_agrees_with_cpu_over_every_option() {
                     }
                 }
             }
+        }
+    }
+}
+
+#[test]
+fn generic_and_specialised_sums_kernels_agree() {
+    let Some(ctx) = gpu() else { return };
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        for intensity in [Intensity::None, Intensity::Rms] {
+            let cfg = FeatureConfig {
+                grid,
+                intensity,
+                scales: 3,
+                ..FeatureConfig::default()
+            };
+            let img = common::random_plane(45, 38, 77);
+            let mut a = GpuExtractor::with_kernel(Arc::clone(&ctx), &cfg, false).unwrap();
+            let mut b = GpuExtractor::with_kernel(Arc::clone(&ctx), &cfg, true).unwrap();
+            let (va, vb) = (a.extract(&img).unwrap(), b.extract(&img).unwrap());
+            let cpu = CpuExtractor::with_threads(&cfg, 1)
+                .unwrap()
+                .extract(&img)
+                .unwrap();
+            assert_agree(&cfg, &img, &va, &cpu, "generic kernel");
+            assert_agree(&cfg, &img, &vb, &cpu, "specialised kernel");
         }
     }
 }

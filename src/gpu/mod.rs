@@ -32,6 +32,8 @@ pub struct GpuContext {
     /// The adapter's name and backend, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)".
     pub adapter: String,
     pipelines: std::sync::OnceLock<Arc<Pipelines>>,
+    /// `tile_sums` specialised per mask table (see [`shaders::autocorr_for`]).
+    sums_pipelines: std::sync::Mutex<Vec<(Vec<[i32; 4]>, wgpu::ComputePipeline)>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -83,6 +85,7 @@ impl GpuContext {
             queue,
             adapter: format!("{} ({:?})", info.name, info.backend),
             pipelines: Default::default(),
+            sums_pipelines: Default::default(),
         })
     }
 
@@ -98,7 +101,47 @@ impl GpuContext {
             queue,
             adapter: adapter.into(),
             pipelines: Default::default(),
+            sums_pipelines: Default::default(),
         }
+    }
+
+    /// The `tile_sums` pipeline for a mask table, compiled once per table; `None` for the
+    /// generic, table-driven kernel.
+    fn sums_pipeline(&self, masks: Option<&[[i32; 4]]>, radius: usize) -> wgpu::ComputePipeline {
+        let key: Vec<[i32; 4]> = match masks {
+            Some(m) => m.to_vec(),
+            // The generic kernel's key: no table (it reads the masks buffer).
+            None => Vec::new(),
+        };
+        let mut cache = self
+            .sums_pipelines
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if let Some((_, p)) = cache.iter().find(|(m, _)| *m == key) {
+            return p.clone();
+        }
+        let src = match masks {
+            Some(m) => shaders::autocorr_for(m, radius),
+            None => shaders::AUTOCORR.to_string(),
+        };
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("autocorr.wgsl (specialised)"),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+        let p = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("tile_sums"),
+                layout: None,
+                module: &module,
+                entry_point: Some("tile_sums"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        cache.push((key, p.clone()));
+        p
     }
 
     fn pipelines(&self) -> Arc<Pipelines> {
@@ -114,7 +157,6 @@ struct Pipelines {
     blur: wgpu::ComputePipeline,
     decimate: wgpu::ComputePipeline,
     pyr_up: wgpu::ComputePipeline,
-    tile_sums: wgpu::ComputePipeline,
     reduce_bands: wgpu::ComputePipeline,
     tile_means: wgpu::ComputePipeline,
     reduce_means: wgpu::ComputePipeline,
@@ -144,7 +186,6 @@ impl Pipelines {
             blur: pipe(&pyr, "blur"),
             decimate: pipe(&pyr, "decimate"),
             pyr_up: pipe(&pyr, "pyr_up"),
-            tile_sums: pipe(&ac, "tile_sums"),
             reduce_bands: pipe(&ac, "reduce_bands"),
             tile_means: pipe(&ac, "tile_means"),
             reduce_means: pipe(&ac, "reduce_means"),
@@ -192,9 +233,7 @@ struct GpuPlan {
 
 fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
     let lim = device.limits();
-    let max = lim
-        .max_buffer_size
-        .min(lim.max_storage_buffer_binding_size);
+    let max = lim.max_buffer_size.min(lim.max_storage_buffer_binding_size);
     if bytes > max {
         return Err(Error::Gpu(format!(
             "the {what} buffer needs {bytes} bytes but the device allows {max}: use a smaller batch or image"
@@ -204,7 +243,14 @@ fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
 }
 
 impl GpuPlan {
-    fn new(ctx: &GpuContext, p: &Pipelines, spec: FeatureSpec, batch: usize) -> Result<GpuPlan> {
+    fn new(
+        ctx: &GpuContext,
+        p: &Pipelines,
+        tile_sums: &wgpu::ComputePipeline,
+        specialised: bool,
+        spec: FeatureSpec,
+        batch: usize,
+    ) -> Result<GpuPlan> {
         let device = &ctx.device;
         let layout = Layout::new(&spec);
         let max_dim = device.limits().max_compute_workgroups_per_dimension;
@@ -306,19 +352,19 @@ impl GpuPlan {
                 (*kind, group)
             })
             .collect();
-        let g_tile_sums = bind(
-            device,
-            &p.tile_sums,
-            &[
-                (0, params.as_entire_binding()),
-                (1, planes.as_entire_binding()),
-                (2, bands.as_entire_binding()),
-                (3, tiles.as_entire_binding()),
-                (4, masks.as_entire_binding()),
-                (5, means.as_entire_binding()),
-                (6, partials.as_entire_binding()),
-            ],
-        );
+        let mut entries = vec![
+            (0, params.as_entire_binding()),
+            (1, planes.as_entire_binding()),
+            (2, bands.as_entire_binding()),
+            (3, tiles.as_entire_binding()),
+            (5, means.as_entire_binding()),
+            (6, partials.as_entire_binding()),
+        ];
+        if !specialised {
+            // Only the generic kernel reads the table from a buffer.
+            entries.push((4, masks.as_entire_binding()));
+        }
+        let g_tile_sums = bind(device, tile_sums, &entries);
         let g_reduce_bands = bind(
             device,
             &p.reduce_bands,
@@ -381,14 +427,16 @@ impl GpuPlan {
         &mut self,
         ctx: &GpuContext,
         p: &Pipelines,
+        tile_sums: &wgpu::ComputePipeline,
         frames: &[&Plane],
         slot: usize,
+        upload: bool,
     ) -> wgpu::SubmissionIndex {
         let cfg = &self.spec.config;
         let [cl, _, ct, _] = cfg.crop.map(|v| v as usize);
         let (w, h) = self.layout.input;
         let stride = self.layout.frame_stride as u64 * 4;
-        for (f, img) in frames.iter().enumerate() {
+        for (f, img) in frames.iter().enumerate().filter(|_| upload) {
             for y in 0..h {
                 let src = &img.data[(y + ct) * img.width + cl..(y + ct) * img.width + cl + w];
                 for (d, s) in self.upload[y * w..(y + 1) * w].iter_mut().zip(src) {
@@ -430,7 +478,7 @@ impl GpuPlan {
                 pass.set_bind_group(0, rm, &[]);
                 pass.dispatch_workgroups(nb, nf, 1);
             }
-            pass.set_pipeline(&p.tile_sums);
+            pass.set_pipeline(tile_sums);
             pass.set_bind_group(0, &self.g_tile_sums, &[]);
             pass.dispatch_workgroups(self.layout.num_tiles, nf, self.layout.chunks);
             pass.set_pipeline(&p.reduce_bands);
@@ -507,6 +555,8 @@ impl GpuPlan {
 pub struct GpuExtractor {
     ctx: Arc<GpuContext>,
     pipelines: Arc<Pipelines>,
+    tile_sums: wgpu::ComputePipeline,
+    specialised: bool,
     config: FeatureConfig,
     max_batch: usize,
     /// Plans by (input width, height, batch), most recent last (at most four kept).
@@ -524,13 +574,28 @@ impl GpuExtractor {
         Self::with_context(Arc::new(GpuContext::new()?), config)
     }
 
-    /// An extractor on a given device (e.g. the host application's).
+    /// An extractor on a given device (e.g. the host application's), with the sums kernel
+    /// specialised for the configuration's mask table.
     pub fn with_context(ctx: Arc<GpuContext>, config: &FeatureConfig) -> Result<GpuExtractor> {
+        Self::with_kernel(ctx, config, true)
+    }
+
+    /// As [`Self::with_context`]; `specialised = false` uses the generic, table-driven sums
+    /// kernel instead (one pipeline for every configuration: quicker to build, slower to run).
+    pub fn with_kernel(
+        ctx: Arc<GpuContext>,
+        config: &FeatureConfig,
+        specialised: bool,
+    ) -> Result<GpuExtractor> {
         config.validate()?;
         let pipelines = ctx.pipelines();
+        let rows = plan::mask_rows(config);
+        let tile_sums = ctx.sums_pipeline(specialised.then_some(&rows[..]), config.grid.radius());
         Ok(GpuExtractor {
             ctx,
             pipelines,
+            tile_sums,
+            specialised,
             config: config.clone(),
             max_batch: DEFAULT_MAX_BATCH,
             plans: Vec::new(),
@@ -569,7 +634,14 @@ impl GpuExtractor {
         if self.plans.len() >= 4 {
             self.plans.remove(0);
         }
-        let plan = GpuPlan::new(&self.ctx, &self.pipelines, spec, batch)?;
+        let plan = GpuPlan::new(
+            &self.ctx,
+            &self.pipelines,
+            &self.tile_sums,
+            self.specialised,
+            spec,
+            batch,
+        )?;
         self.plans.push(plan);
         Ok(self.plans.len() - 1)
     }
@@ -610,7 +682,7 @@ impl GpuExtractor {
         let mut pending: Option<(usize, usize, usize, wgpu::SubmissionIndex)> = None;
         for (c, chunk) in images.chunks(batch).enumerate() {
             let slot = c % 2;
-            let index = plan.submit(&ctx, &self.pipelines, chunk, slot);
+            let index = plan.submit(&ctx, &self.pipelines, &self.tile_sums, chunk, slot, true);
             if let Some((s, start, n, idx)) = pending.take() {
                 plan.collect(&ctx, s, n, idx, &mut out[start * len..(start + n) * len])?;
             }
@@ -701,28 +773,24 @@ impl GpuExtractor {
         self.images_into(&refs, out)
     }
 
-    /// Runs the device stages of `frames` without reading results back (for benchmarks of the
-    /// resident compute): uploads, dispatches, waits.
-    pub fn compute_only(&mut self, frames: &[Plane]) -> Result<()> {
+    /// Runs the device stages on `frames` (one batch, at most `max_batch`) without reading the
+    /// results back; with `upload = false` the frames already on the device are used again, so
+    /// a benchmark can time the resident compute alone.
+    pub fn compute_resident(&mut self, frames: &[Plane], upload: bool) -> Result<()> {
         let Some(first) = frames.first() else {
             return Ok(());
         };
         let batch = frames.len().min(self.max_batch);
         let pi = self.plan(first.width, first.height, batch)?;
         let ctx = Arc::clone(&self.ctx);
-        let refs: Vec<&Plane> = frames.iter().collect();
-        let mut last = None;
-        for chunk in refs.chunks(batch) {
-            last = Some(self.plans[pi].submit(&ctx, &self.pipelines, chunk, 0));
-        }
-        if let Some(idx) = last {
-            ctx.device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: Some(idx),
-                    timeout: None,
-                })
-                .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
-        }
+        let refs: Vec<&Plane> = frames[..batch].iter().collect();
+        let idx = self.plans[pi].submit(&ctx, &self.pipelines, &self.tile_sums, &refs, 0, upload);
+        ctx.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(idx),
+                timeout: None,
+            })
+            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
         Ok(())
     }
 }

@@ -3,7 +3,7 @@
 //! over. It mirrors the CPU pyramid (src/pyramid.rs) stage by stage.
 
 use super::uniforms::{Band, PlaneOp, Tile, CHUNK, NONE, WG};
-use crate::config::{Border, FeatureKind, Filter, Intensity, ScaleDist};
+use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
 use crate::masks::window_index;
 use crate::spec::FeatureSpec;
 
@@ -193,27 +193,7 @@ impl Layout {
         let (num_tiles, num_mtiles) = (tiles.len() as u32, mtiles.len() as u32);
         tiles.extend(mtiles);
 
-        let mut masks: Vec<[i32; 4]> = spec
-            .masks
-            .iter()
-            .map(|m| {
-                let idx: Vec<i32> = m
-                    .disps
-                    .iter()
-                    .map(|&d| window_index(rad, d) as i32)
-                    .collect();
-                [
-                    m.order() as i32,
-                    idx.first().copied().unwrap_or(0),
-                    idx.get(1).copied().unwrap_or(0),
-                    0,
-                ]
-            })
-            .collect();
-        if cfg.intensity == Intensity::Rms {
-            let centre = window_index(rad, (0, 0)) as i32;
-            masks.push([1, centre, 0, 0]);
-        }
+        let masks = mask_rows(cfg);
         let chunks = (masks.len() as u32).div_ceil(CHUNK);
         Layout {
             frame_stride,
@@ -242,4 +222,30 @@ fn push_tiles(tiles: &mut Vec<Tile>, band: u32, count: u32) {
         });
         start += n;
     }
+}
+
+/// The mask table as the shader reads it: per mask (order, window index of a_1, of a_2, 0), from
+/// [`crate::masks::mask_table`]; with `intensity = "rms"`, Σ b² (order 1 at the centre) last.
+pub fn mask_rows(cfg: &FeatureConfig) -> Vec<[i32; 4]> {
+    let rad = cfg.grid.radius();
+    let mut masks: Vec<[i32; 4]> = crate::masks::mask_table(cfg.grid, &cfg.orders)
+        .iter()
+        .map(|m| {
+            let idx: Vec<i32> = m
+                .disps
+                .iter()
+                .map(|&d| window_index(rad, d) as i32)
+                .collect();
+            [
+                m.order() as i32,
+                idx.first().copied().unwrap_or(0),
+                idx.get(1).copied().unwrap_or(0),
+                0,
+            ]
+        })
+        .collect();
+    if cfg.intensity == Intensity::Rms {
+        masks.push([1, window_index(rad, (0, 0)) as i32, 0, 0]);
+    }
+    masks
 }
