@@ -19,20 +19,15 @@ struct PlaneOp {
 @group(0) @binding(0) var<uniform> op: PlaneOp;
 @group(0) @binding(1) var<storage, read_write> planes: array<f32>;
 
-// reflect-101: ... c b | a b c ... | b a ... (the edge sample is not repeated).
+// reflect-101: ... c b | a b c ... | b a ... (the edge sample is not repeated), for the
+// positions a 5-tap kernel reaches (p in [−2, n + 1]); one reflection suffices for n ≥ 2.
 fn reflect101(p: i32, n: i32) -> i32 {
     if n == 1 {
         return 0;
     }
-    var q = p;
-    loop {
-        if q < 0 {
-            q = -q;
-        } else if q >= n {
-            q = 2 * n - 2 - q;
-        } else {
-            break;
-        }
+    var q = abs(p);
+    if q >= n {
+        q = abs(2 * n - 2 - q);
     }
     return q;
 }
