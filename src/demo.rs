@@ -10,7 +10,6 @@ use crate::error::Result;
 use crate::eval::evaluate;
 use crate::image::decode_gray;
 use crate::plane::Plane;
-use crate::plot::{scatter_png, Point};
 use std::path::Path;
 
 const TEXTURES: [(&str, &[u8]); 3] = [
@@ -133,37 +132,22 @@ pub fn run(out_dir: &Path) -> Result<String> {
     if let Some((mut model, train_feats, test_feats)) = plot_model {
         let names = model.class_names();
         let lda = model.lda()?;
-        let mut pts = Vec::new();
-        for (name, v) in &train_feats {
-            let z = lda.transform(v)?;
-            pts.push(Point {
-                x: z[0],
-                y: z[1],
-                class: names.iter().position(|n| n == name).unwrap_or(0),
-                hollow: false,
-            });
-        }
-        // Held-out windows from twice the distance, hollow.
-        if let Some((samples, labels, _)) = test_feats.last() {
-            for ((_, v), l) in samples.iter().zip(labels) {
-                let z = lda.transform(v)?;
-                pts.push(Point {
-                    x: z[0],
-                    y: z[1],
-                    class: names.iter().position(|n| n == l).unwrap_or(0),
-                    hollow: true,
-                });
-            }
-        }
-        let protos: Vec<(f64, f64, usize)> = lda
-            .prototypes()
+        let index = |l: &str| names.iter().position(|n| n == l).unwrap_or(0);
+        let mut samples: Vec<(&[f64], usize, bool)> = train_feats
             .iter()
-            .zip(lda.classes())
-            .map(|(p, &k)| (p[0], p[1], k))
+            .map(|(name, v)| (&v[..], index(name), false))
             .collect();
+        // Held-out windows from twice the distance, hollow.
+        if let Some((test, labels, _)) = test_feats.last() {
+            samples.extend(
+                test.iter()
+                    .zip(labels)
+                    .map(|((_, v), l)| (&v[..], index(l), true)),
+            );
+        }
         std::fs::create_dir_all(out_dir).map_err(|e| crate::Error::io(out_dir, e))?;
         let path = out_dir.join("demo_lda.png");
-        scatter_png(&path, &pts, &protos)?;
+        crate::plot::lda_scatter_png(&path, lda, &samples)?;
         report.push_str(&format!(
             "\nplot: {} (6 scales; first two discriminant axes; filled: training windows, hollow: test windows at 2x; crosses: prototypes; blue brick, orange grass, green gravel)\n",
             path.display()

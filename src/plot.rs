@@ -29,6 +29,33 @@ pub struct Point {
     pub hollow: bool,
 }
 
+/// Projects labelled samples onto the first two discriminant axes of `lda` and writes the
+/// scatter plot: each sample is (features, class index into the model's names, hollow); the
+/// prototypes are drawn as crosses. A one-axis transform plots on y = 0.
+pub fn lda_scatter_png(
+    path: &Path,
+    lda: &crate::classify::Lda,
+    samples: &[(&[f64], usize, bool)],
+) -> Result<()> {
+    let mut points = Vec::with_capacity(samples.len());
+    for &(v, class, hollow) in samples {
+        let z = lda.transform(v)?;
+        points.push(Point {
+            x: z[0],
+            y: z.get(1).copied().unwrap_or(0.0),
+            class,
+            hollow,
+        });
+    }
+    let protos: Vec<(f64, f64, usize)> = lda
+        .prototypes()
+        .iter()
+        .zip(lda.classes())
+        .map(|(p, &k)| (p[0], p.get(1).copied().unwrap_or(0.0), k))
+        .collect();
+    scatter_png(path, &points, &protos)
+}
+
 /// Writes the scatter plot of `points` with `prototypes` ((x, y, class)) as a PNG.
 pub fn scatter_png(path: &Path, points: &[Point], prototypes: &[(f64, f64, usize)]) -> Result<()> {
     let (w, h, margin) = (800u32, 600u32, 30.0);

@@ -559,26 +559,14 @@ fn run(cli: Cli) -> Result<()> {
                 feats.push((f, *hollow));
             }
             let lda = m.lda()?;
-            let mut pts = Vec::new();
+            let mut samples: Vec<(&[f64], usize, bool)> = Vec::new();
             for ((set, _), (f, hollow)) in sets.iter().zip(&feats) {
                 for ((_, label), v) in set.iter().zip(f) {
-                    let z = lda.transform(v)?;
                     let class = names.iter().position(|n| n == label).unwrap_or(names.len());
-                    pts.push(vctx::plot::Point {
-                        x: z[0],
-                        y: z.get(1).copied().unwrap_or(0.0),
-                        class,
-                        hollow: *hollow,
-                    });
+                    samples.push((&v[..], class, *hollow));
                 }
             }
-            let protos: Vec<(f64, f64, usize)> = lda
-                .prototypes()
-                .iter()
-                .zip(lda.classes())
-                .map(|(p, &k)| (p[0], p.get(1).copied().unwrap_or(0.0), k))
-                .collect();
-            vctx::plot::scatter_png(&output, &pts, &protos)
+            vctx::plot::lda_scatter_png(&output, lda, &samples)
         }
         Command::Demo { output } => {
             print!("{}", vctx::demo::run(&output)?);
