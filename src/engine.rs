@@ -52,7 +52,7 @@ impl Extractor {
             Backend::Gpu => Ok(Extractor::Gpu(Box::new(GpuExtractor::new(config)?))),
             Backend::Auto => match GpuExtractor::new(config) {
                 Ok(g) => Ok(Extractor::Gpu(Box::new(g))),
-                Err(e @ (Error::Gpu(_) | Error::InvalidValue { .. })) => {
+                Err(e @ Error::Gpu(_)) => {
                     eprintln!("vctx: backend auto: using the CPU ({e})");
                     Ok(Extractor::Cpu(CpuExtractor::with_threads(config, threads)?))
                 }

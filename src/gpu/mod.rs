@@ -63,14 +63,14 @@ impl GpuContext {
         }))
         .map_err(|e| Error::Gpu(format!("no GPU adapter found ({e})")))?;
         let info = adapter.get_info();
-        let have = adapter.limits();
-        let limits = wgpu::Limits {
-            max_storage_buffer_binding_size: have.max_storage_buffer_binding_size,
-            max_buffer_size: have.max_buffer_size,
-            max_storage_buffers_per_shader_stage: 8.min(have.max_storage_buffers_per_shader_stage),
-            max_compute_workgroup_storage_size: 16384.min(have.max_compute_workgroup_storage_size),
-            ..wgpu::Limits::downlevel_defaults()
-        };
+        // Everything the adapter offers: the planes of a large batch need big storage buffers.
+        let limits = adapter.limits();
+        if limits.max_storage_buffers_per_shader_stage < 6 {
+            return Err(Error::Gpu(format!(
+                "{} allows {} storage buffers per shader stage; the feature engine needs 6",
+                info.name, limits.max_storage_buffers_per_shader_stage
+            )));
+        }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vctx"),
             required_features: wgpu::Features::empty(),
@@ -229,6 +229,42 @@ struct GpuPlan {
     /// Host scratch: one cropped frame in f32, and the per-band sums in f64.
     upload: Vec<f32>,
     band_sums: Vec<f64>,
+}
+
+/// What the shaders need of a device (a host's own device may have been opened with less).
+fn check_limits(device: &wgpu::Device) -> Result<()> {
+    let l = device.limits();
+    let need = [
+        (
+            "max_storage_buffers_per_shader_stage",
+            l.max_storage_buffers_per_shader_stage,
+            6,
+        ),
+        // autocorr.wgsl: CHUNK x WG f32 sums.
+        (
+            "max_compute_workgroup_storage_size",
+            l.max_compute_workgroup_storage_size,
+            CHUNK * uniforms::WG * 4,
+        ),
+        (
+            "max_compute_invocations_per_workgroup",
+            l.max_compute_invocations_per_workgroup,
+            64,
+        ),
+        (
+            "max_compute_workgroup_size_x",
+            l.max_compute_workgroup_size_x,
+            64,
+        ),
+    ];
+    for (name, have, want) in need {
+        if have < want {
+            return Err(Error::Gpu(format!(
+                "the device's {name} is {have}; the feature engine needs at least {want}"
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
@@ -588,6 +624,7 @@ impl GpuExtractor {
         specialised: bool,
     ) -> Result<GpuExtractor> {
         config.validate()?;
+        check_limits(&ctx.device)?;
         let pipelines = ctx.pipelines();
         let rows = plan::mask_rows(config);
         let tile_sums = ctx.sums_pipeline(specialised.then_some(&rows[..]), config.grid.radius());
