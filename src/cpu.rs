@@ -331,16 +331,7 @@ impl CpuExtractor {
     /// The samples of a stereo pair under the configured `stereo` mode: one vector for `mono`
     /// (left only), `add` and `concat`; two (left, right) for `pair`.
     pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
-        if (left.width, left.height) != (right.width, right.height) {
-            return Err(Error::Stereo {
-                left: "left".into(),
-                right: "right".into(),
-                message: format!(
-                    "sizes differ: {}x{} and {}x{}",
-                    left.width, left.height, right.width, right.height
-                ),
-            });
-        }
+        crate::spec::check_pair(left, right)?;
         let n = self.image_len();
         let mut l = vec![0.0; n];
         self.image_into(left, &mut l)?;
@@ -367,24 +358,7 @@ impl CpuExtractor {
         let Some(first) = images.first() else {
             return Ok(());
         };
-        for (i, im) in images.iter().enumerate() {
-            if (im.width, im.height) != (first.width, first.height) {
-                return Err(Error::invalid(
-                    format!("batch image {i} size"),
-                    format!("{}x{}", im.width, im.height),
-                    format!(
-                        "{}x{} like the batch's first image",
-                        first.width, first.height
-                    ),
-                ));
-            }
-            if !im.all_finite() {
-                return Err(Error::NonFinite {
-                    source_name: format!("batch image {i}"),
-                    message: "pixel values must be finite".into(),
-                });
-            }
-        }
+        crate::spec::check_batch(images.iter())?;
         let workers = self.threads.min(images.len()).max(1);
         self.ensure_plans(first.width, first.height, workers)?;
         let per = images.len().div_ceil(workers);

@@ -175,3 +175,52 @@ pub fn combine_pair(stereo: Stereo, left: Vec<f64>, right: Vec<f64>) -> Vec<Vec<
         Stereo::Pair => vec![left, right],
     }
 }
+
+/// A stereo pair must have equal sizes.
+pub fn check_pair(left: &crate::plane::Plane, right: &crate::plane::Plane) -> Result<()> {
+    if (left.width, left.height) != (right.width, right.height) {
+        return Err(Error::Stereo {
+            left: "left".into(),
+            right: "right".into(),
+            message: format!(
+                "sizes differ: {}x{} and {}x{}",
+                left.width, left.height, right.width, right.height
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// A batch must have one size and finite pixels; errors name the image by its index (a batch
+/// of one: "image").
+pub fn check_batch<'a>(
+    images: impl ExactSizeIterator<Item = &'a crate::plane::Plane> + Clone,
+) -> Result<()> {
+    let single = images.len() == 1;
+    let Some(first) = images.clone().next() else {
+        return Ok(());
+    };
+    for (i, im) in images.enumerate() {
+        if (im.width, im.height) != (first.width, first.height) {
+            return Err(Error::invalid(
+                format!("batch image {i} size"),
+                format!("{}x{}", im.width, im.height),
+                format!(
+                    "{}x{} like the batch's first image",
+                    first.width, first.height
+                ),
+            ));
+        }
+        if !im.all_finite() {
+            return Err(Error::NonFinite {
+                source_name: if single {
+                    "image".into()
+                } else {
+                    format!("batch image {i}")
+                },
+                message: "pixel values must be finite".into(),
+            });
+        }
+    }
+    Ok(())
+}

@@ -350,15 +350,7 @@ fn scenario_command_writes_the_trace_and_the_plot() {
 
     // Real frames: a model trained on the bundled textures, frames of brick.
     let model = d.join("m.vctx");
-    let labels = common::data("textures/train").display().to_string();
-    let (ok, _, err) = vctx(&[
-        "train",
-        "--labels",
-        &labels,
-        "--model",
-        model.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
+    common::train_textures(&model);
     let list = d.join("frames.txt");
     std::fs::write(
         &list,

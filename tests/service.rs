@@ -7,18 +7,6 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-fn train_model(path: &Path) {
-    let labels = common::data("textures/train").display().to_string();
-    let (ok, _, err) = vctx(&[
-        "train",
-        "--labels",
-        &labels,
-        "--model",
-        path.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
-}
-
 /// Parses CSV rows (no quoted fields in these tests) into header and rows.
 fn csv(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let mut lines = text.lines();
@@ -115,7 +103,7 @@ fn stable_column(rows: &[Vec<f64>], beta: f64) -> Vec<usize> {
 fn classify_stream_adds_a_stable_class() {
     let d = tempdir("stream");
     let model = d.join("m.vctx");
-    train_model(&model);
+    common::train_textures(&model);
     let m = model.to_str().unwrap();
     // brick x4, one grass frame, brick x2, then grass for good.
     let mut frames = Vec::new();
@@ -176,7 +164,7 @@ fn spawn_serve(args: &[&str]) -> std::process::Child {
 fn serve_answers_every_request_and_keeps_going() {
     let d = tempdir("serve");
     let model = d.join("m.vctx");
-    train_model(&model);
+    common::train_textures(&model);
     let cfg = d.join("serve.toml");
     let (log, dists, feats) = (d.join("decisions.log"), d.join("d.log"), d.join("f.log"));
     std::fs::write(
@@ -288,7 +276,7 @@ fn serve_answers_every_request_and_keeps_going() {
 fn serve_saves_on_sigterm_and_answers_over_tcp() {
     let d = tempdir("serve-signal");
     let model = d.join("m.vctx");
-    train_model(&model);
+    common::train_textures(&model);
     let g0 = texture("test", "grass", 0);
     let mut child = spawn_serve(&["--model", model.to_str().unwrap()]);
     let mut stdin = child.stdin.take().unwrap();

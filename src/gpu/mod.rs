@@ -689,28 +689,7 @@ impl GpuExtractor {
         let Some(first) = images.first() else {
             return Ok(());
         };
-        for (i, im) in images.iter().enumerate() {
-            if (im.width, im.height) != (first.width, first.height) {
-                return Err(Error::invalid(
-                    format!("batch image {i} size"),
-                    format!("{}x{}", im.width, im.height),
-                    format!(
-                        "{}x{} like the batch's first image",
-                        first.width, first.height
-                    ),
-                ));
-            }
-            if !im.all_finite() {
-                return Err(Error::NonFinite {
-                    source_name: if images.len() == 1 {
-                        "image".into()
-                    } else {
-                        format!("batch image {i}")
-                    },
-                    message: "pixel values must be finite".into(),
-                });
-            }
-        }
+        crate::spec::check_batch(images.iter().copied())?;
         let batch = images.len().min(self.max_batch);
         let pi = self.plan(first.width, first.height, batch)?;
         let ctx = Arc::clone(&self.ctx);
@@ -767,16 +746,7 @@ impl GpuExtractor {
 
     /// The samples of a stereo pair (both images in one submission).
     pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
-        if (left.width, left.height) != (right.width, right.height) {
-            return Err(Error::Stereo {
-                left: "left".into(),
-                right: "right".into(),
-                message: format!(
-                    "sizes differ: {}x{} and {}x{}",
-                    left.width, left.height, right.width, right.height
-                ),
-            });
-        }
+        crate::spec::check_pair(left, right)?;
         let n = self.image_len();
         if self.config.stereo == Stereo::Mono {
             let mut l = vec![0.0; n];

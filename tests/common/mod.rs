@@ -99,3 +99,16 @@ pub fn texture(split: &str, label: &str, n: usize) -> String {
         .display()
         .to_string()
 }
+
+/// Trains a model on the bundled texture set (tests/data/textures/train) through the binary.
+pub fn train_textures(model: &std::path::Path) {
+    let labels = data("textures/train").display().to_string();
+    let (ok, _, err) = vctx(&[
+        "train",
+        "--labels",
+        &labels,
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+}
