@@ -226,6 +226,8 @@ struct GpuPlan {
     g_reduce_bands: wgpu::BindGroup,
     g_tile_means: Option<wgpu::BindGroup>,
     g_reduce_means: Option<wgpu::BindGroup>,
+    /// Each mask's order (for the rms normalisation).
+    orders: Vec<usize>,
     /// Host scratch: one cropped frame in f32, and the per-band sums in f64.
     upload: Vec<f32>,
     band_sums: Vec<f64>,
@@ -440,6 +442,7 @@ impl GpuPlan {
         };
         let nm_cpu = spec.masks.len();
         Ok(GpuPlan {
+            orders: spec.masks.iter().map(|m| m.order()).collect(),
             upload: vec![0.0; layout.input.0 * layout.input.1],
             band_sums: vec![0.0; nb * (nm_cpu + 1)],
             ops: layout.ops.iter().map(|(_, o)| *o).collect(),
@@ -553,7 +556,7 @@ impl GpuPlan {
         rx.recv()
             .map_err(|e| Error::Gpu(format!("readback never completed: {e}")))?
             .map_err(|e| Error::Gpu(format!("cannot map the readback buffer: {e}")))?;
-        let orders: Vec<usize> = self.spec.masks.iter().map(|m| m.order()).collect();
+        let orders = &self.orders;
         let nm_cpu = orders.len();
         let image_len = self.spec.image_len();
         let result = {
@@ -575,7 +578,7 @@ impl GpuPlan {
                     }
                 }
                 let o = &mut out[f * image_len..(f + 1) * image_len];
-                if let Err(e) = self.spec.finish(&self.band_sums, &orders, o) {
+                if let Err(e) = self.spec.finish(&self.band_sums, orders, o) {
                     result = Err(e);
                     break;
                 }
