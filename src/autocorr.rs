@@ -16,8 +16,9 @@ use crate::masks::{Disp, Mask};
 
 /// f64 lanes per accumulator: one AVX-512 register, two AVX2 registers.
 const LANES: usize = 8;
-/// Most masks summed in one pass over a row.
-const GROUP: usize = 4;
+/// Most masks summed in one pass over a row (8: 16 accumulators in flight with two vectors per
+/// step; measured 16% faster than 4 at 640x480, 3x3 and 5x5, one thread).
+const GROUP: usize = 8;
 
 /// A group of masks summed in one pass: Σ u · v · q_j (order 2), Σ u · q_j (order 1, `first`
 /// is None), or Σ u (order 0, `seconds` empty).
@@ -230,6 +231,10 @@ fn block_sums_impl(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, o
                 2 => run!(2),
                 3 => run!(3),
                 4 => run!(4),
+                5 => run!(5),
+                6 => run!(6),
+                7 => run!(7),
+                8 => run!(8),
                 n => unreachable!("group of {n} masks"),
             }
         }
@@ -411,6 +416,10 @@ mod simd {
                     2 => run!(2),
                     3 => run!(3),
                     4 => run!(4),
+                    5 => run!(5),
+                    6 => run!(6),
+                    7 => run!(7),
+                    8 => run!(8),
                     n => unreachable!("group of {n} masks"),
                 }
             }
