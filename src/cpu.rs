@@ -6,7 +6,7 @@
 //! gives each worker whole frames instead.
 
 use crate::autocorr::{block_sum_squares, block_sums, row_blocks, MaskPlan, RowBlock};
-use crate::config::{Border, Combine, FeatureConfig, FeatureKind, Intensity, Stereo};
+use crate::config::{Border, FeatureConfig, FeatureKind, Intensity, Stereo};
 use crate::error::{Error, Result};
 use crate::plane::Plane;
 use crate::pyramid::{pyr_down, Pyramid};
@@ -269,14 +269,6 @@ impl CpuExtractor {
         crate::spec::descriptor_len(&self.config)
     }
 
-    fn image_len(&self) -> usize {
-        let nm = self.masks.len();
-        match self.config.combine {
-            Combine::Add => nm,
-            Combine::Concat => nm * self.config.scales as usize,
-        }
-    }
-
     /// Makes sure `count` plans exist for `width` x `height`.
     fn ensure_plans(&mut self, width: usize, height: usize, count: usize) -> Result<()> {
         if self
@@ -310,14 +302,7 @@ impl CpuExtractor {
 
     /// The feature vector of one mono image (`descriptor_len` values, `stereo` must be `mono`).
     pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
-        if self.config.stereo != Stereo::Mono {
-            return Err(Error::invalid(
-                "features.stereo",
-                self.config.stereo,
-                "mono for a single image; use extract_pair for stereo",
-            ));
-        }
-        check_len("feature output", self.descriptor_len(), out.len())?;
+        crate::spec::check_mono_output(&self.config, "a single image", 1, out.len())?;
         self.image_into(image, out)
     }
 
@@ -332,7 +317,7 @@ impl CpuExtractor {
     /// (left only), `add` and `concat`; two (left, right) for `pair`.
     pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
         crate::spec::check_pair(left, right)?;
-        let n = self.image_len();
+        let n = crate::spec::image_len(&self.config);
         let mut l = vec![0.0; n];
         self.image_into(left, &mut l)?;
         if self.config.stereo == Stereo::Mono {
@@ -347,14 +332,7 @@ impl CpuExtractor {
     /// (`images.len() * descriptor_len` values), whole frames spread over the workers.
     pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
         let d = self.descriptor_len();
-        check_len("batch feature output", images.len() * d, out.len())?;
-        if self.config.stereo != Stereo::Mono {
-            return Err(Error::invalid(
-                "features.stereo",
-                self.config.stereo,
-                "mono for extract_batch",
-            ));
-        }
+        crate::spec::check_mono_output(&self.config, "extract_batch", images.len(), out.len())?;
         let Some(first) = images.first() else {
             return Ok(());
         };
@@ -384,15 +362,4 @@ impl CpuExtractor {
         }?;
         Ok(())
     }
-}
-
-fn check_len(what: &str, expected: usize, got: usize) -> Result<()> {
-    if expected != got {
-        return Err(Error::Length {
-            what: what.into(),
-            expected,
-            got,
-        });
-    }
-    Ok(())
 }

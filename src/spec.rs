@@ -133,17 +133,52 @@ impl FeatureSpec {
     }
 }
 
-/// Descriptor length of a configuration (independent of the image size).
-pub fn descriptor_len(config: &FeatureConfig) -> usize {
+/// Length of one image's vector under a configuration (masks, times scales with concat).
+pub fn image_len(config: &FeatureConfig) -> usize {
     let per_band = mask_table(config.grid, &config.orders).len();
-    let image = match config.combine {
+    match config.combine {
         Combine::Add => per_band,
         Combine::Concat => per_band * config.scales as usize,
-    };
+    }
+}
+
+/// Descriptor length of a configuration (independent of the image size).
+pub fn descriptor_len(config: &FeatureConfig) -> usize {
+    let image = image_len(config);
     match config.stereo {
         Stereo::Concat => 2 * image,
         _ => image,
     }
+}
+
+/// The checks before a single image or a batch of mono images: `stereo` must be `mono`
+/// (`call` names the call, e.g. "extract_batch") and `out` must hold `images` descriptors.
+pub fn check_mono_output(
+    config: &FeatureConfig,
+    call: &str,
+    images: usize,
+    out: usize,
+) -> Result<()> {
+    if config.stereo != Stereo::Mono {
+        return Err(Error::invalid(
+            "features.stereo",
+            config.stereo,
+            format!("mono for {call}; use extract_pair for stereo"),
+        ));
+    }
+    let expected = images * descriptor_len(config);
+    if out != expected {
+        return Err(Error::Length {
+            what: if images == 1 {
+                "feature output".into()
+            } else {
+                "batch feature output".into()
+            },
+            expected,
+            got: out,
+        });
+    }
+    Ok(())
 }
 
 /// Column names of a configuration's feature vector (see [`FeatureSpec::feature_names`]).

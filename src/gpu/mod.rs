@@ -713,30 +713,9 @@ impl GpuExtractor {
         Ok(())
     }
 
-    fn image_len(&self) -> usize {
-        let nm = crate::masks::mask_table(self.config.grid, &self.config.orders).len();
-        match self.config.combine {
-            crate::config::Combine::Add => nm,
-            crate::config::Combine::Concat => nm * self.config.scales as usize,
-        }
-    }
-
     /// The feature vector of one mono image into `out` (`stereo` must be `mono`).
     pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
-        if self.config.stereo != Stereo::Mono {
-            return Err(Error::invalid(
-                "features.stereo",
-                self.config.stereo,
-                "mono for a single image; use extract_pair for stereo",
-            ));
-        }
-        if out.len() != self.descriptor_len() {
-            return Err(Error::Length {
-                what: "feature output".into(),
-                expected: self.descriptor_len(),
-                got: out.len(),
-            });
-        }
+        crate::spec::check_mono_output(&self.config, "a single image", 1, out.len())?;
         self.images_into(&[image], out)
     }
 
@@ -750,7 +729,7 @@ impl GpuExtractor {
     /// The samples of a stereo pair (both images in one submission).
     pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
         crate::spec::check_pair(left, right)?;
-        let n = self.image_len();
+        let n = crate::spec::image_len(&self.config);
         if self.config.stereo == Stereo::Mono {
             let mut l = vec![0.0; n];
             self.images_into(&[left], &mut l)?;
@@ -764,21 +743,7 @@ impl GpuExtractor {
 
     /// Feature vectors of a batch of equally sized mono images into `out`.
     pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
-        let d = self.descriptor_len();
-        if out.len() != images.len() * d {
-            return Err(Error::Length {
-                what: "batch feature output".into(),
-                expected: images.len() * d,
-                got: out.len(),
-            });
-        }
-        if self.config.stereo != Stereo::Mono {
-            return Err(Error::invalid(
-                "features.stereo",
-                self.config.stereo,
-                "mono for extract_batch",
-            ));
-        }
+        crate::spec::check_mono_output(&self.config, "extract_batch", images.len(), out.len())?;
         let refs: Vec<&Plane> = images.iter().collect();
         self.images_into(&refs, out)
     }
