@@ -769,6 +769,3 @@ impl GpuExtractor {
         Ok(())
     }
 }
-
-/// Masks per workgroup (for the docs and benches).
-pub const MASKS_PER_WORKGROUP: u32 = CHUNK;
