@@ -107,16 +107,13 @@ impl Model {
     /// clustering measures them in, without training anything.
     pub fn cluster_distances(&mut self, x: &[f64], source: &str) -> Result<Vec<f64>> {
         super::stats::check_sample(x, self.dim(), source)?;
-        let mut distances = vec![f64::INFINITY; self.stats.classes.len()];
+        let n = self.stats.classes.len();
         if self.stats.total() == 0 {
-            return Ok(distances);
+            return Ok(vec![f64::INFINITY; n]);
         }
         let (lda, space) = self.cluster_space()?;
         let local = lda.space_distances(x, space, source)?;
-        for (&c, d) in lda.classes().iter().zip(&local) {
-            distances[c] = *d;
-        }
-        Ok(distances)
+        Ok(lda.by_model_class(&local, n, f64::INFINITY))
     }
 
     /// Clusters one sample under `cfg` (SPEC §5): distances to all classes, the border of the
@@ -141,10 +138,7 @@ impl Model {
         let local = lda.space_distances(x, space, source)?;
         let nearest = argmin(&local);
         let k = lda.classes()[nearest];
-        let mut distances = vec![f64::INFINITY; n_classes];
-        for (&c, d) in lda.classes().iter().zip(&local) {
-            distances[c] = *d;
-        }
+        let distances = lda.by_model_class(&local, n_classes, f64::INFINITY);
         // Fewer than two classes: the bootstrap's within rule, whatever the configured border.
         let rule = if populated < 2 {
             ClusterBorder::Within

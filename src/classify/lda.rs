@@ -202,6 +202,16 @@ impl Lda {
         Ok(project(t, &self.shifted(x)))
     }
 
+    /// Spreads values in the order of [`Lda::classes`] over all `n_classes` classes of the
+    /// statistics, `fill` for the classes without samples.
+    pub fn by_model_class(&self, local: &[f64], n_classes: usize, fill: f64) -> Vec<f64> {
+        let mut out = vec![fill; n_classes];
+        for (&c, v) in self.classes.iter().zip(local) {
+            out[c] = *v;
+        }
+        out
+    }
+
     /// Prototypes m_k in the LDA space, in the order of [`Lda::classes`].
     pub fn prototypes(&self) -> &[Vec<f64>] {
         &self.prototypes

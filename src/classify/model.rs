@@ -120,23 +120,16 @@ impl Model {
 
     /// Classifies a feature vector under `mode`; the returned class indexes `class_names()`.
     pub fn classify(&mut self, x: &[f64], mode: Mode, source: &str) -> Result<Decision> {
+        let n = self.stats.classes.len();
         let lda = self.lda()?;
         let mut d = lda.decide(x, mode, source)?;
         // Map transform-local indices back to model class indices (classes without samples
         // have no distance: they are absent from the decision).
-        let map = lda.classes().to_vec();
-        if map.len() != self.stats.classes.len() {
-            let n = self.stats.classes.len();
-            let mut dist = vec![f64::INFINITY; n];
-            let mut post = vec![0.0; n];
-            for (i, &k) in map.iter().enumerate() {
-                dist[k] = d.distances[i];
-                post[k] = d.posteriors[i];
-            }
+        if lda.classes().len() != n {
             d = Decision {
-                class: map[d.class],
-                distances: dist,
-                posteriors: post,
+                class: lda.classes()[d.class],
+                distances: lda.by_model_class(&d.distances, n, f64::INFINITY),
+                posteriors: lda.by_model_class(&d.posteriors, n, 0.0),
             };
         }
         Ok(d)

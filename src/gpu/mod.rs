@@ -105,6 +105,17 @@ impl GpuContext {
         }
     }
 
+    /// Blocks until submission `index` has run.
+    fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: None,
+            })
+            .map(|_| ())
+            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))
+    }
+
     /// The `tile_sums` pipeline for a mask table, compiled once per table; `None` for the
     /// generic, table-driven kernel.
     fn sums_pipeline(&self, masks: Option<&[[i32; 4]]>, radius: usize) -> wgpu::ComputePipeline {
@@ -547,12 +558,7 @@ impl GpuPlan {
         buf.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        ctx.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(index),
-                timeout: None,
-            })
-            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
+        ctx.wait(index)?;
         rx.recv()
             .map_err(|e| Error::Gpu(format!("readback never completed: {e}")))?
             .map_err(|e| Error::Gpu(format!("cannot map the readback buffer: {e}")))?;
@@ -760,12 +766,7 @@ impl GpuExtractor {
         let ctx = Arc::clone(&self.ctx);
         let refs: Vec<&Plane> = frames[..batch].iter().collect();
         let idx = self.plans[pi].submit(&ctx, &self.pipelines, &self.tile_sums, &refs, 0, upload);
-        ctx.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(idx),
-                timeout: None,
-            })
-            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
+        ctx.wait(idx)?;
         Ok(())
     }
 }
