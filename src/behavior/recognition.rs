@@ -128,12 +128,15 @@ impl ModelFrames {
 impl FrameClassifier for ModelFrames {
     fn classify(&mut self, _t: f64) -> Result<(Vec<String>, Vec<f64>)> {
         let names = self.model.class_names();
-        if self.next >= self.frames.len() {
-            if let Some(d) = &self.last {
-                return Ok((names, d.clone()));
-            }
+        // Past the last frame (so after at least one classification): the last result again.
+        if let Some(d) = self
+            .last
+            .as_ref()
+            .filter(|_| self.next >= self.frames.len())
+        {
+            return Ok((names, d.clone()));
         }
-        let path = &self.frames[self.next.min(self.frames.len() - 1)];
+        let path = &self.frames[self.next];
         let name = path.display().to_string();
         let img = crate::image::load_gray(path)?;
         let x = self
