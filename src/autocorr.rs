@@ -7,28 +7,37 @@
 //! Rather than one pass per mask, each row is visited once per *group*: masks that share a_1 are
 //! summed together as Σ_x u(x)·v(x)·q_j(x) with u the reference row, v the row shifted by a_1 and
 //! q_j the rows shifted by each a_2, so the product u·v is formed once and reused across the
-//! group (the Σ f·v vᵀ formulation, blocked by rows). Each sum uses `LANES` independent f64
-//! accumulators, which LLVM vectorises (a single running sum would not vectorise, since float
-//! addition is not reassociated). Rows are cut into fixed blocks, independent of the thread
-//! count, and block sums are added in order, so results do not depend on `--threads`.
+//! group (the Σ f·v vᵀ formulation, blocked by rows).
+//!
+//! Memory layout: the 2r + 1 rows a reference row needs are kept in a small ring, each copied
+//! once into an *interleaved* layout where lane l of vector j holds column x0 + l·m + j − r
+//! (m = ceil(nx / 8)). A shift by dx is then the aligned vector j + dx, so the hot loop makes
+//! only aligned loads (unaligned 64-byte loads split cache lines and halved the throughput) and
+//! the ring stays in L1 even for 5x5. Each sum keeps 8 lanes per accumulator; rows are cut into
+//! fixed blocks, independent of the thread count, and block sums are added in order, so results
+//! do not depend on `--threads`.
 
 use crate::masks::{Disp, Mask};
 
-/// f64 lanes per accumulator: one AVX-512 register, two AVX2 registers.
+/// f64 lanes per accumulator and of the interleaved layout: one AVX-512 register, two AVX2.
 const LANES: usize = 8;
-/// Most masks summed in one pass over a row (8: 16 accumulators in flight with two vectors per
-/// step; measured 16% faster than 4 at 640x480, 3x3 and 5x5, one thread).
-const GROUP: usize = 8;
+/// Most masks summed in one pass over a row (the kernels are instantiated up to this many).
+const MAX_GROUP: usize = 16;
 
-/// A group of masks summed in one pass: Σ u · v · q_j (order 2), Σ u · q_j (order 1, `first`
-/// is None), or Σ u (order 0, `seconds` empty).
+/// A group of masks summed in one pass over a row.
 #[derive(Clone, Debug)]
-struct Group {
-    first: Option<Disp>,
-    /// (output index, displacement) of each q_j.
-    seconds: Vec<(usize, Disp)>,
-    /// Output index of the order-0 mask, for the group that sums u alone.
-    order0: Option<usize>,
+enum Group {
+    /// Σ u (the order-0 mask, its output index).
+    Order0(usize),
+    /// Σ u · v · q_j with v the row shifted by `first` (order 2), or Σ u · q_j (order 1,
+    /// `first` None); `seconds` holds (output index, displacement of q_j).
+    Shared {
+        first: Option<Disp>,
+        seconds: Vec<(usize, Disp)>,
+    },
+    /// Σ u · v_j · q_j for masks whose first displacement no other mask shares, summed
+    /// together so their FMA chains overlap: (output index, a_1, a_2).
+    Pairs(Vec<(usize, Disp, Disp)>),
 }
 
 /// The masks of a table arranged into row-pass groups, for one window radius.
@@ -38,21 +47,22 @@ pub struct MaskPlan {
     len: usize,
     orders: Vec<usize>,
     groups: Vec<Group>,
+    /// The kernel variant, and the most masks per group that fit its registers.
+    isa: crate::isa::Isa,
+    group: usize,
 }
 
 impl MaskPlan {
     /// Arranges `masks` (every displacement within radius `radius`).
     pub fn new(masks: &[Mask], radius: usize) -> MaskPlan {
+        let isa = crate::isa::isa();
+        let group = group_size(isa);
         let mut groups: Vec<Group> = Vec::new();
         let mut order1: Vec<(usize, Disp)> = Vec::new();
         let mut by_first: Vec<(Disp, Vec<(usize, Disp)>)> = Vec::new();
         for (i, m) in masks.iter().enumerate() {
             match m.disps.as_slice() {
-                [] => groups.push(Group {
-                    first: None,
-                    seconds: Vec::new(),
-                    order0: Some(i),
-                }),
+                [] => groups.push(Group::Order0(i)),
                 [a] => order1.push((i, *a)),
                 [a, b] => match by_first.iter_mut().find(|(f, _)| f == a) {
                     Some((_, v)) => v.push((i, *b)),
@@ -61,27 +71,35 @@ impl MaskPlan {
                 _ => unreachable!("orders above 2 are rejected by FeatureConfig::validate"),
             }
         }
-        for chunk in order1.chunks(GROUP) {
-            groups.push(Group {
+        for chunk in order1.chunks(group) {
+            groups.push(Group::Shared {
                 first: None,
                 seconds: chunk.to_vec(),
-                order0: None,
             });
         }
+        let mut singles = Vec::new();
         for (first, seconds) in by_first {
-            for chunk in seconds.chunks(GROUP) {
-                groups.push(Group {
+            if let [(i, second)] = seconds[..] {
+                singles.push((i, first, second));
+                continue;
+            }
+            for chunk in seconds.chunks(group) {
+                groups.push(Group::Shared {
                     first: Some(first),
                     seconds: chunk.to_vec(),
-                    order0: None,
                 });
             }
+        }
+        for chunk in singles.chunks(group) {
+            groups.push(Group::Pairs(chunk.to_vec()));
         }
         MaskPlan {
             radius,
             len: masks.len(),
             orders: masks.iter().map(|m| m.order()).collect(),
             groups,
+            isa,
+            group,
         }
     }
 
@@ -129,143 +147,82 @@ pub fn row_blocks(y0: usize, y1: usize, x0: usize, nx: usize, target: usize) -> 
         .collect()
 }
 
-/// a·b + c, unfused: the portable path runs on CPUs without FMA, where `mul_add` is a libm call.
-#[inline(always)]
-fn mac(a: f64, b: f64, c: f64) -> f64 {
-    a * b + c
-}
-
 /// Pairwise sum of the lane accumulators.
 #[inline(always)]
 fn hsum(a: &[f64; LANES]) -> f64 {
     ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
 }
 
-/// Loads `LANES` values at `o` as a fixed-size array (one bounds check, then SIMD-friendly).
-#[inline(always)]
-fn lanes(s: &[f64], o: usize) -> &[f64; LANES] {
-    s[o..o + LANES].try_into().expect("slice of LANES values")
-}
-
-/// Σ_x u v q_j for N rows q_j (v = None: Σ_x u q_j).
-#[inline(always)]
-fn sums<const N: usize>(u: &[f64], v: Option<&[f64]>, q: [&[f64]; N]) -> [f64; N] {
-    let n = u.len();
-    let mut acc = [[0.0f64; LANES]; N];
-    let chunks = n / LANES;
-    for c in 0..chunks {
-        let o = c * LANES;
-        let uc = lanes(u, o);
-        let p: [f64; LANES] = match v {
-            Some(v) => {
-                let vc = lanes(v, o);
-                std::array::from_fn(|l| uc[l] * vc[l])
-            }
-            None => *uc,
-        };
-        for k in 0..N {
-            let qc = lanes(q[k], o);
-            let a = &mut acc[k];
-            for l in 0..LANES {
-                a[l] = mac(p[l], qc[l], a[l]);
-            }
-        }
-    }
-    let mut out = [0.0; N];
-    for k in 0..N {
-        let mut tail = 0.0;
-        for x in chunks * LANES..n {
-            let p = match v {
-                Some(v) => u[x] * v[x],
-                None => u[x],
-            };
-            tail = mac(p, q[k][x], tail);
-        }
-        out[k] = hsum(&acc[k]) + tail;
-    }
-    out
-}
-
-/// Σ_x u (order 0).
-#[inline(always)]
-fn sum1(u: &[f64]) -> f64 {
-    let mut acc = [0.0f64; LANES];
-    let chunks = u.chunks_exact(LANES);
-    let tail: f64 = chunks.remainder().iter().sum();
-    for c in chunks {
-        for l in 0..LANES {
-            acc[l] += c[l];
-        }
-    }
-    hsum(&acc) + tail
-}
-
-/// Raw sums of one block of rows of a band (data row-major, `width` wide), added into `out`.
-#[inline(always)]
-fn block_sums_impl(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, out: &mut [f64]) {
-    let slice = |y: usize, d: Disp| -> &[f64] {
-        let start = (y as isize + d.0 as isize) as usize * width
-            + (blk.x0 as isize + d.1 as isize) as usize;
-        &data[start..start + blk.nx]
-    };
-    for y in blk.y0..blk.y1 {
-        let u = slice(y, (0, 0));
-        for g in &plan.groups {
-            if let Some(i) = g.order0 {
-                out[i] += sum1(u);
-                continue;
-            }
-            let v = g.first.map(|d| slice(y, d));
-            let s = &g.seconds;
-            macro_rules! run {
-                ($n:literal) => {{
-                    let q: [&[f64]; $n] = std::array::from_fn(|j| slice(y, s[j].1));
-                    let r = sums::<$n>(u, v, q);
-                    for j in 0..$n {
-                        out[s[j].0] += r[j];
-                    }
-                }};
-            }
-            match s.len() {
-                1 => run!(1),
-                2 => run!(2),
-                3 => run!(3),
-                4 => run!(4),
-                5 => run!(5),
-                6 => run!(6),
-                7 => run!(7),
-                8 => run!(8),
-                n => unreachable!("group of {n} masks"),
+/// The few vector operations the sums need, on `LANES` f64 values at once.
+trait Simd {
+    type V: Copy;
+    /// Registers one `V` occupies, and the size of the register file (for group sizes).
+    const REGS: usize;
+    const FILE: usize;
+    unsafe fn zero() -> Self::V;
+    unsafe fn load(p: *const f64) -> Self::V;
+    unsafe fn store(p: *mut f64, v: Self::V);
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+    /// a·b + c (fused where the CPU has FMA).
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// Writes the 8x8 block `src[l][j]` (8 rows of 8 values) transposed: `dst[j * 8 + l]`.
+    #[inline(always)]
+    unsafe fn transpose8(src: [*const f64; LANES], dst: *mut f64) {
+        for j in 0..LANES {
+            for (l, s) in src.iter().enumerate() {
+                *dst.add(j * LANES + l) = *s.add(j);
             }
         }
     }
 }
 
-/// Explicit SIMD for the row sums: LLVM's auto-vectoriser splits the lane arrays above into
-/// 128-bit pieces with shuffles, so the hot loop is written with intrinsics, once, generically.
+/// Plain arrays: what LLVM makes of them with SSE2 (CPUs without AVX2).
+struct Portable;
+
+impl Simd for Portable {
+    type V = [f64; LANES];
+    const REGS: usize = 4;
+    const FILE: usize = 16;
+    #[inline(always)]
+    unsafe fn zero() -> Self::V {
+        [0.0; LANES]
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f64) -> Self::V {
+        *(p as *const [f64; LANES])
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f64, v: Self::V) {
+        *(p as *mut [f64; LANES]) = v;
+    }
+    #[inline(always)]
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l] + b[l])
+    }
+    #[inline(always)]
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l] * b[l])
+    }
+    #[inline(always)]
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        // Unfused: without FMA hardware `mul_add` is a libm call.
+        std::array::from_fn(|l| a[l] * b[l] + c[l])
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
-mod simd {
-    use super::{Disp, MaskPlan, RowBlock};
+mod x86 {
+    use super::{Simd, LANES};
     use core::arch::x86_64::*;
-
-    /// The few vector operations the sums need.
-    pub trait Simd {
-        type V: Copy;
-        const L: usize;
-        unsafe fn zero() -> Self::V;
-        unsafe fn load(p: *const f64) -> Self::V;
-        unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
-        unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
-        unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
-        unsafe fn hsum(v: Self::V) -> f64;
-    }
 
     pub struct Avx512;
     pub struct Avx2;
 
     impl Simd for Avx512 {
         type V = __m512d;
-        const L: usize = 8;
+        const REGS: usize = 1;
+        const FILE: usize = 32;
         #[inline(always)]
         unsafe fn zero() -> __m512d {
             _mm512_setzero_pd()
@@ -273,6 +230,10 @@ mod simd {
         #[inline(always)]
         unsafe fn load(p: *const f64) -> __m512d {
             _mm512_loadu_pd(p)
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f64, v: __m512d) {
+            _mm512_storeu_pd(p, v)
         }
         #[inline(always)]
         unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
@@ -286,167 +247,384 @@ mod simd {
         unsafe fn fma(a: __m512d, b: __m512d, c: __m512d) -> __m512d {
             _mm512_fmadd_pd(a, b, c)
         }
+        /// Three shuffle stages (24 shuffles) instead of 64 scalar moves.
         #[inline(always)]
-        unsafe fn hsum(v: __m512d) -> f64 {
-            let mut a = [0.0f64; 8];
-            _mm512_storeu_pd(a.as_mut_ptr(), v);
-            ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+        unsafe fn transpose8(src: [*const f64; LANES], dst: *mut f64) {
+            let r: [__m512d; 8] = std::array::from_fn(|l| _mm512_loadu_pd(src[l]));
+            // t[2i] = (r[2i]_0, r[2i+1]_0, r[2i]_2, r[2i+1]_2, ..), t[2i+1] the odd columns.
+            let mut t = [_mm512_setzero_pd(); 8];
+            for i in 0..4 {
+                t[2 * i] = _mm512_unpacklo_pd(r[2 * i], r[2 * i + 1]);
+                t[2 * i + 1] = _mm512_unpackhi_pd(r[2 * i], r[2 * i + 1]);
+            }
+            let lo2 = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+            let hi2 = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+            // u[0] = rows 0-3 of columns 0 and 4, u[1] columns 2 and 6, u[2] 1 and 5, u[3] 3 and 7;
+            // u[4..8] the same for rows 4-7.
+            let mut u = [_mm512_setzero_pd(); 8];
+            for h in 0..2 {
+                let (a, b, c, d) = (t[4 * h], t[4 * h + 1], t[4 * h + 2], t[4 * h + 3]);
+                u[4 * h] = _mm512_permutex2var_pd(a, lo2, c);
+                u[4 * h + 1] = _mm512_permutex2var_pd(a, hi2, c);
+                u[4 * h + 2] = _mm512_permutex2var_pd(b, lo2, d);
+                u[4 * h + 3] = _mm512_permutex2var_pd(b, hi2, d);
+            }
+            let lo4 = _mm512_set_epi64(11, 10, 9, 8, 3, 2, 1, 0);
+            let hi4 = _mm512_set_epi64(15, 14, 13, 12, 7, 6, 5, 4);
+            // Column j comes from u[k] (k = 0, 2, 1, 3 for j = 0, 1, 2, 3) and u[k + 4].
+            for (j, k) in [(0, 0), (1, 2), (2, 1), (3, 3)] {
+                let c0 = _mm512_permutex2var_pd(u[k], lo4, u[k + 4]);
+                let c4 = _mm512_permutex2var_pd(u[k], hi4, u[k + 4]);
+                _mm512_storeu_pd(dst.add(j * LANES), c0);
+                _mm512_storeu_pd(dst.add((j + 4) * LANES), c4);
+            }
         }
     }
 
+    /// Two 4-lane registers per 8-lane value.
     impl Simd for Avx2 {
-        type V = __m256d;
-        const L: usize = 4;
+        type V = (__m256d, __m256d);
+        const REGS: usize = 2;
+        const FILE: usize = 16;
         #[inline(always)]
-        unsafe fn zero() -> __m256d {
-            _mm256_setzero_pd()
+        unsafe fn zero() -> Self::V {
+            (_mm256_setzero_pd(), _mm256_setzero_pd())
         }
         #[inline(always)]
-        unsafe fn load(p: *const f64) -> __m256d {
-            _mm256_loadu_pd(p)
+        unsafe fn load(p: *const f64) -> Self::V {
+            (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(LANES / 2)))
         }
         #[inline(always)]
-        unsafe fn add(a: __m256d, b: __m256d) -> __m256d {
-            _mm256_add_pd(a, b)
+        unsafe fn store(p: *mut f64, v: Self::V) {
+            _mm256_storeu_pd(p, v.0);
+            _mm256_storeu_pd(p.add(LANES / 2), v.1)
         }
         #[inline(always)]
-        unsafe fn mul(a: __m256d, b: __m256d) -> __m256d {
-            _mm256_mul_pd(a, b)
+        unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+            (_mm256_add_pd(a.0, b.0), _mm256_add_pd(a.1, b.1))
         }
         #[inline(always)]
-        unsafe fn fma(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
-            _mm256_fmadd_pd(a, b, c)
+        unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+            (_mm256_mul_pd(a.0, b.0), _mm256_mul_pd(a.1, b.1))
         }
         #[inline(always)]
-        unsafe fn hsum(v: __m256d) -> f64 {
-            let mut a = [0.0f64; 4];
-            _mm256_storeu_pd(a.as_mut_ptr(), v);
-            (a[0] + a[2]) + (a[1] + a[3])
+        unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+            (
+                _mm256_fmadd_pd(a.0, b.0, c.0),
+                _mm256_fmadd_pd(a.1, b.1, c.1),
+            )
         }
     }
+}
 
-    /// Σ_x u·v·q_k (v = None: Σ_x u·q_k), two vectors per step so 2N FMA chains are in flight.
-    /// Every slice must hold at least `u.len()` values.
-    #[inline(always)]
-    unsafe fn sums<S: Simd, const N: usize>(
-        u: &[f64],
-        v: Option<&[f64]>,
-        q: [&[f64]; N],
-    ) -> [f64; N] {
-        let n = u.len();
-        let up = u.as_ptr();
-        let qp: [*const f64; N] = std::array::from_fn(|k| {
-            assert!(q[k].len() >= n);
-            q[k].as_ptr()
-        });
-        let vp = v.map(|v| {
-            assert!(v.len() >= n);
-            v.as_ptr()
-        });
-        let prod = |o: usize| match vp {
-            Some(vp) => S::mul(S::load(up.add(o)), S::load(vp.add(o))),
-            None => S::load(up.add(o)),
-        };
-        let mut a0 = [S::zero(); N];
+/// Most masks one row pass sums for this vector width: accumulators, u, the product and a
+/// loaded row must fit the register file (16 for AVX-512, 5 for AVX2, 2 without).
+fn group_size(isa: crate::isa::Isa) -> usize {
+    fn fit<S: Simd>() -> usize {
+        (S::FILE / S::REGS).saturating_sub(3).clamp(1, MAX_GROUP)
+    }
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        crate::isa::Isa::Avx512 => fit::<x86::Avx512>(),
+        #[cfg(target_arch = "x86_64")]
+        crate::isa::Isa::Avx2 => fit::<x86::Avx2>(),
+        _ => fit::<Portable>(),
+    }
+}
+
+/// Σ_j u·v·q_k (v = None: Σ_j u·q_k) over `m` lane vectors, added into the lane accumulators
+/// `acc[k]`. With few masks two vectors go per step, so enough FMA chains are in flight.
+#[inline(always)]
+unsafe fn sums<S: Simd, const N: usize>(
+    u: *const f64,
+    v: Option<*const f64>,
+    q: [*const f64; N],
+    m: usize,
+    acc: [*mut f64; N],
+) {
+    let prod = |o: usize| match v {
+        Some(v) => S::mul(S::load(u.add(o)), S::load(v.add(o))),
+        None => S::load(u.add(o)),
+    };
+    let mut a0 = [S::zero(); N];
+    let mut j = 0;
+    if 2 * (N + 2) * S::REGS <= S::FILE {
         let mut a1 = [S::zero(); N];
-        let mut o = 0;
-        while o + 2 * S::L <= n {
-            let (p0, p1) = (prod(o), prod(o + S::L));
+        while j + 2 <= m {
+            let (o0, o1) = (j * LANES, (j + 1) * LANES);
+            let (p0, p1) = (prod(o0), prod(o1));
             for k in 0..N {
-                a0[k] = S::fma(p0, S::load(qp[k].add(o)), a0[k]);
-                a1[k] = S::fma(p1, S::load(qp[k].add(o + S::L)), a1[k]);
+                a0[k] = S::fma(p0, S::load(q[k].add(o0)), a0[k]);
+                a1[k] = S::fma(p1, S::load(q[k].add(o1)), a1[k]);
             }
-            o += 2 * S::L;
+            j += 2;
         }
-        if o + S::L <= n {
-            let p0 = prod(o);
-            for k in 0..N {
-                a0[k] = S::fma(p0, S::load(qp[k].add(o)), a0[k]);
-            }
-            o += S::L;
-        }
-        let mut out = [0.0; N];
         for k in 0..N {
-            let mut tail = 0.0;
-            for x in o..n {
-                let p = match vp {
-                    Some(vp) => *up.add(x) * *vp.add(x),
-                    None => *up.add(x),
-                };
-                tail = p.mul_add(*qp[k].add(x), tail);
-            }
-            out[k] = S::hsum(S::add(a0[k], a1[k])) + tail;
+            a0[k] = S::add(a0[k], a1[k]);
         }
-        out
     }
+    while j < m {
+        let o = j * LANES;
+        let p = prod(o);
+        for k in 0..N {
+            a0[k] = S::fma(p, S::load(q[k].add(o)), a0[k]);
+        }
+        j += 1;
+    }
+    for k in 0..N {
+        S::store(acc[k], S::add(S::load(acc[k]), a0[k]));
+    }
+}
 
-    #[inline(always)]
-    unsafe fn block<S: Simd>(
-        plan: &MaskPlan,
-        data: &[f64],
-        width: usize,
-        blk: RowBlock,
-        out: &mut [f64],
-    ) {
-        let slice = |y: usize, d: Disp| -> &[f64] {
-            let start = (y as isize + d.0 as isize) as usize * width
-                + (blk.x0 as isize + d.1 as isize) as usize;
-            &data[start..start + blk.nx]
-        };
-        for y in blk.y0..blk.y1 {
-            let u = slice(y, (0, 0));
-            for g in &plan.groups {
-                if let Some(i) = g.order0 {
-                    out[i] += super::sum1(u);
-                    continue;
-                }
-                let v = g.first.map(|d| slice(y, d));
-                let s = &g.seconds;
-                macro_rules! run {
-                    ($n:literal) => {{
-                        let q: [&[f64]; $n] = std::array::from_fn(|j| slice(y, s[j].1));
-                        let r = sums::<S, $n>(u, v, q);
-                        for j in 0..$n {
-                            out[s[j].0] += r[j];
-                        }
-                    }};
-                }
-                match s.len() {
-                    1 => run!(1),
-                    2 => run!(2),
-                    3 => run!(3),
-                    4 => run!(4),
-                    5 => run!(5),
-                    6 => run!(6),
-                    7 => run!(7),
-                    8 => run!(8),
+/// Σ_j u·v_k·q_k over `m` lane vectors, each k with its own rows, into `acc[k]`.
+#[inline(always)]
+unsafe fn pair_sums<S: Simd, const N: usize>(
+    u: *const f64,
+    v: [*const f64; N],
+    q: [*const f64; N],
+    m: usize,
+    acc: [*mut f64; N],
+) {
+    let mut a = [S::zero(); N];
+    for j in 0..m {
+        let o = j * LANES;
+        let uj = S::load(u.add(o));
+        for k in 0..N {
+            a[k] = S::fma(S::mul(uj, S::load(v[k].add(o))), S::load(q[k].add(o)), a[k]);
+        }
+    }
+    for k in 0..N {
+        S::store(acc[k], S::add(S::load(acc[k]), a[k]));
+    }
+}
+
+/// Σ_j u over `m` lane vectors into `acc` (order 0), four chains so additions overlap.
+#[inline(always)]
+unsafe fn sum0<S: Simd>(u: *const f64, m: usize, acc: *mut f64) {
+    let mut a = [S::zero(); 4];
+    let mut j = 0;
+    while j + 4 <= m {
+        for (k, a) in a.iter_mut().enumerate() {
+            *a = S::add(*a, S::load(u.add((j + k) * LANES)));
+        }
+        j += 4;
+    }
+    while j < m {
+        a[0] = S::add(a[0], S::load(u.add(j * LANES)));
+        j += 1;
+    }
+    let total = S::add(S::add(a[0], a[1]), S::add(a[2], a[3]));
+    S::store(acc, S::add(S::load(acc), total));
+}
+
+thread_local! {
+    /// Per-thread scratch of [`block`]: the row ring, the reference row and the accumulators.
+    static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Offset of the first 64-byte aligned element of `v`.
+fn align64(v: &[f64]) -> usize {
+    v.as_ptr().align_offset(64).min(LANES)
+}
+
+/// Copies columns of band row `row` into the interleaved layout: lane l of vector j holds
+/// x = x0 + l·m + j − r, so every displacement dx is the aligned vector j + dx. Columns past
+/// x0 + nx + r (only reachable from reference points that do not exist) are zero.
+#[inline(always)]
+unsafe fn interleave<S: Simd>(
+    row: &[f64],
+    x0: usize,
+    nx: usize,
+    r: usize,
+    m: usize,
+    dst: &mut [f64],
+) {
+    let cols = m + 2 * r;
+    assert!(dst.len() >= cols * LANES);
+    let end = x0 + nx + r;
+    let start = |l: usize| x0 + l * m - r;
+    let avail = |l: usize| end.saturating_sub(start(l)).min(cols);
+    // Whole 8x8 blocks while every lane has data, then lane by lane.
+    let full = (0..LANES).map(avail).min().unwrap_or(0) / LANES * LANES;
+    assert!(full == 0 || start(LANES - 1) + full <= row.len());
+    for j0 in (0..full).step_by(LANES) {
+        let src: [*const f64; LANES] = std::array::from_fn(|l| row.as_ptr().add(start(l) + j0));
+        S::transpose8(src, dst.as_mut_ptr().add(j0 * LANES));
+    }
+    for l in 0..LANES {
+        let (s, a) = (start(l), avail(l));
+        for j in full..cols {
+            dst[j * LANES + l] = if j < a { row[s + j] } else { 0.0 };
+        }
+    }
+}
+
+/// The sums of one reference row into the lane accumulators `acc` (`plan.len()` vectors, then
+/// one for Σ b² when `squares`). `ring` holds the interleaved rows; `slot[dy + r]` is the
+/// offset of the row dy below the reference row. `uref` is scratch for m vectors.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn reference_row<S: Simd>(
+    plan: &MaskPlan,
+    ring: &[f64],
+    slot: &[usize],
+    m: usize,
+    nx: usize,
+    uref: &mut [f64],
+    acc: &mut [f64],
+    squares: bool,
+) {
+    let r = plan.radius;
+    let cols = m + 2 * r;
+    assert!(slot.len() == 2 * r + 1 && slot.iter().all(|&s| s + cols * LANES <= ring.len()));
+    assert!(uref.len() >= m * LANES && acc.len() >= (plan.len + squares as usize) * LANES);
+    // The reference row, zero where lane l·m + j is past the row (only the last lanes have
+    // such positions).
+    let s = slot[r] + r * LANES;
+    uref[..m * LANES].copy_from_slice(&ring[s..s + m * LANES]);
+    for l in 0..LANES {
+        for j in nx.saturating_sub(l * m).min(m)..m {
+            uref[j * LANES + l] = 0.0;
+        }
+    }
+    let ring = ring.as_ptr();
+    let up = uref.as_ptr();
+    let accp = acc.as_mut_ptr();
+    let at = |d: Disp| {
+        let row = slot[(r as isize + d.0 as isize) as usize];
+        ring.add(row + (r as isize + d.1 as isize) as usize * LANES)
+    };
+    if squares {
+        sums::<S, 1>(up, None, [up], m, [accp.add(plan.len * LANES)]);
+    }
+    for g in &plan.groups {
+        macro_rules! sizes {
+            ($len:expr, $run:ident) => {
+                match $len {
+                    1 => $run!(1),
+                    2 => $run!(2),
+                    3 => $run!(3),
+                    4 => $run!(4),
+                    5 => $run!(5),
+                    6 => $run!(6),
+                    7 => $run!(7),
+                    8 => $run!(8),
+                    9 => $run!(9),
+                    10 => $run!(10),
+                    11 => $run!(11),
+                    12 => $run!(12),
+                    13 => $run!(13),
+                    14 => $run!(14),
+                    15 => $run!(15),
+                    16 => $run!(16),
                     n => unreachable!("group of {n} masks"),
                 }
+            };
+        }
+        match g {
+            Group::Order0(i) => sum0::<S>(up, m, accp.add(i * LANES)),
+            Group::Shared { first, seconds } => {
+                let v = first.map(at);
+                macro_rules! run {
+                    ($n:literal) => {{
+                        let q: [*const f64; $n] = std::array::from_fn(|k| at(seconds[k].1));
+                        let o: [*mut f64; $n] =
+                            std::array::from_fn(|k| accp.add(seconds[k].0 * LANES));
+                        sums::<S, $n>(up, v, q, m, o)
+                    }};
+                }
+                sizes!(seconds.len(), run)
+            }
+            Group::Pairs(pairs) => {
+                macro_rules! run {
+                    ($n:literal) => {{
+                        let v: [*const f64; $n] = std::array::from_fn(|k| at(pairs[k].1));
+                        let q: [*const f64; $n] = std::array::from_fn(|k| at(pairs[k].2));
+                        let o: [*mut f64; $n] =
+                            std::array::from_fn(|k| accp.add(pairs[k].0 * LANES));
+                        pair_sums::<S, $n>(up, v, q, m, o)
+                    }};
+                }
+                sizes!(pairs.len(), run)
             }
         }
     }
+}
 
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    pub unsafe fn block_avx512(
-        plan: &MaskPlan,
-        data: &[f64],
-        width: usize,
-        blk: RowBlock,
-        out: &mut [f64],
-    ) {
-        block::<Avx512>(plan, data, width, blk, out)
+/// Raw sums of one block of rows of a band (data row-major, `width` wide), added into `out`.
+#[inline(always)]
+unsafe fn block<S: Simd>(
+    plan: &MaskPlan,
+    data: &[f64],
+    width: usize,
+    blk: RowBlock,
+    out: &mut [f64],
+    scratch: &mut Vec<f64>,
+) {
+    let r = plan.radius;
+    let (nx, x0) = (blk.nx, blk.x0);
+    let m = nx.div_ceil(LANES);
+    let cols = m + 2 * r;
+    let slots = 2 * r + 1;
+    let (ring_len, uref_len, acc_len) = (slots * cols * LANES, m * LANES, plan.len * LANES);
+    let need = ring_len + uref_len + acc_len + LANES;
+    if scratch.len() < need {
+        scratch.resize(need, 0.0);
     }
+    let a = align64(scratch);
+    let (ring, rest) = scratch[a..].split_at_mut(ring_len);
+    let (uref, rest) = rest.split_at_mut(uref_len);
+    let acc = &mut rest[..acc_len];
+    acc.fill(0.0);
+    let slot = |y: usize| (y % slots) * cols * LANES;
+    // A macro, not a closure: closures do not inherit the caller's target features.
+    macro_rules! fill {
+        ($y:expr) => {{
+            let (y, s) = ($y, slot($y));
+            let row = &data[y * width..(y + 1) * width];
+            interleave::<S>(row, x0, nx, r, m, &mut ring[s..s + cols * LANES]);
+        }};
+    }
+    for y in blk.y0 - r..blk.y0 + r {
+        fill!(y);
+    }
+    let mut offs = [0usize; 5];
+    for y in blk.y0..blk.y1 {
+        fill!(y + r);
+        for (d, o) in offs[..slots].iter_mut().enumerate() {
+            *o = slot(y + d - r);
+        }
+        reference_row::<S>(plan, ring, &offs[..slots], m, nx, uref, acc, false);
+    }
+    for (o, a) in out.iter_mut().zip(acc.chunks_exact(LANES)) {
+        *o += hsum(a.try_into().expect("LANES values"));
+    }
+}
 
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn block_avx2(
-        plan: &MaskPlan,
-        data: &[f64],
-        width: usize,
-        blk: RowBlock,
-        out: &mut [f64],
-    ) {
-        block::<Avx2>(plan, data, width, blk, out)
-    }
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn block_avx512(
+    plan: &MaskPlan,
+    data: &[f64],
+    width: usize,
+    blk: RowBlock,
+    out: &mut [f64],
+    scratch: &mut Vec<f64>,
+) {
+    block::<x86::Avx512>(plan, data, width, blk, out, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn block_avx2(
+    plan: &MaskPlan,
+    data: &[f64],
+    width: usize,
+    blk: RowBlock,
+    out: &mut [f64],
+    scratch: &mut Vec<f64>,
+) {
+    block::<x86::Avx2>(plan, data, width, blk, out, scratch)
 }
 
 /// Adds the raw sums S(m) of the reference points in `blk` of a row-major band to `out`
@@ -457,17 +635,28 @@ pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, ou
     let r = plan.radius;
     assert!(blk.x0 >= r && blk.y0 >= r && blk.x0 + blk.nx + r <= width);
     assert!((blk.y1 + r) * width <= data.len() || blk.y0 == blk.y1);
-    #[cfg(target_arch = "x86_64")]
-    match crate::isa::isa() {
-        // SAFETY: isa() only reports features detected on this CPU, and the asserts above keep
-        // every displaced row inside `data`.
-        crate::isa::Isa::Avx512 => {
-            return unsafe { simd::block_avx512(plan, data, width, blk, out) }
-        }
-        crate::isa::Isa::Avx2 => return unsafe { simd::block_avx2(plan, data, width, blk, out) },
-        crate::isa::Isa::Baseline => {}
+    if blk.y0 == blk.y1 || blk.nx == 0 {
+        return;
     }
-    block_sums_impl(plan, data, width, blk, out)
+    assert!(plan.groups.iter().all(|g| match g {
+        Group::Order0(_) => true,
+        Group::Shared { seconds, .. } => seconds.len() <= plan.group,
+        Group::Pairs(p) => p.len() <= plan.group,
+    }));
+    // SAFETY: the asserts above keep every displaced row and column inside `data` (interleave
+    // reads columns [x0 − r, x0 + nx + r) of rows [y0 − r, y1 + r)), the scratch is sized for
+    // m = ceil(nx / LANES) vectors per row, and isa() only reports features this CPU has.
+    // The scratch is taken here, outside the kernels: a closure inside them would not inherit
+    // their target features (and the intrinsics would become calls).
+    SCRATCH.with_borrow_mut(|scratch| unsafe {
+        match plan.isa {
+            #[cfg(target_arch = "x86_64")]
+            crate::isa::Isa::Avx512 => block_avx512(plan, data, width, blk, out, scratch),
+            #[cfg(target_arch = "x86_64")]
+            crate::isa::Isa::Avx2 => block_avx2(plan, data, width, blk, out, scratch),
+            _ => block::<Portable>(plan, data, width, blk, out, scratch),
+        }
+    })
 }
 
 /// Σ b² over the block (for `intensity = "rms"`).
@@ -486,4 +675,124 @@ pub fn block_sum_squares(data: &[f64], width: usize, blk: RowBlock) -> f64 {
         total += hsum(&acc) + tail;
     }
     total
+}
+
+/// The sums of one band fed a row at a time (the streamed engine): rows arrive top to bottom,
+/// each is interleaved into a ring of 2r + 1 rows once, and every valid reference row
+/// [r, h − r) x [r, w − r) is summed as soon as its window is complete.
+#[derive(Clone, Debug)]
+pub struct RowSums {
+    width: usize,
+    m: usize,
+    /// Rows received so far, the band row of the first, and the reference rows to sum.
+    rows: usize,
+    first: usize,
+    refs: std::ops::Range<usize>,
+    squares: bool,
+    /// Ring, reference row and accumulators, 64-byte aligned from `base`.
+    buf: Vec<f64>,
+    base: usize,
+}
+
+impl RowSums {
+    /// Sums for rows `width` wide (at least 2r + 1), with Σ b² when `squares`.
+    pub fn new(plan: &MaskPlan, width: usize, squares: bool) -> RowSums {
+        let r = plan.radius;
+        assert!(width > 2 * r, "band narrower than the window");
+        let m = (width - 2 * r).div_ceil(LANES);
+        let len = (2 * r + 1) * (m + 2 * r) * LANES + m * LANES + (plan.len + 1) * LANES;
+        let buf = vec![0.0; len + LANES];
+        let base = align64(&buf);
+        RowSums {
+            width,
+            m,
+            rows: 0,
+            first: 0,
+            refs: 0..usize::MAX,
+            squares,
+            buf,
+            base,
+        }
+    }
+
+    /// Whether Σ b² is kept.
+    pub fn squares(&self) -> bool {
+        self.squares
+    }
+
+    /// Starts a new band (the accumulators are zeroed) that sums the reference rows `refs`
+    /// (band row indices; rows outside the band's valid rows are never summed).
+    pub fn reset(&mut self, refs: std::ops::Range<usize>) {
+        self.rows = 0;
+        self.refs = refs;
+        self.buf.fill(0.0);
+    }
+
+    /// Adds band row `y`: rows arrive consecutively, from any first row.
+    pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64]) {
+        assert_eq!(row.len(), self.width);
+        if self.rows == 0 {
+            self.first = y;
+        }
+        assert_eq!(y, self.first + self.rows, "band rows must arrive in order");
+        // SAFETY: isa() only reports features this CPU has; every access is bounds-checked
+        // or asserted in `push_impl`.
+        unsafe {
+            match plan.isa {
+                #[cfg(target_arch = "x86_64")]
+                crate::isa::Isa::Avx512 => self.push_avx512(plan, row),
+                #[cfg(target_arch = "x86_64")]
+                crate::isa::Isa::Avx2 => self.push_avx2(plan, row),
+                _ => self.push_impl::<Portable>(plan, row),
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn push_avx512(&mut self, plan: &MaskPlan, row: &[f64]) {
+        self.push_impl::<x86::Avx512>(plan, row)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn push_avx2(&mut self, plan: &MaskPlan, row: &[f64]) {
+        self.push_impl::<x86::Avx2>(plan, row)
+    }
+
+    #[inline(always)]
+    unsafe fn push_impl<S: Simd>(&mut self, plan: &MaskPlan, row: &[f64]) {
+        let r = plan.radius;
+        let (m, slots) = (self.m, 2 * r + 1);
+        let cols = m + 2 * r;
+        let ring_len = slots * cols * LANES;
+        let nx = self.width - 2 * r;
+        let (ring, rest) = self.buf[self.base..].split_at_mut(ring_len);
+        let (uref, acc) = rest.split_at_mut(m * LANES);
+        let y = self.rows;
+        let s = (y % slots) * cols * LANES;
+        interleave::<S>(row, r, nx, r, m, &mut ring[s..s + cols * LANES]);
+        self.rows += 1;
+        if y >= 2 * r && self.refs.contains(&(self.first + y - r)) {
+            // Reference row y − r: its window is rows y − 2r ..= y.
+            let mut offs = [0usize; 5];
+            for (d, o) in offs[..slots].iter_mut().enumerate() {
+                *o = ((y - 2 * r + d) % slots) * cols * LANES;
+            }
+            reference_row::<S>(plan, ring, &offs[..slots], m, nx, uref, acc, self.squares);
+        }
+    }
+
+    /// Adds the band's raw sums (and Σ b², when kept) to `out` (`plan.len()` values, one more
+    /// with squares).
+    pub fn finish(&self, plan: &MaskPlan, out: &mut [f64]) {
+        let r = plan.radius;
+        let acc_at = self.base + (2 * r + 1) * (self.m + 2 * r) * LANES + self.m * LANES;
+        let n = plan.len + self.squares as usize;
+        assert_eq!(out.len(), n);
+        let acc = &self.buf[acc_at..acc_at + n * LANES];
+        for (o, a) in out.iter_mut().zip(acc.chunks_exact(LANES)) {
+            *o += hsum(a.try_into().expect("LANES values"));
+        }
+    }
 }

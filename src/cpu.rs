@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::plane::Plane;
 use crate::pyramid::{pyr_down, Pyramid};
 use crate::spec::FeatureSpec;
+use crate::stream::Streamed;
 use rayon::prelude::*;
 
 /// Pixels per row block: large enough to amortise a task, small enough to balance two cores.
@@ -23,7 +24,9 @@ struct FramePlan {
     cropped: Plane,
     sub: [Plane; 2],
     tmp: Plane,
-    pyramid: Pyramid,
+    /// The streamed engine (half-octave, acf, valid border), or else the planar one below.
+    streamed: Option<Streamed>,
+    pyramid: Option<Pyramid>,
     /// The planes the sums read: the band itself, centred (acv) and/or zero-padded.
     work: Vec<Plane>,
     /// (band, block) of every task, in the fixed summation order.
@@ -35,9 +38,33 @@ struct FramePlan {
 }
 
 impl FramePlan {
-    fn new(spec: FeatureSpec) -> FramePlan {
+    fn new(spec: FeatureSpec, masks: &MaskPlan) -> FramePlan {
         let cfg = &spec.config;
         let r = cfg.grid.radius();
+        let stride = spec.masks_len() + 1;
+        if Streamed::supports(cfg) {
+            let streamed = Streamed::new(
+                cfg.filter,
+                cfg.scales as usize,
+                spec.base.0,
+                spec.base.1,
+                masks,
+                cfg.intensity == Intensity::Rms,
+            );
+            debug_assert_eq!(streamed.band_sizes(), spec.bands);
+            return FramePlan {
+                partial: Vec::new(),
+                band_sums: vec![0.0; spec.bands.len() * stride],
+                cropped: Plane::default(),
+                sub: [Plane::default(), Plane::default()],
+                tmp: Plane::default(),
+                streamed: Some(streamed),
+                pyramid: None,
+                work: Vec::new(),
+                tasks: Vec::new(),
+                spec,
+            };
+        }
         let pyramid = Pyramid::new(
             cfg.scale_dist,
             cfg.filter,
@@ -65,14 +92,14 @@ impl FramePlan {
             };
             tasks.extend(blocks.into_iter().map(|blk| (b, blk)));
         }
-        let stride = spec.masks_len() + 1;
         FramePlan {
             partial: vec![0.0; tasks.len() * stride],
             band_sums: vec![0.0; spec.bands.len() * stride],
             cropped: Plane::default(),
             sub: [Plane::default(), Plane::default()],
             tmp: Plane::default(),
-            pyramid,
+            streamed: None,
+            pyramid: Some(pyramid),
             work,
             tasks,
             spec,
@@ -116,16 +143,29 @@ impl FramePlan {
         if halvings > 0 {
             base = &self.sub[(halvings - 1) % 2];
         }
-        self.pyramid.parallel = pool.is_some();
+        let stride = masks.len() + 1;
+        let pyramid = match (&mut self.streamed, &mut self.pyramid) {
+            (Some(streamed), _) => {
+                let sums = &mut self.band_sums;
+                match pool {
+                    Some(p) => p.install(|| streamed.run(base, masks, sums, stride, true)),
+                    None => streamed.run(base, masks, sums, stride, false),
+                }
+                return self.spec.finish(&self.band_sums, masks.orders(), out);
+            }
+            (None, Some(pyramid)) => pyramid,
+            (None, None) => unreachable!("a frame plan has one engine"),
+        };
+        pyramid.parallel = pool.is_some();
         match pool {
-            Some(p) => p.install(|| self.pyramid.build(base)),
-            None => self.pyramid.build(base),
+            Some(p) => p.install(|| pyramid.build(base)),
+            None => pyramid.build(base),
         }
 
         // The planes the sums read: the bands themselves for acf with the valid border, else
         // centred and/or zero-padded copies.
         let direct = cfg.features == FeatureKind::Acf && cfg.border == Border::Valid;
-        for (band, work) in self.pyramid.bands.iter().zip(self.work.iter_mut()) {
+        for (band, work) in pyramid.bands.iter().zip(self.work.iter_mut()) {
             if direct {
                 break;
             }
@@ -152,13 +192,8 @@ impl FramePlan {
         }
 
         // Sums over fixed row blocks, in parallel, then added in block order.
-        let stride = masks.len() + 1;
         let rms = cfg.intensity == Intensity::Rms;
-        let planes = if direct {
-            &self.pyramid.bands
-        } else {
-            &self.work
-        };
+        let planes = if direct { &pyramid.bands } else { &self.work };
         let job = |(&(b, blk), part): (&(usize, RowBlock), &mut [f64])| {
             part.fill(0.0);
             let plane = &planes[b];
@@ -281,7 +316,7 @@ impl CpuExtractor {
         if self.plans.len() < count {
             let spec = FeatureSpec::new(&self.config, width, height)?;
             while self.plans.len() < count {
-                self.plans.push(FramePlan::new(spec.clone()));
+                self.plans.push(FramePlan::new(spec.clone(), &self.masks));
             }
         }
         Ok(())

@@ -23,6 +23,7 @@ pub mod pyramid;
 pub mod service;
 pub mod spec;
 pub mod stabilize;
+pub mod stream;
 
 pub use classify::{Lda, Model, Space};
 pub use config::{Config, FeatureConfig};

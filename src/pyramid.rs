@@ -42,7 +42,7 @@ fn tap5_reflect(s: &[f64], x: isize) -> f64 {
 
 /// Horizontal binomial pass of one row.
 #[inline(always)]
-fn blur_row(src: &[f64], dst: &mut [f64]) {
+pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
     let n = src.len();
     let [k0, k1, k2, _, _] = BINOMIAL5;
     if n < 5 {

@@ -529,3 +529,68 @@ fn a_texture_zoomed_by_two_moves_its_band_features_by_two_half_octave_bands() {
         );
     }
 }
+
+/// The streamed engine (default family) against the planar pyramid + block sums it replaces:
+/// both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size, odd sizes and
+/// frames tall enough to be cut into 2 and 4 stripes (whose halos and shares of each band's
+/// reference rows must add up to exactly the whole band).
+#[test]
+fn streamed_engine_equals_planar_pyramid_and_block_sums() {
+    use vctx::autocorr::{block_sum_squares, block_sums, MaskPlan, RowBlock};
+    use vctx::pyramid::Pyramid;
+    use vctx::stream::{stripe_count, Streamed};
+    let mut seed = 500;
+    let mut stripes_seen = std::collections::BTreeSet::new();
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        let r = grid.radius();
+        let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), r);
+        let stride = plan.len() + 1;
+        for filter in [Filter::Laplace, Filter::Gauss] {
+            for scales in [1u32, 2, 3, 4, 5, 7] {
+                let cfg = FeatureConfig {
+                    grid,
+                    filter,
+                    scales,
+                    ..FeatureConfig::default()
+                };
+                let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
+                for (w, h) in [(mw, mh), (mw + 5, mh + 3), (mw.max(37), 493), (mw, 977)] {
+                    seed += 1;
+                    let img = common::random_plane(w, h, seed);
+                    let mut st = Streamed::new(filter, scales as usize, w, h, &plan, true);
+                    assert_eq!(st.stripes(), stripe_count(h));
+                    stripes_seen.insert(st.stripes());
+                    let mut got = vec![0.0; scales as usize * stride];
+                    st.run(&img, &plan, &mut got, stride, false);
+                    let mut pyr =
+                        Pyramid::new(ScaleDist::HalfOctave, filter, scales as usize, w, h);
+                    pyr.build(&img);
+                    assert_eq!(pyr.bands.len(), st.band_sizes().len());
+                    for (b, band) in pyr.bands.iter().enumerate() {
+                        assert_eq!(st.band_sizes()[b], (band.width, band.height));
+                        let blk = RowBlock {
+                            y0: r,
+                            y1: band.height - r,
+                            x0: r,
+                            nx: band.width - 2 * r,
+                        };
+                        let mut want = vec![0.0; stride];
+                        block_sums(&plan, &band.data, band.width, blk, &mut want[..stride - 1]);
+                        want[stride - 1] = block_sum_squares(&band.data, band.width, blk);
+                        // Floor: the sums' scale, so cancelling sums are compared absolutely.
+                        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        let (e, i) =
+                            common::max_rel_err(&got[b * stride..(b + 1) * stride], &want, scale);
+                        assert!(
+                            e < 1e-13,
+                            "{grid} {filter:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
+                            got[b * stride + i],
+                            want[i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
+}
