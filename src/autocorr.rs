@@ -166,12 +166,21 @@ trait Simd {
     unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
     /// a·b + c (fused where the CPU has FMA).
     unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
-    /// Writes the 8x8 block `src[l][j]` (8 rows of 8 values) transposed: `dst[j * 8 + l]`.
+    /// Writes the 8x8 block `src[l][j]` (8 rows of 8 values) transposed: `dst[j * 8 + l]`;
+    /// with `minus` (8 rows to subtract), src − minus.
     #[inline(always)]
-    unsafe fn transpose8(src: [*const f64; LANES], dst: *mut f64) {
+    unsafe fn transpose8(
+        src: [*const f64; LANES],
+        minus: Option<[*const f64; LANES]>,
+        dst: *mut f64,
+    ) {
         for j in 0..LANES {
-            for (l, s) in src.iter().enumerate() {
-                *dst.add(j * LANES + l) = *s.add(j);
+            for l in 0..LANES {
+                let v = *src[l].add(j);
+                *dst.add(j * LANES + l) = match minus {
+                    Some(b) => v - *b[l].add(j),
+                    None => v,
+                };
             }
         }
     }
@@ -249,8 +258,15 @@ mod x86 {
         }
         /// Three shuffle stages (24 shuffles) instead of 64 scalar moves.
         #[inline(always)]
-        unsafe fn transpose8(src: [*const f64; LANES], dst: *mut f64) {
-            let r: [__m512d; 8] = std::array::from_fn(|l| _mm512_loadu_pd(src[l]));
+        unsafe fn transpose8(
+            src: [*const f64; LANES],
+            minus: Option<[*const f64; LANES]>,
+            dst: *mut f64,
+        ) {
+            let r: [__m512d; 8] = std::array::from_fn(|l| match minus {
+                Some(b) => _mm512_sub_pd(_mm512_loadu_pd(src[l]), _mm512_loadu_pd(b[l])),
+                None => _mm512_loadu_pd(src[l]),
+            });
             // t[2i] = (r[2i]_0, r[2i+1]_0, r[2i]_2, r[2i+1]_2, ..), t[2i+1] the odd columns.
             let mut t = [_mm512_setzero_pd(); 8];
             for i in 0..4 {
@@ -433,6 +449,7 @@ fn align64(v: &[f64]) -> usize {
 #[inline(always)]
 unsafe fn interleave<S: Simd>(
     row: &[f64],
+    minus: Option<&[f64]>,
     x0: usize,
     nx: usize,
     r: usize,
@@ -441,6 +458,7 @@ unsafe fn interleave<S: Simd>(
 ) {
     let cols = m + 2 * r;
     assert!(dst.len() >= cols * LANES);
+    assert!(minus.is_none_or(|b| b.len() == row.len()));
     let end = x0 + nx + r;
     let start = |l: usize| x0 + l * m - r;
     let avail = |l: usize| end.saturating_sub(start(l)).min(cols);
@@ -448,13 +466,20 @@ unsafe fn interleave<S: Simd>(
     let full = (0..LANES).map(avail).min().unwrap_or(0) / LANES * LANES;
     assert!(full == 0 || start(LANES - 1) + full <= row.len());
     for j0 in (0..full).step_by(LANES) {
-        let src: [*const f64; LANES] = std::array::from_fn(|l| row.as_ptr().add(start(l) + j0));
-        S::transpose8(src, dst.as_mut_ptr().add(j0 * LANES));
+        let at = |p: *const f64| -> [*const f64; LANES] {
+            std::array::from_fn(|l| p.add(start(l) + j0))
+        };
+        let sub = minus.map(|b| at(b.as_ptr()));
+        S::transpose8(at(row.as_ptr()), sub, dst.as_mut_ptr().add(j0 * LANES));
     }
     for l in 0..LANES {
         let (s, a) = (start(l), avail(l));
         for j in full..cols {
-            dst[j * LANES + l] = if j < a { row[s + j] } else { 0.0 };
+            dst[j * LANES + l] = match (j < a, minus) {
+                (false, _) => 0.0,
+                (true, None) => row[s + j],
+                (true, Some(b)) => row[s + j] - b[s + j],
+            };
         }
     }
 }
@@ -582,7 +607,7 @@ unsafe fn block<S: Simd>(
         ($y:expr) => {{
             let (y, s) = ($y, slot($y));
             let row = &data[y * width..(y + 1) * width];
-            interleave::<S>(row, x0, nx, r, m, &mut ring[s..s + cols * LANES]);
+            interleave::<S>(row, None, x0, nx, r, m, &mut ring[s..s + cols * LANES]);
         }};
     }
     for y in blk.y0 - r..blk.y0 + r {
@@ -728,9 +753,11 @@ impl RowSums {
         self.buf.fill(0.0);
     }
 
-    /// Adds band row `y`: rows arrive consecutively, from any first row.
-    pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64]) {
+    /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
+    /// first row. The difference is formed while the row is interleaved (no extra pass).
+    pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64], minus: Option<&[f64]>) {
         assert_eq!(row.len(), self.width);
+        assert!(minus.is_none_or(|b| b.len() == self.width));
         if self.rows == 0 {
             self.first = y;
         }
@@ -740,28 +767,28 @@ impl RowSums {
         unsafe {
             match plan.isa {
                 #[cfg(target_arch = "x86_64")]
-                crate::isa::Isa::Avx512 => self.push_avx512(plan, row),
+                crate::isa::Isa::Avx512 => self.push_avx512(plan, row, minus),
                 #[cfg(target_arch = "x86_64")]
-                crate::isa::Isa::Avx2 => self.push_avx2(plan, row),
-                _ => self.push_impl::<Portable>(plan, row),
+                crate::isa::Isa::Avx2 => self.push_avx2(plan, row, minus),
+                _ => self.push_impl::<Portable>(plan, row, minus),
             }
         }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn push_avx512(&mut self, plan: &MaskPlan, row: &[f64]) {
-        self.push_impl::<x86::Avx512>(plan, row)
+    unsafe fn push_avx512(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
+        self.push_impl::<x86::Avx512>(plan, row, minus)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn push_avx2(&mut self, plan: &MaskPlan, row: &[f64]) {
-        self.push_impl::<x86::Avx2>(plan, row)
+    unsafe fn push_avx2(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
+        self.push_impl::<x86::Avx2>(plan, row, minus)
     }
 
     #[inline(always)]
-    unsafe fn push_impl<S: Simd>(&mut self, plan: &MaskPlan, row: &[f64]) {
+    unsafe fn push_impl<S: Simd>(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
         let r = plan.radius;
         let (m, slots) = (self.m, 2 * r + 1);
         let cols = m + 2 * r;
@@ -771,7 +798,7 @@ impl RowSums {
         let (uref, acc) = rest.split_at_mut(m * LANES);
         let y = self.rows;
         let s = (y % slots) * cols * LANES;
-        interleave::<S>(row, r, nx, r, m, &mut ring[s..s + cols * LANES]);
+        interleave::<S>(row, minus, r, nx, r, m, &mut ring[s..s + cols * LANES]);
         self.rows += 1;
         if y >= 2 * r && self.refs.contains(&(self.first + y - r)) {
             // Reference row y − r: its window is rows y − 2r ..= y.

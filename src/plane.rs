@@ -102,6 +102,9 @@ impl Plane {
 
     /// Whether every value is finite.
     pub fn all_finite(&self) -> bool {
-        self.data.iter().all(|v| v.is_finite())
+        // Chunks folded with `|` (which vectorises) instead of a short-circuiting `all`.
+        self.data
+            .chunks(512)
+            .all(|c| !c.iter().fold(false, |bad, v| bad | !v.is_finite()))
     }
 }

@@ -51,9 +51,12 @@ pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
         }
         return;
     }
-    for x in [0, 1, n - 2, n - 1] {
-        dst[x] = tap5_reflect(src, x as isize);
-    }
+    // The four border samples with reflect-101 written out (tap5_reflect's arithmetic).
+    let tap = |a: f64, b: f64, c: f64, d: f64, e: f64| (a + e) * k0 + (b + d) * k1 + c * k2;
+    dst[0] = tap(src[2], src[1], src[0], src[1], src[2]);
+    dst[1] = tap(src[1], src[0], src[1], src[2], src[3]);
+    dst[n - 2] = tap(src[n - 4], src[n - 3], src[n - 2], src[n - 1], src[n - 2]);
+    dst[n - 1] = tap(src[n - 3], src[n - 2], src[n - 1], src[n - 2], src[n - 3]);
     // Interior: no border; written so LLVM vectorises it.
     for ((((d, a), b), (c, e)), f) in dst[2..n - 2]
         .iter_mut()

@@ -24,8 +24,9 @@ use crate::plane::Plane;
 use crate::pyramid::{blur_row, reflect101, BINOMIAL5};
 use std::ops::Range;
 
-/// Output rows a stage keeps: a band's minuend is read at most 4 rows after it was made.
-const CAP: usize = 8;
+/// Output rows a stage keeps: a band's minuend is read at most 4 rows after it was made, and
+/// rows are made one at a time, each handed on (depth-first) before the next is made.
+const CAP: usize = 5;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kind {
@@ -122,32 +123,64 @@ impl Stage {
             self.next = if k == 0 { 0 } else { k + 2 };
         }
         blur_row(input, &mut self.hring[(k % 5) * w..(k % 5 + 1) * w]);
-        // Output row y needs input rows y − 2 ..= min(y + 2, h − 1).
+        // Output row y needs input rows y − 2 ..= min(y + 2, h − 1); the rows are made one at a
+        // time by `make`, each just before it is handed on.
         let end = if k + 1 == h {
             h
         } else {
             (k + 1).saturating_sub(2)
         };
         let start = self.next;
-        let [k0, k1, k2, _, _] = BINOMIAL5;
-        for y in start..end {
-            let r = |d: isize| {
-                let s = reflect101(y as isize + d, h) % 5;
-                &self.hring[s * w..(s + 1) * w]
-            };
-            let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
-            let s = (y % CAP) * w;
-            for (((o, (a, e)), (b, d)), c) in self.out[s..s + w]
-                .iter_mut()
-                .zip(rm2.iter().zip(rp2))
-                .zip(rm1.iter().zip(rp1))
-                .zip(r0)
-            {
-                *o = (a + e) * k0 + (b + d) * k1 + c * k2;
-            }
-        }
         self.next = end.max(start);
         start..self.next
+    }
+
+    /// Makes output row `y` of a blur stage (its input rows must be in the ring); a decimation
+    /// stage made its row in `accept`.
+    fn make(&mut self, y: usize) {
+        if self.kind == Kind::Decimate {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        match crate::isa::isa() {
+            // SAFETY: isa() only reports features detected on this CPU.
+            crate::isa::Isa::Avx512 => return unsafe { self.make_avx512(y) },
+            crate::isa::Isa::Avx2 => return unsafe { self.make_avx2(y) },
+            crate::isa::Isa::Baseline => {}
+        }
+        self.make_impl(y)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn make_avx512(&mut self, y: usize) {
+        self.make_impl(y)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn make_avx2(&mut self, y: usize) {
+        self.make_impl(y)
+    }
+
+    #[inline(always)]
+    fn make_impl(&mut self, y: usize) {
+        let (w, h) = (self.w, self.h);
+        let [k0, k1, k2, _, _] = BINOMIAL5;
+        let r = |d: isize| {
+            let s = reflect101(y as isize + d, h) % 5;
+            &self.hring[s * w..(s + 1) * w]
+        };
+        let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
+        let s = (y % CAP) * w;
+        for (((o, (a, e)), (b, d)), c) in self.out[s..s + w]
+            .iter_mut()
+            .zip(rm2.iter().zip(rp2))
+            .zip(rm1.iter().zip(rp1))
+            .zip(r0)
+        {
+            *o = (a + e) * k0 + (b + d) * k1 + c * k2;
+        }
     }
 }
 
@@ -177,8 +210,6 @@ struct Stripe {
     sums: Vec<RowSums>,
     input: Range<usize>,
     refs: Vec<Range<usize>>,
-    /// One band row (laplace).
-    row: Vec<f64>,
 }
 
 /// The streamed pyramid + sums for one base size.
@@ -298,7 +329,6 @@ impl Streamed {
                         .collect(),
                     input,
                     refs,
-                    row: vec![0.0; width],
                 }
             })
             .collect();
@@ -394,6 +424,7 @@ impl Stripe {
         }
         for k in self.input.clone() {
             for y in self.stages[0].accept(k, image.row(k)) {
+                self.stages[0].make(y);
                 self.emit(0, y, plan, taps, triggers);
             }
         }
@@ -409,20 +440,13 @@ impl Stripe {
         for &b in &triggers[i] {
             let tap = taps[b];
             let left = self.stages[tap.left].row(y);
-            match tap.right {
-                Some(r) => {
-                    let row = &mut self.row[..left.len()];
-                    for ((o, a), c) in row.iter_mut().zip(left).zip(self.stages[r].row(y)) {
-                        *o = a - c;
-                    }
-                    self.sums[b].push(plan, y, row);
-                }
-                None => self.sums[b].push(plan, y, left),
-            }
+            let right = tap.right.map(|r| self.stages[r].row(y));
+            self.sums[b].push(plan, y, left, right);
         }
         if i + 1 < self.stages.len() {
             let (lo, hi) = self.stages.split_at_mut(i + 1);
             for y2 in hi[0].accept(y, lo[i].row(y)) {
+                self.stages[i + 1].make(y2);
                 self.emit(i + 1, y2, plan, taps, triggers);
             }
         }
