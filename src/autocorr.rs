@@ -263,10 +263,13 @@ mod x86 {
             minus: Option<[*const f64; LANES]>,
             dst: *mut f64,
         ) {
-            let r: [__m512d; 8] = std::array::from_fn(|l| match minus {
-                Some(b) => _mm512_sub_pd(_mm512_loadu_pd(src[l]), _mm512_loadu_pd(b[l])),
-                None => _mm512_loadu_pd(src[l]),
-            });
+            let mut r = [_mm512_setzero_pd(); 8];
+            for l in 0..8 {
+                r[l] = match minus {
+                    Some(b) => _mm512_sub_pd(_mm512_loadu_pd(src[l]), _mm512_loadu_pd(b[l])),
+                    None => _mm512_loadu_pd(src[l]),
+                };
+            }
             // t[2i] = (r[2i]_0, r[2i+1]_0, r[2i]_2, r[2i+1]_2, ..), t[2i+1] the odd columns.
             let mut t = [_mm512_setzero_pd(); 8];
             for i in 0..4 {
@@ -330,14 +333,53 @@ mod x86 {
                 _mm256_fmadd_pd(a.1, b.1, c.1),
             )
         }
+        /// Four 4x4 transposes (unpack, then 128-bit permutes).
+        #[inline(always)]
+        unsafe fn transpose8(
+            src: [*const f64; LANES],
+            minus: Option<[*const f64; LANES]>,
+            dst: *mut f64,
+        ) {
+            // Macros, not closures: a closure does not inherit the caller's target features.
+            macro_rules! load {
+                ($l:expr, $c:expr) => {
+                    match minus {
+                        Some(b) => _mm256_sub_pd(
+                            _mm256_loadu_pd(src[$l].add($c)),
+                            _mm256_loadu_pd(b[$l].add($c)),
+                        ),
+                        None => _mm256_loadu_pd(src[$l].add($c)),
+                    }
+                };
+            }
+            // Block (rows 4·rb .. 4·rb + 4, columns 4·cb ..): output vectors j = 4·cb + i,
+            // lanes 4·rb .. 4·rb + 4.
+            for rb in 0..2 {
+                for cb in 0..2 {
+                    let (a, b) = (load!(4 * rb, 4 * cb), load!(4 * rb + 1, 4 * cb));
+                    let (c, d) = (load!(4 * rb + 2, 4 * cb), load!(4 * rb + 3, 4 * cb));
+                    let (t0, t1) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
+                    let (t2, t3) = (_mm256_unpacklo_pd(c, d), _mm256_unpackhi_pd(c, d));
+                    let cols = [
+                        _mm256_permute2f128_pd(t0, t2, 0x20),
+                        _mm256_permute2f128_pd(t1, t3, 0x20),
+                        _mm256_permute2f128_pd(t0, t2, 0x31),
+                        _mm256_permute2f128_pd(t1, t3, 0x31),
+                    ];
+                    for (i, v) in cols.into_iter().enumerate() {
+                        _mm256_storeu_pd(dst.add((4 * cb + i) * LANES + 4 * rb), v);
+                    }
+                }
+            }
+        }
     }
 }
 
-/// Most masks one row pass sums for this vector width: accumulators, u, the product and a
-/// loaded row must fit the register file (16 for AVX-512, 5 for AVX2, 2 without).
+/// Most masks one row pass sums for this vector width: the accumulators, the product and a
+/// loaded row must fit the register file (16 for AVX-512, the cap; 6 for AVX2; 2 without).
 fn group_size(isa: crate::isa::Isa) -> usize {
     fn fit<S: Simd>() -> usize {
-        (S::FILE / S::REGS).saturating_sub(3).clamp(1, MAX_GROUP)
+        (S::FILE / S::REGS).saturating_sub(2).clamp(1, MAX_GROUP)
     }
     match isa {
         #[cfg(target_arch = "x86_64")]
@@ -358,17 +400,23 @@ unsafe fn sums<S: Simd, const N: usize>(
     m: usize,
     acc: [*mut f64; N],
 ) {
-    let prod = |o: usize| match v {
-        Some(v) => S::mul(S::load(u.add(o)), S::load(v.add(o))),
-        None => S::load(u.add(o)),
-    };
+    // A macro, not a closure: a closure does not inherit the caller's target features (and
+    // was left out of line for AVX2, turning every intrinsic into a call).
+    macro_rules! prod {
+        ($o:expr) => {
+            match v {
+                Some(v) => S::mul(S::load(u.add($o)), S::load(v.add($o))),
+                None => S::load(u.add($o)),
+            }
+        };
+    }
     let mut a0 = [S::zero(); N];
     let mut j = 0;
     if 2 * (N + 2) * S::REGS <= S::FILE {
         let mut a1 = [S::zero(); N];
         while j + 2 <= m {
             let (o0, o1) = (j * LANES, (j + 1) * LANES);
-            let (p0, p1) = (prod(o0), prod(o1));
+            let (p0, p1) = (prod!(o0), prod!(o1));
             for k in 0..N {
                 a0[k] = S::fma(p0, S::load(q[k].add(o0)), a0[k]);
                 a1[k] = S::fma(p1, S::load(q[k].add(o1)), a1[k]);
@@ -381,7 +429,7 @@ unsafe fn sums<S: Simd, const N: usize>(
     }
     while j < m {
         let o = j * LANES;
-        let p = prod(o);
+        let p = prod!(o);
         for k in 0..N {
             a0[k] = S::fma(p, S::load(q[k].add(o)), a0[k]);
         }
