@@ -594,3 +594,24 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
     }
     assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
 }
+
+/// Striped frames (at least 480 rows: the stripes run on the pool) give the same bits with one
+/// thread, two threads and in a batch.
+#[test]
+fn striped_frames_do_not_depend_on_the_thread_count() {
+    let cfg = FeatureConfig::default();
+    let imgs: Vec<Plane> = (0..3)
+        .map(|s| common::random_plane(40, 500, 900 + s))
+        .collect();
+    let d = CpuExtractor::new(&cfg).unwrap().descriptor_len();
+    let mut one = CpuExtractor::with_threads(&cfg, 1).unwrap();
+    let mut two = CpuExtractor::with_threads(&cfg, 2).unwrap();
+    let mut batch = vec![0.0; imgs.len() * d];
+    two.extract_batch(&imgs, &mut batch).unwrap();
+    for (i, img) in imgs.iter().enumerate() {
+        let a = one.extract(img).unwrap();
+        assert_eq!(two.extract(img).unwrap(), a);
+        assert_eq!(&batch[i * d..(i + 1) * d], &a[..]);
+    }
+    assert_eq!(vctx::stream::stripe_count(500), 2);
+}
