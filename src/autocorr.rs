@@ -762,9 +762,11 @@ pub struct RowSums {
     first: usize,
     refs: std::ops::Range<usize>,
     squares: bool,
-    /// Ring, reference row and accumulators, 64-byte aligned from `base`.
+    /// Ring, reference row and accumulators, 64-byte aligned from `base`; the accumulators
+    /// start at `acc_at`.
     buf: Vec<f64>,
     base: usize,
+    acc_at: usize,
 }
 
 impl RowSums {
@@ -773,8 +775,8 @@ impl RowSums {
         let r = plan.radius;
         assert!(width > 2 * r, "band narrower than the window");
         let m = (width - 2 * r).div_ceil(LANES);
-        let len = (2 * r + 1) * (m + 2 * r) * LANES + m * LANES + (plan.len + 1) * LANES;
-        let buf = vec![0.0; len + LANES];
+        let acc = (2 * r + 1) * (m + 2 * r) * LANES + m * LANES;
+        let buf = vec![0.0; acc + (plan.len + 1) * LANES + LANES];
         let base = align64(&buf);
         RowSums {
             width,
@@ -785,6 +787,7 @@ impl RowSums {
             squares,
             buf,
             base,
+            acc_at: base + acc,
         }
     }
 
@@ -798,7 +801,8 @@ impl RowSums {
     pub fn reset(&mut self, refs: std::ops::Range<usize>) {
         self.rows = 0;
         self.refs = refs;
-        self.buf.fill(0.0);
+        // Only the accumulators: ring rows are written before they are read.
+        self.buf[self.acc_at..].fill(0.0);
     }
 
     /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
@@ -861,11 +865,9 @@ impl RowSums {
     /// Adds the band's raw sums (and Σ b², when kept) to `out` (`plan.len()` values, one more
     /// with squares).
     pub fn finish(&self, plan: &MaskPlan, out: &mut [f64]) {
-        let r = plan.radius;
-        let acc_at = self.base + (2 * r + 1) * (self.m + 2 * r) * LANES + self.m * LANES;
         let n = plan.len + self.squares as usize;
         assert_eq!(out.len(), n);
-        let acc = &self.buf[acc_at..acc_at + n * LANES];
+        let acc = &self.buf[self.acc_at..self.acc_at + n * LANES];
         for (o, a) in out.iter_mut().zip(acc.chunks_exact(LANES)) {
             *o += hsum(a.try_into().expect("LANES values"));
         }

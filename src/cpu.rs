@@ -1,9 +1,13 @@
 //! The CPU feature engine: crop → subsample → pyramid → per-band autocorrelation sums →
 //! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
 //!
-//! Parallelism: one frame is cut into fixed row blocks over all its bands, summed on the thread
-//! pool and added in block order (so the result does not depend on the thread count); a batch
-//! gives each worker whole frames instead.
+//! Two engines compute the pyramid and sums: the streamed one ([`crate::stream`], the default
+//! family: half-octave, acf, valid border), which never stores a plane, and the planar one
+//! (pyramid planes, then sums over fixed row blocks) for the rest.
+//!
+//! Parallelism: one frame's stripes (streamed) or row blocks (planar), both fixed by the size
+//! alone, run on the thread pool and are added in order, so the result does not depend on the
+//! thread count; a batch gives each worker whole frames instead.
 
 use crate::autocorr::{block_sum_squares, block_sums, row_blocks, MaskPlan, RowBlock};
 use crate::config::{Border, FeatureConfig, FeatureKind, Intensity, Stereo};
@@ -24,25 +28,35 @@ struct FramePlan {
     cropped: Plane,
     sub: [Plane; 2],
     tmp: Plane,
-    /// The streamed engine (half-octave, acf, valid border), or else the planar one below.
-    streamed: Option<Streamed>,
-    pyramid: Option<Pyramid>,
+    engine: Engine,
+    /// Per band: raw sums, then Σ b².
+    band_sums: Vec<f64>,
+}
+
+/// The two engines, one result: the streamed one for the configurations it covers
+/// ([`Streamed::supports`]), the planar one for the rest.
+#[derive(Debug, Clone)]
+enum Engine {
+    Streamed(Streamed),
+    Planar(Planar),
+}
+
+/// Pyramid planes, then the sums over fixed row blocks of each band.
+#[derive(Debug, Clone)]
+struct Planar {
+    pyramid: Pyramid,
     /// The planes the sums read: the band itself, centred (acv) and/or zero-padded.
     work: Vec<Plane>,
     /// (band, block) of every task, in the fixed summation order.
     tasks: Vec<(usize, RowBlock)>,
     /// Per task: the mask sums then Σ b².
     partial: Vec<f64>,
-    /// Per band: raw sums, then Σ b².
-    band_sums: Vec<f64>,
 }
 
 impl FramePlan {
     fn new(spec: FeatureSpec, masks: &MaskPlan) -> FramePlan {
         let cfg = &spec.config;
-        let r = cfg.grid.radius();
-        let stride = spec.masks_len() + 1;
-        if Streamed::supports(cfg) {
+        let engine = if Streamed::supports(cfg) {
             let streamed = Streamed::new(
                 cfg.filter,
                 cfg.scales as usize,
@@ -52,56 +66,16 @@ impl FramePlan {
                 cfg.intensity == Intensity::Rms,
             );
             debug_assert_eq!(streamed.band_sizes(), spec.bands);
-            return FramePlan {
-                partial: Vec::new(),
-                band_sums: vec![0.0; spec.bands.len() * stride],
-                cropped: Plane::default(),
-                sub: [Plane::default(), Plane::default()],
-                tmp: Plane::default(),
-                streamed: Some(streamed),
-                pyramid: None,
-                work: Vec::new(),
-                tasks: Vec::new(),
-                spec,
-            };
-        }
-        let pyramid = Pyramid::new(
-            cfg.scale_dist,
-            cfg.filter,
-            cfg.scales as usize,
-            spec.base.0,
-            spec.base.1,
-        );
-        let mut tasks = Vec::new();
-        let mut work = Vec::new();
-        for (b, &(w, h)) in spec.bands.iter().enumerate() {
-            let blocks = match cfg.border {
-                Border::Valid => {
-                    let direct = cfg.features == FeatureKind::Acf;
-                    work.push(if direct {
-                        Plane::default()
-                    } else {
-                        Plane::zeros(w, h)
-                    });
-                    row_blocks(r, h - r, r, w - 2 * r, BLOCK_PIXELS)
-                }
-                Border::Zero => {
-                    work.push(Plane::zeros(w + 2 * r, h + 2 * r));
-                    row_blocks(r, h + r, r, w, BLOCK_PIXELS)
-                }
-            };
-            tasks.extend(blocks.into_iter().map(|blk| (b, blk)));
-        }
+            Engine::Streamed(streamed)
+        } else {
+            Engine::Planar(Planar::new(&spec))
+        };
         FramePlan {
-            partial: vec![0.0; tasks.len() * stride],
-            band_sums: vec![0.0; spec.bands.len() * stride],
+            band_sums: vec![0.0; spec.bands.len() * (spec.masks_len() + 1)],
             cropped: Plane::default(),
             sub: [Plane::default(), Plane::default()],
             tmp: Plane::default(),
-            streamed: None,
-            pyramid: Some(pyramid),
-            work,
-            tasks,
+            engine,
             spec,
         }
     }
@@ -115,7 +89,6 @@ impl FramePlan {
         out: &mut [f64],
     ) -> Result<()> {
         let cfg = &self.spec.config;
-        let r = cfg.grid.radius();
         // Crop, then subsample (SPEC §1).
         let [cl, cr, ct, cb] = cfg.crop.map(|v| v as usize);
         let mut base: &Plane = image;
@@ -144,18 +117,70 @@ impl FramePlan {
             base = &self.sub[(halvings - 1) % 2];
         }
         let stride = masks.len() + 1;
-        let pyramid = match (&mut self.streamed, &mut self.pyramid) {
-            (Some(streamed), _) => {
-                let sums = &mut self.band_sums;
-                match pool {
-                    Some(p) => p.install(|| streamed.run(base, masks, sums, stride, true)),
-                    None => streamed.run(base, masks, sums, stride, false),
+        let sums = &mut self.band_sums;
+        match &mut self.engine {
+            Engine::Streamed(streamed) => match pool {
+                Some(p) => p.install(|| streamed.run(base, masks, sums, stride, true)),
+                None => streamed.run(base, masks, sums, stride, false),
+            },
+            Engine::Planar(planar) => planar.run(cfg, base, masks, pool, sums),
+        }
+        // Normalise and combine (SPEC §3.2-§3.3).
+        self.spec.finish(&self.band_sums, masks.orders(), out)
+    }
+}
+
+impl Planar {
+    fn new(spec: &FeatureSpec) -> Planar {
+        let cfg = &spec.config;
+        let r = cfg.grid.radius();
+        let pyramid = Pyramid::new(
+            cfg.scale_dist,
+            cfg.filter,
+            cfg.scales as usize,
+            spec.base.0,
+            spec.base.1,
+        );
+        let mut tasks = Vec::new();
+        let mut work = Vec::new();
+        for (b, &(w, h)) in spec.bands.iter().enumerate() {
+            let blocks = match cfg.border {
+                Border::Valid => {
+                    let direct = cfg.features == FeatureKind::Acf;
+                    work.push(if direct {
+                        Plane::default()
+                    } else {
+                        Plane::zeros(w, h)
+                    });
+                    row_blocks(r, h - r, r, w - 2 * r, BLOCK_PIXELS)
                 }
-                return self.spec.finish(&self.band_sums, masks.orders(), out);
-            }
-            (None, Some(pyramid)) => pyramid,
-            (None, None) => unreachable!("a frame plan has one engine"),
-        };
+                Border::Zero => {
+                    work.push(Plane::zeros(w + 2 * r, h + 2 * r));
+                    row_blocks(r, h + r, r, w, BLOCK_PIXELS)
+                }
+            };
+            tasks.extend(blocks.into_iter().map(|blk| (b, blk)));
+        }
+        Planar {
+            partial: vec![0.0; tasks.len() * (spec.masks_len() + 1)],
+            pyramid,
+            work,
+            tasks,
+        }
+    }
+
+    /// The raw sums (then Σ b²) of every band of `base` into `band_sums`.
+    fn run(
+        &mut self,
+        cfg: &FeatureConfig,
+        base: &Plane,
+        masks: &MaskPlan,
+        pool: Option<&rayon::ThreadPool>,
+        band_sums: &mut [f64],
+    ) {
+        let r = cfg.grid.radius();
+        let stride = masks.len() + 1;
+        let pyramid = &mut self.pyramid;
         pyramid.parallel = pool.is_some();
         match pool {
             Some(p) => p.install(|| pyramid.build(base)),
@@ -221,18 +246,12 @@ impl FramePlan {
                 .zip(self.partial.chunks_mut(stride))
                 .for_each(job),
         }
-        self.band_sums.fill(0.0);
+        band_sums.fill(0.0);
         for (&(b, _), part) in self.tasks.iter().zip(self.partial.chunks(stride)) {
-            for (acc, v) in self.band_sums[b * stride..(b + 1) * stride]
-                .iter_mut()
-                .zip(part)
-            {
+            for (acc, v) in band_sums[b * stride..(b + 1) * stride].iter_mut().zip(part) {
                 *acc += v;
             }
         }
-
-        // Normalise and combine (SPEC §3.2-§3.3).
-        self.spec.finish(&self.band_sums, masks.orders(), out)
     }
 }
 
