@@ -47,9 +47,8 @@ pub struct MaskPlan {
     len: usize,
     orders: Vec<usize>,
     groups: Vec<Group>,
-    /// The kernel variant, and the most masks per group that fit its registers.
+    /// The kernel variant (the groups are cut to fit its registers).
     isa: crate::isa::Isa,
-    group: usize,
 }
 
 impl MaskPlan {
@@ -99,7 +98,6 @@ impl MaskPlan {
             orders: masks.iter().map(|m| m.order()).collect(),
             groups,
             isa,
-            group,
         }
     }
 
@@ -711,11 +709,6 @@ pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, ou
     if blk.y0 == blk.y1 || blk.nx == 0 {
         return;
     }
-    assert!(plan.groups.iter().all(|g| match g {
-        Group::Order0(_) => true,
-        Group::Shared { seconds, .. } => seconds.len() <= plan.group,
-        Group::Pairs(p) => p.len() <= plan.group,
-    }));
     // SAFETY: the asserts above keep every displaced row and column inside `data` (interleave
     // reads columns [x0 − r, x0 + nx + r) of rows [y0 − r, y1 + r)), the scratch is sized for
     // m = ceil(nx / LANES) vectors per row, and isa() only reports features this CPU has.
