@@ -479,11 +479,6 @@ unsafe fn sum0<S: Simd>(u: *const f64, m: usize, acc: *mut f64) {
     S::store(acc, S::add(S::load(acc), total));
 }
 
-thread_local! {
-    /// Per-thread scratch of [`block`]: the row ring, the reference row and the accumulators.
-    static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
 /// Offset of the first 64-byte aligned element of `v`.
 fn align64(v: &[f64]) -> usize {
     v.as_ptr().align_offset(64).min(LANES)
@@ -622,82 +617,6 @@ unsafe fn reference_row<S: Simd>(
     }
 }
 
-/// Raw sums of one block of rows of a band (data row-major, `width` wide), added into `out`.
-#[inline(always)]
-unsafe fn block<S: Simd>(
-    plan: &MaskPlan,
-    data: &[f64],
-    width: usize,
-    blk: RowBlock,
-    out: &mut [f64],
-    scratch: &mut Vec<f64>,
-) {
-    let r = plan.radius;
-    let (nx, x0) = (blk.nx, blk.x0);
-    let m = nx.div_ceil(LANES);
-    let cols = m + 2 * r;
-    let slots = 2 * r + 1;
-    let (ring_len, uref_len, acc_len) = (slots * cols * LANES, m * LANES, plan.len * LANES);
-    let need = ring_len + uref_len + acc_len + LANES;
-    if scratch.len() < need {
-        scratch.resize(need, 0.0);
-    }
-    let a = align64(scratch);
-    let (ring, rest) = scratch[a..].split_at_mut(ring_len);
-    let (uref, rest) = rest.split_at_mut(uref_len);
-    let acc = &mut rest[..acc_len];
-    acc.fill(0.0);
-    let slot = |y: usize| (y % slots) * cols * LANES;
-    // A macro, not a closure: closures do not inherit the caller's target features.
-    macro_rules! fill {
-        ($y:expr) => {{
-            let (y, s) = ($y, slot($y));
-            let row = &data[y * width..(y + 1) * width];
-            interleave::<S>(row, None, x0, nx, r, m, &mut ring[s..s + cols * LANES]);
-        }};
-    }
-    for y in blk.y0 - r..blk.y0 + r {
-        fill!(y);
-    }
-    let mut offs = [0usize; 5];
-    for y in blk.y0..blk.y1 {
-        fill!(y + r);
-        for (d, o) in offs[..slots].iter_mut().enumerate() {
-            *o = slot(y + d - r);
-        }
-        reference_row::<S>(plan, ring, &offs[..slots], m, nx, uref, acc, false);
-    }
-    for (o, a) in out.iter_mut().zip(acc.chunks_exact(LANES)) {
-        *o += hsum(a.try_into().expect("LANES values"));
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn block_avx512(
-    plan: &MaskPlan,
-    data: &[f64],
-    width: usize,
-    blk: RowBlock,
-    out: &mut [f64],
-    scratch: &mut Vec<f64>,
-) {
-    block::<x86::Avx512>(plan, data, width, blk, out, scratch)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn block_avx2(
-    plan: &MaskPlan,
-    data: &[f64],
-    width: usize,
-    blk: RowBlock,
-    out: &mut [f64],
-    scratch: &mut Vec<f64>,
-) {
-    block::<x86::Avx2>(plan, data, width, blk, out, scratch)
-}
-
 /// Adds the raw sums S(m) of the reference points in `blk` of a row-major band to `out`
 /// (one value per mask of `plan`). Displacements must stay inside the band: the caller chooses
 /// the block inside [r, h−r) x [r, w−r) of the (possibly zero-padded) band.
@@ -709,19 +628,26 @@ pub fn block_sums(plan: &MaskPlan, data: &[f64], width: usize, blk: RowBlock, ou
     if blk.y0 == blk.y1 || blk.nx == 0 {
         return;
     }
-    // SAFETY: the asserts above keep every displaced row and column inside `data` (interleave
-    // reads columns [x0 − r, x0 + nx + r) of rows [y0 − r, y1 + r)), the scratch is sized for
-    // m = ceil(nx / LANES) vectors per row, and isa() only reports features this CPU has.
-    // The scratch is taken here, outside the kernels: a closure inside them would not inherit
-    // their target features (and the intrinsics would become calls).
-    SCRATCH.with_borrow_mut(|scratch| unsafe {
-        match plan.isa {
-            #[cfg(target_arch = "x86_64")]
-            crate::isa::Isa::Avx512 => block_avx512(plan, data, width, blk, out, scratch),
-            #[cfg(target_arch = "x86_64")]
-            crate::isa::Isa::Avx2 => block_avx2(plan, data, width, blk, out, scratch),
-            _ => block::<Portable>(plan, data, width, blk, out, scratch),
+    // The block is a band of its own: rows y0 − r .. y1 + r, columns x0 − r .. x0 + nx + r,
+    // fed to a per-thread RowSums (reshaped per block, its buffer only ever grown, so nothing
+    // is allocated per block) that sums the reference rows y0 .. y1.
+    thread_local! {
+        static SUMS: std::cell::RefCell<Option<RowSums>> = const { std::cell::RefCell::new(None) };
+    }
+    let cols = blk.x0 - r..blk.x0 + blk.nx + r;
+    SUMS.with_borrow_mut(|slot| {
+        let sums = slot.get_or_insert_with(|| RowSums::new(plan, cols.len(), false));
+        sums.shape(plan, cols.len(), false);
+        sums.reset(blk.y0..blk.y1);
+        for y in blk.y0 - r..blk.y1 + r {
+            sums.push(
+                plan,
+                y,
+                &data[y * width..(y + 1) * width][cols.clone()],
+                None,
+            );
         }
+        sums.finish(plan, out);
     })
 }
 
@@ -749,6 +675,9 @@ pub fn block_sum_squares(data: &[f64], width: usize, blk: RowBlock) -> f64 {
 #[derive(Clone, Debug)]
 pub struct RowSums {
     width: usize,
+    /// The window radius and mask count of the plan the buffer is laid out for.
+    radius: usize,
+    masks: usize,
     m: usize,
     /// Rows received so far, the band row of the first, and the reference rows to sum.
     rows: usize,
@@ -765,23 +694,38 @@ pub struct RowSums {
 impl RowSums {
     /// Sums for rows `width` wide (at least 2r + 1), with Σ b² when `squares`.
     pub fn new(plan: &MaskPlan, width: usize, squares: bool) -> RowSums {
-        let r = plan.radius;
-        assert!(width > 2 * r, "band narrower than the window");
-        let m = (width - 2 * r).div_ceil(LANES);
-        let acc = (2 * r + 1) * (m + 2 * r) * LANES + m * LANES;
-        let buf = vec![0.0; acc + (plan.len + 1) * LANES + LANES];
-        let base = align64(&buf);
-        RowSums {
-            width,
-            m,
+        let mut sums = RowSums {
+            width: 0,
+            radius: 0,
+            masks: 0,
+            m: 0,
             rows: 0,
             first: 0,
             refs: 0..usize::MAX,
             squares,
-            buf,
-            base,
-            acc_at: base + acc,
+            buf: Vec::new(),
+            base: 0,
+            acc_at: 0,
+        };
+        sums.shape(plan, width, squares);
+        sums
+    }
+
+    /// Lays the buffer out afresh for `plan` and rows `width` wide, as `new` would, growing it
+    /// but never shrinking it (so one `RowSums` can serve bands of every size in turn).
+    pub fn shape(&mut self, plan: &MaskPlan, width: usize, squares: bool) {
+        let r = plan.radius;
+        assert!(width > 2 * r, "band narrower than the window");
+        let m = (width - 2 * r).div_ceil(LANES);
+        let acc = (2 * r + 1) * (m + 2 * r) * LANES + m * LANES;
+        let need = acc + (plan.len + 1) * LANES + LANES;
+        if self.buf.len() < need {
+            self.buf.resize(need, 0.0);
         }
+        self.base = align64(&self.buf);
+        self.acc_at = self.base + acc;
+        (self.width, self.radius, self.masks, self.m) = (width, r, plan.len, m);
+        self.squares = squares;
     }
 
     /// Whether Σ b² is kept.
@@ -795,7 +739,7 @@ impl RowSums {
         self.rows = 0;
         self.refs = refs;
         // Only the accumulators: ring rows are written before they are read.
-        self.buf[self.acc_at..].fill(0.0);
+        self.buf[self.acc_at..self.acc_at + (self.masks + 1) * LANES].fill(0.0);
     }
 
     /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
@@ -803,6 +747,11 @@ impl RowSums {
     pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64], minus: Option<&[f64]>) {
         assert_eq!(row.len(), self.width);
         assert!(minus.is_none_or(|b| b.len() == self.width));
+        assert_eq!(
+            (plan.radius, plan.len),
+            (self.radius, self.masks),
+            "another mask plan"
+        );
         if self.rows == 0 {
             self.first = y;
         }
@@ -858,6 +807,11 @@ impl RowSums {
     /// Adds the band's raw sums (and Σ b², when kept) to `out` (`plan.len()` values, one more
     /// with squares).
     pub fn finish(&self, plan: &MaskPlan, out: &mut [f64]) {
+        assert_eq!(
+            (plan.radius, plan.len),
+            (self.radius, self.masks),
+            "another mask plan"
+        );
         let n = plan.len + self.squares as usize;
         assert_eq!(out.len(), n);
         let acc = &self.buf[self.acc_at..self.acc_at + n * LANES];
