@@ -116,12 +116,11 @@ impl FramePlan {
         if halvings > 0 {
             base = &self.sub[(halvings - 1) % 2];
         }
-        let stride = masks.len() + 1;
         let sums = &mut self.band_sums;
         match &mut self.engine {
             Engine::Streamed(streamed) => match pool {
-                Some(p) => p.install(|| streamed.run(base, masks, sums, stride, true)),
-                None => streamed.run(base, masks, sums, stride, false),
+                Some(p) => p.install(|| streamed.run(base, masks, sums, true)),
+                None => streamed.run(base, masks, sums, false),
             },
             Engine::Planar(planar) => planar.run(cfg, base, masks, pool, sums),
         }

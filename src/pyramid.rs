@@ -69,6 +69,22 @@ pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
     }
 }
 
+/// Vertical binomial pass: `out` = B applied to the rows y − 2 ..= y + 2 (already horizontally
+/// blurred, border rows already reflected). The one formula both engines use.
+#[inline(always)]
+pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
+    let [k0, k1, k2, _, _] = BINOMIAL5;
+    let [rm2, rm1, r0, rp1, rp2] = rows;
+    for (((o, (a, e)), (b, d)), c) in out
+        .iter_mut()
+        .zip(rm2.iter().zip(rp2))
+        .zip(rm1.iter().zip(rp1))
+        .zip(r0)
+    {
+        *o = (a + e) * k0 + (b + d) * k1 + c * k2;
+    }
+}
+
 /// Output rows per parallel chunk: about 16k values, at least 8 rows.
 fn rows_per_chunk(width: usize) -> usize {
     (16384 / width.max(1)).max(8)
@@ -122,7 +138,6 @@ fn blur_rows_impl(
     mut diff: Diff,
 ) {
     let (w, h) = (src.width, src.height);
-    let [k0, k1, k2, _, _] = BINOMIAL5;
     // Rows an output row reads all lie in [y − 2, y + 2] ∩ [0, h): slot = row % 5 is unique.
     let lo = y0.saturating_sub(2);
     let mut next = lo; // next source row to blur horizontally
@@ -137,16 +152,8 @@ fn blur_rows_impl(
             let s = reflect101(y as isize + d, h) % 5;
             &ring[s * w..(s + 1) * w]
         };
-        let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
         let o = &mut out[(y - y0) * w..(y - y0 + 1) * w];
-        for (((o, (a, e)), (b, d)), c) in o
-            .iter_mut()
-            .zip(rm2.iter().zip(rp2))
-            .zip(rm1.iter().zip(rp1))
-            .zip(r0)
-        {
-            *o = (a + e) * k0 + (b + d) * k1 + c * k2;
-        }
+        blur_column([r(-2), r(-1), r(0), r(1), r(2)], o);
         if let Some((minuend, band)) = diff.as_mut() {
             let i = (y - y0) * w..(y - y0 + 1) * w;
             sub_into(&mut band[i], &minuend[y * w..(y + 1) * w], o);
@@ -256,16 +263,12 @@ pub fn pyr_down_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
         }
     }
     dst.resize(w, h);
-    let [k0, k1, k2, _, _] = BINOMIAL5;
     for (y, d) in dst.data.chunks_mut(w).enumerate() {
         let r = |dy: isize| {
             let yy = reflect101(2 * y as isize + dy, src.height);
             &tmp[yy * w..(yy + 1) * w]
         };
-        let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
-        for (i, o) in d.iter_mut().enumerate() {
-            *o = (rm2[i] + rp2[i]) * k0 + (rm1[i] + rp1[i]) * k1 + r0[i] * k2;
-        }
+        blur_column([r(-2), r(-1), r(0), r(1), r(2)], d);
     }
 }
 

@@ -21,7 +21,7 @@
 use crate::autocorr::{MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
 use crate::plane::Plane;
-use crate::pyramid::{blur_row, reflect101, BINOMIAL5};
+use crate::pyramid::{blur_column, blur_row, reflect101};
 use std::ops::Range;
 
 /// Output rows a stage keeps: a band's minuend is read at most 4 rows after it was made, and
@@ -86,7 +86,6 @@ impl Stage {
                 {
                     *o = *v;
                 }
-                self.next = y + 1;
                 y..y + 1
             }
             Kind::Blur => {
@@ -166,21 +165,13 @@ impl Stage {
     #[inline(always)]
     fn make_impl(&mut self, y: usize) {
         let (w, h) = (self.w, self.h);
-        let [k0, k1, k2, _, _] = BINOMIAL5;
+        let hring = &self.hring;
         let r = |d: isize| {
             let s = reflect101(y as isize + d, h) % 5;
-            &self.hring[s * w..(s + 1) * w]
+            &hring[s * w..(s + 1) * w]
         };
-        let (rm2, rm1, r0, rp1, rp2) = (r(-2), r(-1), r(0), r(1), r(2));
         let s = (y % CAP) * w;
-        for (((o, (a, e)), (b, d)), c) in self.out[s..s + w]
-            .iter_mut()
-            .zip(rm2.iter().zip(rp2))
-            .zip(rm1.iter().zip(rp1))
-            .zip(r0)
-        {
-            *o = (a + e) * k0 + (b + d) * k1 + c * k2;
-        }
+        blur_column([r(-2), r(-1), r(0), r(1), r(2)], &mut self.out[s..s + w]);
     }
 }
 
@@ -367,19 +358,12 @@ impl Streamed {
     }
 
     /// Streams `image` through the chain, the stripes in parallel on the current rayon pool
-    /// when `parallel`; `band_sums` receives, per band, `stride` values: the raw mask sums,
-    /// then Σ b² (when kept) — the planar engine's layout.
-    pub fn run(
-        &mut self,
-        image: &Plane,
-        plan: &MaskPlan,
-        band_sums: &mut [f64],
-        stride: usize,
-        parallel: bool,
-    ) {
+    /// when `parallel`; `band_sums` receives, per band, `plan.len() + 1` values: the raw mask
+    /// sums, then Σ b² (0 when not kept) — the planar engine's layout.
+    pub fn run(&mut self, image: &Plane, plan: &MaskPlan, band_sums: &mut [f64], parallel: bool) {
         use rayon::prelude::*;
         assert_eq!((image.width, image.height), (self.width, self.height));
-        assert_eq!(stride, plan.len() + 1);
+        let stride = plan.len() + 1;
         let per = self.taps.len() * stride;
         assert_eq!(band_sums.len(), per);
         let (taps, triggers) = (&self.taps, &self.triggers);
