@@ -47,6 +47,9 @@ pub struct MaskPlan {
     len: usize,
     orders: Vec<usize>,
     groups: Vec<Group>,
+    /// For the full 3x3 table on AVX-512: the output index of each [`WINDOW3`] mask, summed by
+    /// the register-window kernel [`window3`] instead of the groups.
+    window3: Option<Box<[usize; 35]>>,
     /// The kernel variant (the groups are cut to fit its registers).
     isa: crate::isa::Isa,
 }
@@ -97,6 +100,7 @@ impl MaskPlan {
             len: masks.len(),
             orders: masks.iter().map(|m| m.order()).collect(),
             groups,
+            window3: window3_outputs(masks, radius, isa).map(Box::new),
             isa,
         }
     }
@@ -114,6 +118,12 @@ impl MaskPlan {
     /// Window radius r.
     pub fn radius(&self) -> usize {
         self.radius
+    }
+
+    /// Whether the register-window kernel sums this table (the full 3x3 table on AVX-512)
+    /// rather than the mask groups.
+    pub fn uses_window3(&self) -> bool {
+        self.window3.is_some()
     }
 
     /// Order of each output.
@@ -479,6 +489,138 @@ unsafe fn sum0<S: Simd>(u: *const f64, m: usize, acc: *mut f64) {
     S::store(acc, S::add(S::load(acc), total));
 }
 
+/// The masks [`window3`] sums, in the order of its accumulators (the SPEC's 3x3 table).
+const WINDOW3: [&[Disp]; 35] = [
+    &[],
+    &[(-1, -1)],
+    &[(-1, 0)],
+    &[(-1, 1)],
+    &[(0, -1)],
+    &[(0, 0)],
+    &[(-1, -1), (-1, -1)],
+    &[(-1, -1), (-1, 0)],
+    &[(-1, -1), (-1, 1)],
+    &[(-1, -1), (0, -1)],
+    &[(-1, -1), (0, 0)],
+    &[(-1, -1), (0, 1)],
+    &[(-1, -1), (1, -1)],
+    &[(-1, -1), (1, 0)],
+    &[(-1, -1), (1, 1)],
+    &[(-1, 0), (-1, 0)],
+    &[(-1, 0), (-1, 1)],
+    &[(-1, 0), (0, -1)],
+    &[(-1, 0), (0, 0)],
+    &[(-1, 0), (1, -1)],
+    &[(-1, 0), (1, 0)],
+    &[(-1, 0), (1, 1)],
+    &[(-1, 1), (-1, 1)],
+    &[(-1, 1), (0, -1)],
+    &[(-1, 1), (0, 0)],
+    &[(-1, 1), (1, -1)],
+    &[(-1, 1), (1, 0)],
+    &[(-1, 1), (1, 1)],
+    &[(0, -1), (0, -1)],
+    &[(0, -1), (0, 0)],
+    &[(0, -1), (0, 1)],
+    &[(0, -1), (1, 1)],
+    &[(0, 0), (0, 0)],
+    &[(0, 1), (1, -1)],
+    &[(1, -1), (1, 1)],
+];
+
+/// Where each [`WINDOW3`] mask sits in `masks`, when `masks` is exactly that set (in any order),
+/// the window radius is 1 and the kernel is AVX-512 (32 registers: the others would spill).
+fn window3_outputs(masks: &[Mask], radius: usize, isa: crate::isa::Isa) -> Option<[usize; 35]> {
+    if radius != 1 || masks.len() != WINDOW3.len() || isa != crate::isa::Isa::Avx512 {
+        return None;
+    }
+    let mut out = [0; 35];
+    for (o, want) in out.iter_mut().zip(WINDOW3) {
+        *o = masks.iter().position(|m| m.disps == *want)?;
+    }
+    let mut seen = out;
+    seen.sort_unstable();
+    seen.windows(2).all(|w| w[0] != w[1]).then_some(out)
+}
+
+/// The full 3x3 table of one reference row in three passes, each keeping a sliding window of
+/// the 3x3 neighbourhood in registers: a step loads one new vector per window row (and u),
+/// where the groups load one vector per mask. `rows[dy + 1]` is the interleaved row dy at the
+/// vector of column −1 (so dx is vector j + 1 + dx), `u` the reference row with positions
+/// past the row zeroed, `out[k]` the accumulator of [`WINDOW3`]`[k]`.
+#[inline(always)]
+unsafe fn window3<S: Simd>(
+    rows: [*const f64; 3],
+    u: *const f64,
+    m: usize,
+    out: &[usize; 35],
+    acc: *mut f64,
+) {
+    // Window vectors: n = row −1, c = row 0, s = row +1; suffix 0, 1, 2 = dx −1, 0, +1.
+    macro_rules! window {
+        ($( $row:ident = $src:expr ),*; |$j:ident, $u:ident, $($w:ident),*| $body:block) => {{
+            $( let mut $row = [S::load($src), S::load($src.add(LANES)), S::zero()]; )*
+            for $j in 0..m {
+                let o = ($j + 2) * LANES;
+                $( $row[2] = S::load($src.add(o)); )*
+                let $u = S::load(u.add($j * LANES));
+                let [$($w),*] = [$($row),*];
+                $body
+                $( $row = [$row[1], $row[2], $row[2]]; )*
+            }
+        }};
+    }
+    macro_rules! flush {
+        ($a:expr, $first:expr) => {
+            for (k, a) in $a.iter().enumerate() {
+                let p = acc.add(out[$first + k] * LANES);
+                S::store(p, S::add(S::load(p), *a));
+            }
+        };
+    }
+    let [rn, rc, rs] = rows;
+    // Pass 1: order 0, order 1, and the nine masks with a_1 = (−1, −1).
+    let mut a = [S::zero(); 15];
+    window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| {
+        a[0] = S::add(a[0], u);
+        a[1] = S::fma(u, n[0], a[1]);
+        a[2] = S::fma(u, n[1], a[2]);
+        a[3] = S::fma(u, n[2], a[3]);
+        a[4] = S::fma(u, c[0], a[4]);
+        a[5] = S::fma(u, c[1], a[5]);
+        let p = S::mul(u, n[0]);
+        for (k, w) in [n[0], n[1], n[2], c[0], c[1], c[2], s[0], s[1], s[2]].into_iter().enumerate() {
+            a[6 + k] = S::fma(p, w, a[6 + k]);
+        }
+    });
+    flush!(a, 0);
+    // Pass 2: a_1 = (−1, 0) and (−1, 1).
+    let mut a = [S::zero(); 13];
+    window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| {
+        let p = S::mul(u, n[1]);
+        for (k, w) in [n[1], n[2], c[0], c[1], s[0], s[1], s[2]].into_iter().enumerate() {
+            a[k] = S::fma(p, w, a[k]);
+        }
+        let p = S::mul(u, n[2]);
+        for (k, w) in [n[2], c[0], c[1], s[0], s[1], s[2]].into_iter().enumerate() {
+            a[7 + k] = S::fma(p, w, a[7 + k]);
+        }
+    });
+    flush!(a, 15);
+    // Pass 3: a_1 in row 0 or below (row −1 is not read).
+    let mut a = [S::zero(); 7];
+    window!(wc = rc, ws = rs; |j, u, c, s| {
+        let p = S::mul(u, c[0]);
+        for (k, w) in [c[0], c[1], c[2], s[2]].into_iter().enumerate() {
+            a[k] = S::fma(p, w, a[k]);
+        }
+        a[4] = S::fma(S::mul(u, c[1]), c[1], a[4]);
+        a[5] = S::fma(S::mul(u, c[2]), s[0], a[5]);
+        a[6] = S::fma(S::mul(u, s[0]), s[2], a[6]);
+    });
+    flush!(a, 28);
+}
+
 /// Offset of the first 64-byte aligned element of `v`.
 fn align64(v: &[f64]) -> usize {
     v.as_ptr().align_offset(64).min(LANES)
@@ -562,6 +704,11 @@ unsafe fn reference_row<S: Simd>(
     };
     if squares {
         sums::<S, 1>(up, None, [up], m, [accp.add(plan.len * LANES)]);
+    }
+    if let Some(out) = &plan.window3 {
+        let rows = [at((-1, -1)), at((0, -1)), at((1, -1))];
+        window3::<S>(rows, up, m, out, accp);
+        return;
     }
     for g in &plan.groups {
         macro_rules! sizes {

@@ -2,8 +2,8 @@
 //! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
 //!
 //! Two engines compute the pyramid and sums: the streamed one ([`crate::stream`], the default
-//! family: half-octave, acf, valid border), which never stores a plane, and the planar one
-//! (pyramid planes, then sums over fixed row blocks) for the rest.
+//! family: half-octave, acf, valid border), which stores only each octave's quarter-size input,
+//! and the planar one (pyramid planes, then sums over fixed row blocks) for the rest.
 //!
 //! Parallelism: one frame's stripes (streamed) or row blocks (planar), both fixed by the size
 //! alone, run on the thread pool and are added in order, so the result does not depend on the

@@ -32,31 +32,65 @@ pub fn reflect101(p: isize, len: usize) -> usize {
     p as usize
 }
 
-/// One 5-tap binomial sum of `s` at x with reflect-101 beyond the ends.
-#[inline]
+/// The binomial taps as integers: B = [`TAPS`] / 16. Both passes sum unnormalised (16·B, with
+/// two FMAs) and the vertical pass scales by 1/256 once, a power of two, so the only roundings
+/// are those of the sums: 4 operations a pass instead of 7.
+const TAPS: [f64; 5] = [
+    BINOMIAL5[0] * 16.0,
+    BINOMIAL5[1] * 16.0,
+    BINOMIAL5[2] * 16.0,
+    BINOMIAL5[3] * 16.0,
+    BINOMIAL5[4] * 16.0,
+];
+
+/// 16 · (B applied at the centre sample c of a, b, c, d, e).
+#[inline(always)]
+fn tap5(a: f64, b: f64, c: f64, d: f64, e: f64) -> f64 {
+    c.mul_add(TAPS[2], (b + d).mul_add(TAPS[1], (a + e) * TAPS[0]))
+}
+
+/// 16 · (one 5-tap binomial sum of `s` at x) with reflect-101 beyond the ends.
+#[inline(always)]
 fn tap5_reflect(s: &[f64], x: isize) -> f64 {
     let n = s.len();
     let v = |d: isize| s[reflect101(x + d, n)];
-    (v(-2) + v(2)) * BINOMIAL5[0] + (v(-1) + v(1)) * BINOMIAL5[1] + v(0) * BINOMIAL5[2]
+    tap5(v(-2), v(-1), v(0), v(1), v(2))
 }
 
-/// Horizontal binomial pass of one row.
+/// Vertical binomial pass, unnormalised: `out` = 16 · (B applied to the source rows
+/// y − 2 ..= y + 2, border rows already reflected). The first half of every blur.
+#[inline(always)]
+pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
+    let [rm2, rm1, r0, rp1, rp2] = rows;
+    for (((o, (a, e)), (b, d)), c) in out
+        .iter_mut()
+        .zip(rm2.iter().zip(rp2))
+        .zip(rm1.iter().zip(rp1))
+        .zip(r0)
+    {
+        *o = tap5(*a, *b, *c, *d, *e);
+    }
+}
+
+/// 1/256: the two unnormalised passes' 16 · 16, a power of two (so exact).
+const SCALE: f64 = 1.0 / 256.0;
+
+/// Horizontal binomial pass of a [`blur_column`] row, scaled back by 1/256: `dst` = B ∗ B of
+/// the source rows. The second half of every blur.
 #[inline(always)]
 pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
     let n = src.len();
-    let [k0, k1, k2, _, _] = BINOMIAL5;
     if n < 5 {
         for (x, d) in dst.iter_mut().enumerate() {
-            *d = tap5_reflect(src, x as isize);
+            *d = tap5_reflect(src, x as isize) * SCALE;
         }
         return;
     }
-    // The four border samples with reflect-101 written out (tap5_reflect's arithmetic).
-    let tap = |a: f64, b: f64, c: f64, d: f64, e: f64| (a + e) * k0 + (b + d) * k1 + c * k2;
-    dst[0] = tap(src[2], src[1], src[0], src[1], src[2]);
-    dst[1] = tap(src[1], src[0], src[1], src[2], src[3]);
-    dst[n - 2] = tap(src[n - 4], src[n - 3], src[n - 2], src[n - 1], src[n - 2]);
-    dst[n - 1] = tap(src[n - 3], src[n - 2], src[n - 1], src[n - 2], src[n - 3]);
+    // The four border samples with reflect-101 written out.
+    dst[0] = tap5(src[2], src[1], src[0], src[1], src[2]) * SCALE;
+    dst[1] = tap5(src[1], src[0], src[1], src[2], src[3]) * SCALE;
+    dst[n - 2] = tap5(src[n - 4], src[n - 3], src[n - 2], src[n - 1], src[n - 2]) * SCALE;
+    dst[n - 1] = tap5(src[n - 3], src[n - 2], src[n - 1], src[n - 2], src[n - 3]) * SCALE;
     // Interior: no border; written so LLVM vectorises it.
     for ((((d, a), b), (c, e)), f) in dst[2..n - 2]
         .iter_mut()
@@ -65,24 +99,18 @@ pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
         .zip(src[2..n - 2].iter().zip(&src[3..n - 1]))
         .zip(&src[4..n])
     {
-        *d = (a + f) * k0 + (b + e) * k1 + c * k2;
+        *d = tap5(*a, *b, *c, *e, *f) * SCALE;
     }
 }
 
-/// Vertical binomial pass: `out` = B applied to the rows y − 2 ..= y + 2 (already horizontally
-/// blurred, border rows already reflected). The one formula both engines use.
+/// One output row of B ∗ src from its source rows y − 2 ..= y + 2 (border rows already
+/// reflected): the vertical pass into `tmp` (one row), then the horizontal pass into `out`.
+/// Vertical first, so a blur needs no ring of its own: its input rows are read where they are.
+/// The one formula every blur uses.
 #[inline(always)]
-pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
-    let [k0, k1, k2, _, _] = BINOMIAL5;
-    let [rm2, rm1, r0, rp1, rp2] = rows;
-    for (((o, (a, e)), (b, d)), c) in out
-        .iter_mut()
-        .zip(rm2.iter().zip(rp2))
-        .zip(rm1.iter().zip(rp1))
-        .zip(r0)
-    {
-        *o = (a + e) * k0 + (b + d) * k1 + c * k2;
-    }
+pub(crate) fn blur_output_row(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
+    blur_column(rows, tmp);
+    blur_row(tmp, out);
 }
 
 /// Output rows per parallel chunk: about 16k values, at least 8 rows.
@@ -90,10 +118,10 @@ fn rows_per_chunk(width: usize) -> usize {
     (16384 / width.max(1)).max(8)
 }
 
-/// Output rows [y0, y1) of dst = B ∗ src, streaming: horizontally blurred source rows live in
-/// a ring of 5 rows (`ring`, 5·width values), so the source is read once and the destination
-/// written once, with no full-size intermediate plane (the pyramid is memory-bound otherwise).
-fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64], diff: Diff) {
+/// Output rows [y0, y1) of dst = B ∗ src, vertical pass first ([`blur_output_row`]): the
+/// source rows are read in place and `tmp` is one row, so nothing full-size is written but the
+/// output (the pyramid is memory-bound otherwise).
+fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], tmp: &mut [f64], diff: Diff) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,avx2,fma")]
@@ -102,10 +130,10 @@ fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64
             y0: usize,
             y1: usize,
             out: &mut [f64],
-            ring: &mut [f64],
+            tmp: &mut [f64],
             diff: Diff,
         ) {
-            blur_rows_impl(src, y0, y1, out, ring, diff)
+            blur_rows_impl(src, y0, y1, out, tmp, diff)
         }
         #[target_feature(enable = "avx2,fma")]
         unsafe fn avx2(
@@ -113,19 +141,19 @@ fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], ring: &mut [f64
             y0: usize,
             y1: usize,
             out: &mut [f64],
-            ring: &mut [f64],
+            tmp: &mut [f64],
             diff: Diff,
         ) {
-            blur_rows_impl(src, y0, y1, out, ring, diff)
+            blur_rows_impl(src, y0, y1, out, tmp, diff)
         }
         match crate::isa::isa() {
             // SAFETY: isa() only reports features detected on this CPU.
-            crate::isa::Isa::Avx512 => return unsafe { avx512(src, y0, y1, out, ring, diff) },
-            crate::isa::Isa::Avx2 => return unsafe { avx2(src, y0, y1, out, ring, diff) },
+            crate::isa::Isa::Avx512 => return unsafe { avx512(src, y0, y1, out, tmp, diff) },
+            crate::isa::Isa::Avx2 => return unsafe { avx2(src, y0, y1, out, tmp, diff) },
             crate::isa::Isa::Baseline => {}
         }
     }
-    blur_rows_impl(src, y0, y1, out, ring, diff)
+    blur_rows_impl(src, y0, y1, out, tmp, diff)
 }
 
 #[inline(always)]
@@ -134,26 +162,14 @@ fn blur_rows_impl(
     y0: usize,
     y1: usize,
     out: &mut [f64],
-    ring: &mut [f64],
+    tmp: &mut [f64],
     mut diff: Diff,
 ) {
     let (w, h) = (src.width, src.height);
-    // Rows an output row reads all lie in [y − 2, y + 2] ∩ [0, h): slot = row % 5 is unique.
-    let lo = y0.saturating_sub(2);
-    let mut next = lo; // next source row to blur horizontally
     for y in y0..y1 {
-        let need = (y + 2).min(h - 1);
-        while next <= need {
-            let slot = next % 5;
-            blur_row(src.row(next), &mut ring[slot * w..(slot + 1) * w]);
-            next += 1;
-        }
-        let r = |d: isize| {
-            let s = reflect101(y as isize + d, h) % 5;
-            &ring[s * w..(s + 1) * w]
-        };
+        let r = |d: isize| src.row(reflect101(y as isize + d, h));
         let o = &mut out[(y - y0) * w..(y - y0 + 1) * w];
-        blur_column([r(-2), r(-1), r(0), r(1), r(2)], o);
+        blur_output_row([r(-2), r(-1), r(0), r(1), r(2)], &mut tmp[..w], o);
         if let Some((minuend, band)) = diff.as_mut() {
             let i = (y - y0) * w..(y - y0 + 1) * w;
             sub_into(&mut band[i], &minuend[y * w..(y + 1) * w], o);
@@ -164,7 +180,7 @@ fn blur_rows_impl(
 /// A band written along with a blur: band = minuend − blurred, row by row while both are hot.
 type Diff<'a> = Option<(&'a [f64], &'a mut [f64])>;
 
-/// dst = B ∗ src (same size, reflect-101). `tmp` holds the rings of horizontally blurred rows
+/// dst = B ∗ src (same size, reflect-101). `tmp` holds one vertically blurred row per chunk
 /// (grown, never shrunk). Row chunks are spread over the current rayon pool when `parallel`.
 pub fn blur_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>, parallel: bool) {
     blur_diff(src, dst, None, tmp, parallel)
@@ -187,10 +203,10 @@ fn blur_diff(
         h.max(1)
     };
     let chunks = h.div_ceil(rows);
-    if tmp.len() < chunks * 5 * w {
-        tmp.resize(chunks * 5 * w, 0.0);
+    if tmp.len() < chunks * w {
+        tmp.resize(chunks * w, 0.0);
     }
-    let rings = &mut tmp[..chunks * 5 * w];
+    let rows_tmp = &mut tmp[..chunks * w];
     let (minuend, band): (&[f64], &mut [f64]) = match band {
         Some((m, b)) => {
             debug_assert!(m.width == w && m.height == h && b.width == w && b.height == h);
@@ -209,13 +225,13 @@ fn blur_diff(
         bands.resize_with(chunks, Default::default);
         dst.data
             .par_chunks_mut(rows * w)
-            .zip(rings.par_chunks_mut(5 * w))
+            .zip(rows_tmp.par_chunks_mut(w))
             .zip(bands.into_par_iter())
             .enumerate()
-            .for_each(|(c, ((out, ring), b))| {
+            .for_each(|(c, ((out, tmp), b))| {
                 let y0 = c * rows;
                 let diff = if with_band { Some((minuend, b)) } else { None };
-                blur_rows(src, y0, (y0 + rows).min(h), out, ring, diff)
+                blur_rows(src, y0, (y0 + rows).min(h), out, tmp, diff)
             });
     } else if h > 0 {
         let diff = if with_band {
@@ -223,7 +239,7 @@ fn blur_diff(
         } else {
             None
         };
-        blur_rows(src, 0, h, &mut dst.data, rings, diff);
+        blur_rows(src, 0, h, &mut dst.data, rows_tmp, diff);
     }
 }
 
@@ -251,24 +267,44 @@ pub fn pyr_down(src: &Plane, dst: &mut Plane, tmp: &mut Plane) {
 
 /// [`pyr_down`] with a horizontal-pass buffer that is grown, never shrunk.
 pub fn pyr_down_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
-    let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
-    // Horizontal pass at even columns only, then vertical at even rows.
-    if tmp.len() < w * src.height {
-        tmp.resize(w * src.height, 0.0);
-    }
-    let tmp = &mut tmp[..w * src.height];
-    for (t, s) in tmp.chunks_mut(w).zip(src.data.chunks(src.width)) {
-        for (x, o) in t.iter_mut().enumerate() {
-            *o = tap5_reflect(s, 2 * x as isize);
+    // The taps are FMAs: compiled for the CPU's features (a plain call of `mul_add` would be a
+    // library call per sample).
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
+            pyr_down_impl(src, dst, tmp)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
+            pyr_down_impl(src, dst, tmp)
+        }
+        match crate::isa::isa() {
+            // SAFETY: isa() only reports features detected on this CPU.
+            crate::isa::Isa::Avx512 => return unsafe { avx512(src, dst, tmp) },
+            crate::isa::Isa::Avx2 => return unsafe { avx2(src, dst, tmp) },
+            crate::isa::Isa::Baseline => {}
         }
     }
+    pyr_down_impl(src, dst, tmp)
+}
+
+#[inline(always)]
+fn pyr_down_impl(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
+    let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
+    // Vertical pass at even rows only, then horizontal at even columns ([`blur_output_row`]'s
+    // formula at the kept samples).
+    if tmp.len() < src.width {
+        tmp.resize(src.width, 0.0);
+    }
+    let tmp = &mut tmp[..src.width];
     dst.resize(w, h);
     for (y, d) in dst.data.chunks_mut(w).enumerate() {
-        let r = |dy: isize| {
-            let yy = reflect101(2 * y as isize + dy, src.height);
-            &tmp[yy * w..(yy + 1) * w]
-        };
-        blur_column([r(-2), r(-1), r(0), r(1), r(2)], d);
+        let r = |dy: isize| src.row(reflect101(2 * y as isize + dy, src.height));
+        blur_column([r(-2), r(-1), r(0), r(1), r(2)], tmp);
+        for (x, o) in d.iter_mut().enumerate() {
+            *o = tap5_reflect(tmp, 2 * x as isize) * SCALE;
+        }
     }
 }
 

@@ -7,21 +7,23 @@
 //!
 //! The chain (SPEC §2.2), per octave o with E_0 = B∗I and E_{o+1} = decimate(H_o):
 //! O_o = B∗E_o, T_o = B∗O_o, H_o = B∗T_o; laplace bands 2o = E_o − O_o and 2o+1 = O_o − H_o,
-//! gauss bands E_o and O_o. Each blur stage keeps its horizontally blurred input rows in a
-//! ring of 5 and emits output row y once input row min(y + 2, h − 1) has arrived (reflect-101
-//! at both ends), with exactly the planar engine's arithmetic, so the bands are bit-identical.
-//! Rows are pushed depth-first: a stage's new row is handed on before the next is made, so
-//! rings of [`CAP`] rows suffice.
+//! gauss bands E_o and O_o. A blur stage reads its input rows where they are (the previous
+//! stage's ring, the image or the octave's input plane) and emits output row y once input row
+//! min(y + 2, h − 1) has arrived (reflect-101 at both ends), with the planar engine's formula
+//! ([`blur_output_row`]), so the bands are bit-identical. Rows are pushed depth-first: a
+//! stage's new row is handed on before the next is made, so rings of [`CAP`] rows suffice.
 //!
-//! Tall frames are cut into a fixed number of horizontal stripes ([`stripe_count`]) that run on
-//! the thread pool: each reads the image rows its bands' windows need (reflect-101 only at the
-//! image's own edges) and sums its share of every band's reference rows; the stripes' sums are
-//! added in order.
+//! The octaves run one after the other: octave o streams its input through its stages and
+//! writes E_{o+1} (a quarter of its size) to a plane the next octave reads. Each octave is cut
+//! into a fixed number of horizontal stripes ([`stripe_count`]) that run on the thread pool:
+//! each reads the input rows its stages need (a halo of ~10 rows, reflect-101 only at the
+//! image's own edges), sums its share of the octave's bands' reference rows and writes its
+//! share of E_{o+1}; the stripes' sums are added in order.
 
 use crate::autocorr::{MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
 use crate::plane::Plane;
-use crate::pyramid::{blur_column, blur_row, reflect101};
+use crate::pyramid::{blur_output_row, reflect101};
 use std::ops::Range;
 
 /// Output rows a stage keeps: a band's minuend is read at most 4 rows after it was made, and
@@ -32,18 +34,19 @@ const CAP: usize = 5;
 enum Kind {
     /// B ∗ input, same size.
     Blur,
-    /// Even rows and columns of the input.
-    Decimate,
+    /// The input rows themselves (E_o for o > 0, read from the plane the octave before wrote).
+    Source,
 }
 
-/// One stage of the chain: its output size, its rings and the next row it will emit.
+/// One stage of the chain: its output size, its ring of output rows and the next row it will
+/// emit. A blur stage reads its input rows where they are (the previous stage's ring, or the
+/// image): vertical pass first, then horizontal ([`blur_output_row`]), so it keeps no ring of
+/// its own input.
 #[derive(Clone, Debug)]
 struct Stage {
     kind: Kind,
     w: usize,
     h: usize,
-    /// Horizontally blurred input rows (blur stages), slot = row % 5.
-    hring: Vec<f64>,
     /// The last `CAP` output rows, slot = row % CAP.
     out: Vec<f64>,
     /// The next row to make (`usize::MAX` before the first input row).
@@ -56,11 +59,6 @@ impl Stage {
             kind,
             w,
             h,
-            hring: if kind == Kind::Blur {
-                vec![0.0; 5 * w]
-            } else {
-                Vec::new()
-            },
             out: vec![0.0; CAP * w],
             next: usize::MAX,
         }
@@ -71,107 +69,61 @@ impl Stage {
         &self.out[s..s + self.w]
     }
 
-    /// Takes input row `k` (rows arrive in order) and returns the output rows it completed.
+    /// Input row `k` has arrived (rows arrive in order; a source stage copies it): returns the
+    /// output rows that can now be made.
     fn accept(&mut self, k: usize, input: &[f64]) -> Range<usize> {
         match self.kind {
-            Kind::Decimate => {
-                if k % 2 == 1 {
-                    return 0..0;
-                }
-                let y = k / 2;
-                let s = (y % CAP) * self.w;
-                for (o, v) in self.out[s..s + self.w]
-                    .iter_mut()
-                    .zip(input.iter().step_by(2))
-                {
-                    *o = *v;
-                }
-                y..y + 1
+            Kind::Source => {
+                let s = (k % CAP) * self.w;
+                self.out[s..s + self.w].copy_from_slice(input);
+                k..k + 1
             }
             Kind::Blur => {
-                #[cfg(target_arch = "x86_64")]
-                match crate::isa::isa() {
-                    // SAFETY: isa() only reports features detected on this CPU.
-                    crate::isa::Isa::Avx512 => return unsafe { self.blur_avx512(k, input) },
-                    crate::isa::Isa::Avx2 => return unsafe { self.blur_avx2(k, input) },
-                    crate::isa::Isa::Baseline => {}
+                if self.next == usize::MAX {
+                    // The first input row: from the image's top edge every row can be made
+                    // (reflect-101), from inside a stripe only rows with two real rows above.
+                    self.next = if k == 0 { 0 } else { k + 2 };
                 }
-                self.blur(k, input)
+                // Output row y needs input rows y − 2 ..= min(y + 2, h − 1).
+                let end = if k + 1 == self.h {
+                    self.h
+                } else {
+                    (k + 1).saturating_sub(2)
+                };
+                let start = self.next;
+                self.next = end.max(start);
+                start..self.next
             }
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn blur_avx512(&mut self, k: usize, input: &[f64]) -> Range<usize> {
-        self.blur(k, input)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn blur_avx2(&mut self, k: usize, input: &[f64]) -> Range<usize> {
-        self.blur(k, input)
-    }
-
-    #[inline(always)]
-    fn blur(&mut self, k: usize, input: &[f64]) -> Range<usize> {
-        let (w, h) = (self.w, self.h);
-        if self.next == usize::MAX {
-            // The first input row: from the image's top edge every row can be made (reflect-101),
-            // from inside a stripe only rows with two real rows above.
-            self.next = if k == 0 { 0 } else { k + 2 };
-        }
-        blur_row(input, &mut self.hring[(k % 5) * w..(k % 5 + 1) * w]);
-        // Output row y needs input rows y − 2 ..= min(y + 2, h − 1); the rows are made one at a
-        // time by `make`, each just before it is handed on.
-        let end = if k + 1 == h {
-            h
-        } else {
-            (k + 1).saturating_sub(2)
-        };
-        let start = self.next;
-        self.next = end.max(start);
-        start..self.next
-    }
-
-    /// Makes output row `y` of a blur stage (its input rows must be in the ring); a decimation
-    /// stage made its row in `accept`.
-    fn make(&mut self, y: usize) {
-        if self.kind == Kind::Decimate {
-            return;
-        }
+    /// Makes output row `y` of a blur stage from `input(row)`, the input rows y − 2 ..= y + 2
+    /// (reflected here), with `tmp` (at least a row) for the vertical pass.
+    fn make<'a>(&mut self, y: usize, input: impl Fn(usize) -> &'a [f64], tmp: &mut [f64]) {
+        debug_assert_eq!(self.kind, Kind::Blur);
+        let h = self.h;
+        let r = |d: isize| input(reflect101(y as isize + d, h));
+        let rows = [r(-2), r(-1), r(0), r(1), r(2)];
+        let (w, s) = (self.w, (y % CAP) * self.w);
+        let (tmp, out) = (&mut tmp[..w], &mut self.out[s..s + w]);
         #[cfg(target_arch = "x86_64")]
-        match crate::isa::isa() {
-            // SAFETY: isa() only reports features detected on this CPU.
-            crate::isa::Isa::Avx512 => return unsafe { self.make_avx512(y) },
-            crate::isa::Isa::Avx2 => return unsafe { self.make_avx2(y) },
-            crate::isa::Isa::Baseline => {}
+        {
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            unsafe fn avx512(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
+                blur_output_row(rows, tmp, out)
+            }
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn avx2(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
+                blur_output_row(rows, tmp, out)
+            }
+            match crate::isa::isa() {
+                // SAFETY: isa() only reports features detected on this CPU.
+                crate::isa::Isa::Avx512 => return unsafe { avx512(rows, tmp, out) },
+                crate::isa::Isa::Avx2 => return unsafe { avx2(rows, tmp, out) },
+                crate::isa::Isa::Baseline => {}
+            }
         }
-        self.make_impl(y)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn make_avx512(&mut self, y: usize) {
-        self.make_impl(y)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn make_avx2(&mut self, y: usize) {
-        self.make_impl(y)
-    }
-
-    #[inline(always)]
-    fn make_impl(&mut self, y: usize) {
-        let (w, h) = (self.w, self.h);
-        let hring = &self.hring;
-        let r = |d: isize| {
-            let s = reflect101(y as isize + d, h) % 5;
-            &hring[s * w..(s + 1) * w]
-        };
-        let s = (y % CAP) * w;
-        blur_column([r(-2), r(-1), r(0), r(1), r(2)], &mut self.out[s..s + w]);
+        blur_output_row(rows, tmp, out)
     }
 }
 
@@ -182,25 +134,49 @@ struct Tap {
     right: Option<usize>,
 }
 
-/// Full-size rows per stripe: a frame of at least twice this height is cut into horizontal
-/// stripes that run in parallel. Each stripe also computes the halo rows its bands' windows
-/// need (about 50 rows at six scales), so stripes are not made smaller than this.
-const STRIPE_ROWS: usize = 240;
-
-/// Stripes for a base image `height` rows tall: fixed by the size alone, never by the thread
-/// count, so the summation order (and every bit of the result) does not depend on `--threads`.
+/// Stripes for an octave whose input is `height` rows: fixed by the size alone, never by the
+/// thread count, so the summation order (and every bit of the result) does not depend on
+/// `--threads`. Two stripes from 96 rows (so two cores share even a 320x240 frame), then one
+/// more pair per 480 rows; each stripe also makes the ~10 halo rows its octave's windows need.
 pub fn stripe_count(height: usize) -> usize {
-    (height / STRIPE_ROWS).clamp(1, 8)
+    if height < 96 {
+        1
+    } else {
+        (2 * (height / 480).max(1)).min(16)
+    }
 }
 
-/// One horizontal stripe: its own stages and sums, the image rows it reads and, per band, the
-/// reference rows it sums (the stripes partition each band's valid rows).
+/// One horizontal stripe of an octave: its own stages and sums, the input rows it reads, per
+/// band the reference rows it sums, and the rows of the next octave's input it writes (the
+/// stripes partition each band's valid rows and the next input's rows).
 #[derive(Clone, Debug)]
 struct Stripe {
     stages: Vec<Stage>,
+    /// One row for the blurs' vertical pass.
+    tmp: Vec<f64>,
     sums: Vec<RowSums>,
     input: Range<usize>,
     refs: Vec<Range<usize>>,
+    sink: Range<usize>,
+}
+
+/// One octave o of the chain: stages E_o, O_o, T_o, H_o (as many as the bands need), bands 2o
+/// and 2o + 1, and (when a further octave is needed) E_{o+1} = H_o decimated, written to a
+/// plane that the next octave reads. The octaves run one after the other; within an octave the
+/// stripes run in parallel, each with a halo of only ~10 rows (a stripe of the whole chain would
+/// need ~50 at six scales).
+#[derive(Clone, Debug)]
+struct Octave {
+    /// Band taps, as local stage indices, and the bands' global indices.
+    taps: Vec<Tap>,
+    bands: Range<usize>,
+    /// Per local stage: the (local) bands whose rows it completes.
+    triggers: Vec<Vec<usize>>,
+    stripes: Vec<Stripe>,
+    /// E_{o+1}, when a further octave is needed.
+    next: Option<Plane>,
+    /// Per stripe and band: its sums (the stripes are added in order).
+    partial: Vec<f64>,
 }
 
 /// The streamed pyramid + sums for one base size.
@@ -208,12 +184,7 @@ struct Stripe {
 pub struct Streamed {
     width: usize,
     height: usize,
-    taps: Vec<Tap>,
-    /// Per stage: the bands whose rows it completes.
-    triggers: Vec<Vec<usize>>,
-    stripes: Vec<Stripe>,
-    /// Per stripe and band: its sums (the stripes are added in order).
-    partial: Vec<f64>,
+    octaves: Vec<Octave>,
 }
 
 impl Streamed {
@@ -230,107 +201,130 @@ impl Streamed {
         assert!(scales >= 1);
         let r = plan.radius();
         let laplace = filter == Filter::Laplace;
-        let last = scales - 1;
-        // Stage 4o + {0, 1, 2, 3} = E_o, O_o, T_o, H_o.
-        let needed = match (laplace, last % 2) {
-            (true, 0) => 4 * (last / 2) + 2,
-            (true, _) => 4 * (last / 2) + 4,
-            (false, 0) => 4 * (last / 2) + 1,
-            (false, _) => 4 * (last / 2) + 2,
-        };
-        let (mut w, mut h) = (width, height);
-        let mut stages = Vec::with_capacity(needed);
-        for i in 0..needed {
-            let kind = if i > 0 && i % 4 == 0 {
-                w = w.div_ceil(2);
-                h = h.div_ceil(2);
-                Kind::Decimate
-            } else {
-                Kind::Blur
-            };
-            stages.push(Stage::new(kind, w, h));
-        }
-        let taps: Vec<Tap> = (0..scales)
-            .map(|k| {
-                let (o, odd) = (k / 2, k % 2 == 1);
-                let left = 4 * o + odd as usize;
-                let right = laplace.then_some(if odd { 4 * o + 3 } else { 4 * o + 1 });
-                Tap { left, right }
-            })
-            .collect();
-        let mut triggers = vec![Vec::new(); needed];
-        for (b, t) in taps.iter().enumerate() {
-            triggers[t.right.unwrap_or(t.left)].push(b);
-        }
-        let count = stripe_count(height);
-        let stripes = (0..count)
-            .map(|i| {
-                // Band k's valid reference rows [r, h_k − r), cut proportionally.
-                let refs: Vec<Range<usize>> = taps
-                    .iter()
-                    .map(|t| {
-                        let n = stages[t.left].h - 2 * r;
-                        r + n * i / count..r + n * (i + 1) / count
-                    })
-                    .collect();
-                // The rows each stage must make, back from the bands to the image.
-                let mut need: Vec<Option<Range<usize>>> = vec![None; needed];
-                let widen = |need: &mut Vec<Option<Range<usize>>>, s: usize, rows: Range<usize>| {
-                    if rows.is_empty() {
-                        return;
-                    }
-                    need[s] = Some(match need[s].take() {
-                        Some(old) => old.start.min(rows.start)..old.end.max(rows.end),
-                        None => rows,
-                    });
-                };
-                for (t, rows) in taps.iter().zip(&refs) {
-                    if rows.is_empty() {
-                        continue;
-                    }
-                    let band = rows.start - r..rows.end + r;
-                    widen(&mut need, t.left, band.clone());
-                    if let Some(right) = t.right {
-                        widen(&mut need, right, band);
-                    }
-                }
-                let mut input = 0..0;
-                for s in (0..needed).rev() {
-                    let Some(rows) = need[s].clone() else {
-                        continue;
-                    };
-                    let (in_h, upstream) = match s {
-                        0 => (height, None),
-                        _ => (stages[s - 1].h, Some(s - 1)),
-                    };
-                    let want = match stages[s].kind {
-                        Kind::Blur => rows.start.saturating_sub(2)..(rows.end + 2).min(in_h),
-                        Kind::Decimate => 2 * rows.start..(2 * rows.end - 1).min(in_h),
-                    };
-                    match upstream {
-                        Some(u) => widen(&mut need, u, want),
-                        None => input = want,
-                    }
-                }
-                Stripe {
-                    stages: stages.clone(),
-                    sums: taps
-                        .iter()
-                        .map(|t| RowSums::new(plan, stages[t.left].w, squares))
-                        .collect(),
-                    input,
-                    refs,
-                }
-            })
-            .collect();
         let stride = plan.len() + 1;
+        let count = scales.div_ceil(2);
+        let (mut w, mut h) = (width, height);
+        let mut octaves = Vec::with_capacity(count);
+        for o in 0..count {
+            let bands = 2 * o..(2 * o + 2).min(scales);
+            let taps: Vec<Tap> = bands
+                .clone()
+                .map(|k| {
+                    let odd = k % 2 == 1;
+                    Tap {
+                        left: odd as usize,
+                        right: laplace.then_some(if odd { 3 } else { 1 }),
+                    }
+                })
+                .collect();
+            let more = o + 1 < count;
+            // Stage 0 is E_o: a blur of the image for o = 0, the plane E_o otherwise.
+            let used = if more {
+                4
+            } else {
+                1 + taps
+                    .iter()
+                    .map(|t| t.right.unwrap_or(t.left))
+                    .max()
+                    .unwrap_or(0)
+            };
+            let stages: Vec<Stage> = (0..used)
+                .map(|t| {
+                    let kind = if t == 0 && o > 0 {
+                        Kind::Source
+                    } else {
+                        Kind::Blur
+                    };
+                    Stage::new(kind, w, h)
+                })
+                .collect();
+            let mut triggers = vec![Vec::new(); used];
+            for (b, t) in taps.iter().enumerate() {
+                triggers[t.right.unwrap_or(t.left)].push(b);
+            }
+            let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
+            let n = stripe_count(h);
+            let stripes = (0..n)
+                .map(|i| {
+                    // Band rows [r, h − r) and next-input rows [0, nh), cut proportionally.
+                    let refs: Vec<Range<usize>> = taps
+                        .iter()
+                        .map(|_| {
+                            let v = h - 2 * r;
+                            r + v * i / n..r + v * (i + 1) / n
+                        })
+                        .collect();
+                    let sink = if more {
+                        nh * i / n..nh * (i + 1) / n
+                    } else {
+                        0..0
+                    };
+                    // The rows each stage must make, back from the bands and the sink.
+                    let mut need: Vec<Option<Range<usize>>> = vec![None; used];
+                    let widen =
+                        |need: &mut Vec<Option<Range<usize>>>, s: usize, rows: Range<usize>| {
+                            if rows.is_empty() {
+                                return;
+                            }
+                            need[s] = Some(match need[s].take() {
+                                Some(old) => old.start.min(rows.start)..old.end.max(rows.end),
+                                None => rows,
+                            });
+                        };
+                    for (t, rows) in taps.iter().zip(&refs) {
+                        if rows.is_empty() {
+                            continue;
+                        }
+                        let band = rows.start - r..rows.end + r;
+                        widen(&mut need, t.left, band.clone());
+                        if let Some(right) = t.right {
+                            widen(&mut need, right, band);
+                        }
+                    }
+                    if !sink.is_empty() {
+                        widen(&mut need, 3, 2 * sink.start..(2 * sink.end - 1).min(h));
+                    }
+                    let mut input = 0..0;
+                    for t in (0..used).rev() {
+                        let Some(rows) = need[t].clone() else {
+                            continue;
+                        };
+                        let want = match stages[t].kind {
+                            Kind::Blur => rows.start.saturating_sub(2)..(rows.end + 2).min(h),
+                            Kind::Source => rows,
+                        };
+                        match t {
+                            0 => input = want,
+                            _ => widen(&mut need, t - 1, want),
+                        }
+                    }
+                    Stripe {
+                        stages: stages.clone(),
+                        tmp: vec![0.0; w],
+                        sums: taps
+                            .iter()
+                            .map(|_| RowSums::new(plan, w, squares))
+                            .collect(),
+                        input,
+                        refs,
+                        sink,
+                    }
+                })
+                .collect();
+            octaves.push(Octave {
+                partial: vec![0.0; n * taps.len() * stride],
+                taps,
+                bands,
+                triggers,
+                stripes,
+                next: more.then(|| Plane::zeros(nw, nh)),
+            });
+            (w, h) = (nw, nh);
+        }
         Streamed {
             width,
             height,
-            partial: vec![0.0; count * taps.len() * stride],
-            taps,
-            triggers,
-            stripes,
+            octaves,
         }
     }
 
@@ -345,59 +339,92 @@ impl Streamed {
 
     /// Band sizes, finest first.
     pub fn band_sizes(&self) -> Vec<(usize, usize)> {
-        let stages = &self.stripes[0].stages;
-        self.taps
+        self.octaves
             .iter()
-            .map(|t| (stages[t.left].w, stages[t.left].h))
+            .flat_map(|o| {
+                let s = &o.stripes[0].stages;
+                o.taps.iter().map(|t| (s[t.left].w, s[t.left].h))
+            })
             .collect()
     }
 
-    /// Number of stripes (see [`stripe_count`]).
+    /// Number of stripes of the first (full-size) octave (see [`stripe_count`]).
     pub fn stripes(&self) -> usize {
-        self.stripes.len()
+        self.octaves[0].stripes.len()
     }
 
-    /// Streams `image` through the chain, the stripes in parallel on the current rayon pool
-    /// when `parallel`; `band_sums` receives, per band, `plan.len() + 1` values: the raw mask
-    /// sums, then Σ b² (0 when not kept) — the planar engine's layout.
+    /// Streams `image` through the chain, octave by octave, each octave's stripes in parallel on
+    /// the current rayon pool when `parallel`; `band_sums` receives, per band, `plan.len() + 1`
+    /// values: the raw mask sums, then Σ b² (0 when not kept) — the planar engine's layout.
     pub fn run(&mut self, image: &Plane, plan: &MaskPlan, band_sums: &mut [f64], parallel: bool) {
         use rayon::prelude::*;
         assert_eq!((image.width, image.height), (self.width, self.height));
         let stride = plan.len() + 1;
-        let per = self.taps.len() * stride;
-        assert_eq!(band_sums.len(), per);
-        let (taps, triggers) = (&self.taps, &self.triggers);
-        let job = |(stripe, out): (&mut Stripe, &mut [f64])| {
-            stripe.run(image, plan, taps, triggers, out, stride)
-        };
-        if parallel && self.stripes.len() > 1 {
-            self.stripes
-                .par_iter_mut()
-                .zip(self.partial.par_chunks_mut(per))
-                .for_each(job);
-        } else {
-            self.stripes
-                .iter_mut()
-                .zip(self.partial.chunks_mut(per))
-                .for_each(job);
-        }
+        let bands: usize = self.octaves.iter().map(|o| o.taps.len()).sum();
+        assert_eq!(band_sums.len(), bands * stride);
         band_sums.fill(0.0);
-        for part in self.partial.chunks(per) {
-            for (o, p) in band_sums.iter_mut().zip(part) {
-                *o += p;
+        for o in 0..self.octaves.len() {
+            let (done, rest) = self.octaves.split_at_mut(o);
+            let oct = &mut rest[0];
+            let input = match o {
+                0 => image,
+                _ => done[o - 1]
+                    .next
+                    .as_ref()
+                    .expect("an octave before another writes E_o+1"),
+            };
+            let per = oct.taps.len() * stride;
+            // Each stripe's rows of E_{o+1}, split so the stripes write them in parallel.
+            let mut sinks: Vec<&mut [f64]> = Vec::with_capacity(oct.stripes.len());
+            match oct.next.as_mut() {
+                Some(next) => {
+                    let nw = next.width;
+                    let mut data = &mut next.data[..];
+                    for st in &oct.stripes {
+                        let (mine, after) = data.split_at_mut(st.sink.len() * nw);
+                        sinks.push(mine);
+                        data = after;
+                    }
+                }
+                None => sinks.resize_with(oct.stripes.len(), Default::default),
+            }
+            let (taps, triggers) = (&oct.taps, &oct.triggers);
+            let job = |((stripe, out), sink): ((&mut Stripe, &mut [f64]), &mut [f64])| {
+                stripe.run(input, plan, taps, triggers, out, sink, stride)
+            };
+            if parallel && oct.stripes.len() > 1 {
+                oct.stripes
+                    .par_iter_mut()
+                    .zip(oct.partial.par_chunks_mut(per))
+                    .zip(sinks.into_par_iter())
+                    .for_each(job);
+            } else {
+                oct.stripes
+                    .iter_mut()
+                    .zip(oct.partial.chunks_mut(per))
+                    .zip(sinks)
+                    .for_each(job);
+            }
+            let sums = &mut band_sums[oct.bands.start * stride..oct.bands.end * stride];
+            for part in oct.partial.chunks(per) {
+                for (o, p) in sums.iter_mut().zip(part) {
+                    *o += p;
+                }
             }
         }
     }
 }
 
 impl Stripe {
+    #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
-        image: &Plane,
+        input: &Plane,
         plan: &MaskPlan,
         taps: &[Tap],
         triggers: &[Vec<usize>],
         out: &mut [f64],
+        sink: &mut [f64],
         stride: usize,
     ) {
         for s in &mut self.stages {
@@ -407,9 +434,11 @@ impl Stripe {
             s.reset(refs.clone());
         }
         for k in self.input.clone() {
-            for y in self.stages[0].accept(k, image.row(k)) {
-                self.stages[0].make(y);
-                self.emit(0, y, plan, taps, triggers);
+            for y in self.stages[0].accept(k, input.row(k)) {
+                if self.stages[0].kind == Kind::Blur {
+                    self.stages[0].make(y, |r| input.row(r), &mut self.tmp);
+                }
+                self.emit(0, y, plan, taps, triggers, sink);
             }
         }
         out.fill(0.0);
@@ -419,19 +448,41 @@ impl Stripe {
         }
     }
 
-    /// Stage `i` has made row `y`: feed the bands it completes and the next stage.
-    fn emit(&mut self, i: usize, y: usize, plan: &MaskPlan, taps: &[Tap], triggers: &[Vec<usize>]) {
+    /// Stage `i` has made row `y`: feed the bands it completes, the next stage, and (from H_o)
+    /// the next octave's input.
+    fn emit(
+        &mut self,
+        i: usize,
+        y: usize,
+        plan: &MaskPlan,
+        taps: &[Tap],
+        triggers: &[Vec<usize>],
+        sink: &mut [f64],
+    ) {
         for &b in &triggers[i] {
             let tap = taps[b];
             let left = self.stages[tap.left].row(y);
             let right = tap.right.map(|r| self.stages[r].row(y));
             self.sums[b].push(plan, y, left, right);
         }
+        if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
+            // E_{o+1} row y / 2: the even columns of H_o row y.
+            let nw = self.stages[3].w.div_ceil(2);
+            let at = (y / 2 - self.sink.start) * nw;
+            for (o, v) in sink[at..at + nw]
+                .iter_mut()
+                .zip(self.stages[3].row(y).iter().step_by(2))
+            {
+                *o = *v;
+            }
+        }
         if i + 1 < self.stages.len() {
             let (lo, hi) = self.stages.split_at_mut(i + 1);
             for y2 in hi[0].accept(y, lo[i].row(y)) {
-                self.stages[i + 1].make(y2);
-                self.emit(i + 1, y2, plan, taps, triggers);
+                let (lo, hi) = self.stages.split_at_mut(i + 1);
+                let input = &lo[i];
+                hi[0].make(y2, |r| input.row(r), &mut self.tmp);
+                self.emit(i + 1, y2, plan, taps, triggers, sink);
             }
         }
     }
