@@ -546,25 +546,27 @@ fn window3_outputs(masks: &[Mask], radius: usize, isa: crate::isa::Isa) -> Optio
 /// The full 3x3 table of one reference row in three passes, each keeping a sliding window of
 /// the 3x3 neighbourhood in registers: a step loads one new vector per window row (and u),
 /// where the groups load one vector per mask. `rows[dy + 1]` is the interleaved row dy at the
-/// vector of column −1 (so dx is vector j + 1 + dx), `u` the reference row with positions
-/// past the row zeroed, `out[k]` the accumulator of [`WINDOW3`]`[k]`.
+/// vector of column −1 (so dx is vector j + 1 + dx); u is the window's centre for vectors
+/// j < `tail` and is read from `u` (the reference row with positions past the row zeroed) from
+/// there on; `out[k]` is the accumulator of [`WINDOW3`]`[k]`.
 #[inline(always)]
 unsafe fn window3<S: Simd>(
     rows: [*const f64; 3],
     u: *const f64,
+    tail: usize,
     m: usize,
     out: &[usize; 35],
     acc: *mut f64,
 ) {
     // Window vectors: n = row −1, c = row 0, s = row +1; suffix 0, 1, 2 = dx −1, 0, +1.
     macro_rules! window {
-        ($( $row:ident = $src:expr ),*; |$j:ident, $u:ident, $($w:ident),*| $body:block) => {{
+        ($( $row:ident = $src:expr ),*; |$j:ident, $u:ident, $($w:ident),*| centre $c:ident $body:block) => {{
             $( let mut $row = [S::load($src), S::load($src.add(LANES)), S::zero()]; )*
             for $j in 0..m {
                 let o = ($j + 2) * LANES;
                 $( $row[2] = S::load($src.add(o)); )*
-                let $u = S::load(u.add($j * LANES));
                 let [$($w),*] = [$($row),*];
+                let $u = if $j < tail { $c[1] } else { S::load(u.add($j * LANES)) };
                 $body
                 $( $row = [$row[1], $row[2], $row[2]]; )*
             }
@@ -581,7 +583,7 @@ unsafe fn window3<S: Simd>(
     let [rn, rc, rs] = rows;
     // Pass 1: order 0, order 1, and the nine masks with a_1 = (−1, −1).
     let mut a = [S::zero(); 15];
-    window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| {
+    window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| centre c {
         a[0] = S::add(a[0], u);
         a[1] = S::fma(u, n[0], a[1]);
         a[2] = S::fma(u, n[1], a[2]);
@@ -596,7 +598,7 @@ unsafe fn window3<S: Simd>(
     flush!(a, 0);
     // Pass 2: a_1 = (−1, 0) and (−1, 1).
     let mut a = [S::zero(); 13];
-    window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| {
+    window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| centre c {
         let p = S::mul(u, n[1]);
         for (k, w) in [n[1], n[2], c[0], c[1], s[0], s[1], s[2]].into_iter().enumerate() {
             a[k] = S::fma(p, w, a[k]);
@@ -609,7 +611,7 @@ unsafe fn window3<S: Simd>(
     flush!(a, 15);
     // Pass 3: a_1 in row 0 or below (row −1 is not read).
     let mut a = [S::zero(); 7];
-    window!(wc = rc, ws = rs; |j, u, c, s| {
+    window!(wc = rc, ws = rs; |j, u, c, s| centre c {
         let p = S::mul(u, c[0]);
         for (k, w) in [c[0], c[1], c[2], s[2]].into_iter().enumerate() {
             a[k] = S::fma(p, w, a[k]);
@@ -688,8 +690,14 @@ unsafe fn reference_row<S: Simd>(
     assert!(uref.len() >= m * LANES && acc.len() >= (plan.len + squares as usize) * LANES);
     // The reference row, zero where lane l·m + j is past the row (only the last lanes have
     // such positions).
+    // The window kernel reads u from the ring up to the first such vector, so only the
+    // vectors from there on are copied for it.
+    let tail = match (&plan.window3, squares) {
+        (Some(_), false) => nx.saturating_sub((LANES - 1) * m).min(m),
+        _ => 0,
+    };
     let s = slot[r] + r * LANES;
-    uref[..m * LANES].copy_from_slice(&ring[s..s + m * LANES]);
+    uref[tail * LANES..m * LANES].copy_from_slice(&ring[s + tail * LANES..s + m * LANES]);
     for l in 0..LANES {
         for j in nx.saturating_sub(l * m).min(m)..m {
             uref[j * LANES + l] = 0.0;
@@ -707,7 +715,7 @@ unsafe fn reference_row<S: Simd>(
     }
     if let Some(out) = &plan.window3 {
         let rows = [at((-1, -1)), at((0, -1)), at((1, -1))];
-        window3::<S>(rows, up, m, out, accp);
+        window3::<S>(rows, up, tail, m, out, accp);
         return;
     }
     for g in &plan.groups {

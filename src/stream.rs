@@ -30,6 +30,9 @@ use std::ops::Range;
 /// rows are made one at a time, each handed on (depth-first) before the next is made.
 const CAP: usize = 5;
 
+/// f64 values per 64-byte cache line.
+const LINE: usize = 8;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kind {
     /// B ∗ input, same size.
@@ -47,7 +50,8 @@ struct Stage {
     kind: Kind,
     w: usize,
     h: usize,
-    /// The last `CAP` output rows, slot = row % CAP.
+    /// The last `CAP` output rows, slot = row % CAP, each starting on a 64-byte line (see
+    /// [`Stage::slot`]): a misaligned 64-byte load spans two lines and costs two.
     out: Vec<f64>,
     /// The next row to make (`usize::MAX` before the first input row).
     next: usize,
@@ -59,13 +63,19 @@ impl Stage {
             kind,
             w,
             h,
-            out: vec![0.0; CAP * w],
+            out: vec![0.0; CAP * w.next_multiple_of(LINE) + LINE],
             next: usize::MAX,
         }
     }
 
+    /// Where row `y`'s slot starts in `out`: the first line-aligned value, then whole lines per
+    /// row. Taken from the pointer each time, so a clone (another allocation) is aligned too.
+    fn slot(&self, y: usize) -> usize {
+        self.out.as_ptr().align_offset(64).min(LINE) + (y % CAP) * self.w.next_multiple_of(LINE)
+    }
+
     fn row(&self, y: usize) -> &[f64] {
-        let s = (y % CAP) * self.w;
+        let s = self.slot(y);
         &self.out[s..s + self.w]
     }
 
@@ -74,7 +84,7 @@ impl Stage {
     fn accept(&mut self, k: usize, input: &[f64]) -> Range<usize> {
         match self.kind {
             Kind::Source => {
-                let s = (k % CAP) * self.w;
+                let s = self.slot(k);
                 self.out[s..s + self.w].copy_from_slice(input);
                 k..k + 1
             }
@@ -98,14 +108,15 @@ impl Stage {
     }
 
     /// Makes output row `y` of a blur stage from `input(row)`, the input rows y − 2 ..= y + 2
-    /// (reflected here), with `tmp` (at least a row) for the vertical pass.
+    /// (reflected here), with `tmp` (a row and a line) for the vertical pass.
     fn make<'a>(&mut self, y: usize, input: impl Fn(usize) -> &'a [f64], tmp: &mut [f64]) {
         debug_assert_eq!(self.kind, Kind::Blur);
         let h = self.h;
         let r = |d: isize| input(reflect101(y as isize + d, h));
         let rows = [r(-2), r(-1), r(0), r(1), r(2)];
-        let (w, s) = (self.w, (y % CAP) * self.w);
-        let (tmp, out) = (&mut tmp[..w], &mut self.out[s..s + w]);
+        let (w, s) = (self.w, self.slot(y));
+        let t = tmp.as_ptr().align_offset(64).min(LINE);
+        let (tmp, out) = (&mut tmp[t..t + w], &mut self.out[s..s + w]);
         #[cfg(target_arch = "x86_64")]
         {
             #[target_feature(enable = "avx512f,avx2,fma")]
@@ -152,7 +163,7 @@ pub fn stripe_count(height: usize) -> usize {
 #[derive(Clone, Debug)]
 struct Stripe {
     stages: Vec<Stage>,
-    /// One row for the blurs' vertical pass.
+    /// One row for the blurs' vertical pass (and a line to align it).
     tmp: Vec<f64>,
     sums: Vec<RowSums>,
     input: Range<usize>,
@@ -300,7 +311,7 @@ impl Streamed {
                     }
                     Stripe {
                         stages: stages.clone(),
-                        tmp: vec![0.0; w],
+                        tmp: vec![0.0; w + LINE],
                         sums: taps
                             .iter()
                             .map(|_| RowSums::new(plan, w, squares))
