@@ -342,7 +342,11 @@ impl CpuExtractor {
 
     /// Features of one image (ignoring the stereo setting) into `out` (`image_len` values).
     fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
-        if !image.all_finite() {
+        let finite = match &self.pool {
+            Some(pool) => pool.install(|| image.all_finite_par()),
+            None => image.all_finite(),
+        };
+        if !finite {
             return Err(Error::NonFinite {
                 source_name: "image".into(),
                 message: "pixel values must be finite".into(),
@@ -389,7 +393,10 @@ impl CpuExtractor {
         let Some(first) = images.first() else {
             return Ok(());
         };
-        crate::spec::check_batch(images.iter())?;
+        match &self.pool {
+            Some(pool) => pool.install(|| crate::spec::check_batch(images.iter(), true))?,
+            None => crate::spec::check_batch(images.iter(), false)?,
+        }
         let workers = self.threads.min(images.len()).max(1);
         self.ensure_plans(first.width, first.height, workers)?;
         let per = images.len().div_ceil(workers);

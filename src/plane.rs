@@ -102,9 +102,20 @@ impl Plane {
 
     /// Whether every value is finite.
     pub fn all_finite(&self) -> bool {
-        // Chunks folded with `|` (which vectorises) instead of a short-circuiting `all`.
-        self.data
-            .chunks(512)
-            .all(|c| !c.iter().fold(false, |bad, v| bad | !v.is_finite()))
+        self.data.chunks(512).all(chunk_finite)
     }
+
+    /// [`Plane::all_finite`] with the rows spread over the current rayon pool (a frame's
+    /// check is memory-bound, and it keeps the workers awake for the frame's stripes).
+    pub fn all_finite_par(&self) -> bool {
+        use rayon::prelude::*;
+        self.data
+            .par_chunks(1 << 15)
+            .all(|c| c.chunks(512).all(chunk_finite))
+    }
+}
+
+/// Chunks folded with `|` (which vectorises) instead of a short-circuiting `all`.
+fn chunk_finite(c: &[f64]) -> bool {
+    !c.iter().fold(false, |bad, v| bad | !v.is_finite())
 }

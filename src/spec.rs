@@ -227,9 +227,10 @@ pub fn check_pair(left: &crate::plane::Plane, right: &crate::plane::Plane) -> Re
 }
 
 /// A batch must have one size and finite pixels; errors name the image by its index (a batch
-/// of one: "image").
+/// of one: "image"). With `parallel`, each image's check is spread over the current rayon pool.
 pub fn check_batch<'a>(
     images: impl ExactSizeIterator<Item = &'a crate::plane::Plane> + Clone,
+    parallel: bool,
 ) -> Result<()> {
     let single = images.len() == 1;
     let Some(first) = images.clone().next() else {
@@ -246,7 +247,11 @@ pub fn check_batch<'a>(
                 ),
             ));
         }
-        if !im.all_finite() {
+        let finite = match parallel {
+            true => im.all_finite_par(),
+            false => im.all_finite(),
+        };
+        if !finite {
             return Err(Error::NonFinite {
                 source_name: if single {
                     "image".into()

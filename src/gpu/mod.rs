@@ -698,7 +698,7 @@ impl GpuExtractor {
         let Some(first) = images.first() else {
             return Ok(());
         };
-        crate::spec::check_batch(images.iter().copied())?;
+        crate::spec::check_batch(images.iter().copied(), false)?;
         let batch = images.len().min(self.max_batch);
         let pi = self.plan(first.width, first.height, batch)?;
         let ctx = Arc::clone(&self.ctx);
