@@ -180,6 +180,16 @@ fn non_finite_pixels_and_constant_bands_under_rms_are_errors() {
     img.data[5] = f64::NAN;
     let mut ex = CpuExtractor::new(&FeatureConfig::default()).unwrap();
     assert!(matches!(ex.extract(&img), Err(Error::NonFinite { .. })));
+    // On two threads the check is cut into chunks: an infinity in the last one is found, in a
+    // single frame and in a batch (named by its index).
+    let mut two = CpuExtractor::with_threads(&FeatureConfig::default(), 2).unwrap();
+    let mut big = Plane::zeros(300, 300);
+    *big.data.last_mut().unwrap() = f64::INFINITY;
+    assert!(matches!(two.extract(&big), Err(Error::NonFinite { .. })));
+    let batch = [Plane::zeros(300, 300), big];
+    let mut out = vec![0.0; 2 * two.descriptor_len()];
+    let e = two.extract_batch(&batch, &mut out).unwrap_err();
+    assert!(e.to_string().contains("batch image 1"), "{e}");
     let rms = FeatureConfig {
         intensity: Intensity::Rms,
         ..FeatureConfig::default()
