@@ -52,3 +52,29 @@ pub fn isa() -> Isa {
         best.min(cap)
     })
 }
+
+/// Calls `fn(args) body` compiled for the ISA [`isa`] reports: the body is written once and
+/// instantiated three times (AVX-512, AVX2 + FMA, baseline), so LLVM vectorises it for each
+/// and `f64::mul_add` becomes an FMA instruction, not a library call. The body sees only its
+/// arguments (the instances are plain functions) and must inline what it calls.
+macro_rules! dispatch {
+    (fn($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {{
+        #[inline(always)]
+        fn baseline($($arg: $ty),*) $(-> $ret)? $body
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512($($arg: $ty),*) $(-> $ret)? $body
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2($($arg: $ty),*) $(-> $ret)? $body
+        match $crate::isa::isa() {
+            // SAFETY: isa() only reports features detected on this CPU.
+            #[cfg(target_arch = "x86_64")]
+            $crate::isa::Isa::Avx512 => unsafe { avx512($($arg),*) },
+            #[cfg(target_arch = "x86_64")]
+            $crate::isa::Isa::Avx2 => unsafe { avx2($($arg),*) },
+            _ => baseline($($arg),*),
+        }
+    }};
+}
+pub(crate) use dispatch;

@@ -122,38 +122,9 @@ fn rows_per_chunk(width: usize) -> usize {
 /// source rows are read in place and `tmp` is one row, so nothing full-size is written but the
 /// output (the pyramid is memory-bound otherwise).
 fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], tmp: &mut [f64], diff: Diff) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn avx512(
-            src: &Plane,
-            y0: usize,
-            y1: usize,
-            out: &mut [f64],
-            tmp: &mut [f64],
-            diff: Diff,
-        ) {
-            blur_rows_impl(src, y0, y1, out, tmp, diff)
-        }
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2(
-            src: &Plane,
-            y0: usize,
-            y1: usize,
-            out: &mut [f64],
-            tmp: &mut [f64],
-            diff: Diff,
-        ) {
-            blur_rows_impl(src, y0, y1, out, tmp, diff)
-        }
-        match crate::isa::isa() {
-            // SAFETY: isa() only reports features detected on this CPU.
-            crate::isa::Isa::Avx512 => return unsafe { avx512(src, y0, y1, out, tmp, diff) },
-            crate::isa::Isa::Avx2 => return unsafe { avx2(src, y0, y1, out, tmp, diff) },
-            crate::isa::Isa::Baseline => {}
-        }
-    }
-    blur_rows_impl(src, y0, y1, out, tmp, diff)
+    crate::isa::dispatch!(fn(src: &Plane, y0: usize, y1: usize, out: &mut [f64], tmp: &mut [f64], diff: Diff) {
+        blur_rows_impl(src, y0, y1, out, tmp, diff)
+    })
 }
 
 #[inline(always)]
@@ -269,24 +240,9 @@ pub fn pyr_down(src: &Plane, dst: &mut Plane, tmp: &mut Plane) {
 pub fn pyr_down_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
     // The taps are FMAs: compiled for the CPU's features (a plain call of `mul_add` would be a
     // library call per sample).
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn avx512(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
-            pyr_down_impl(src, dst, tmp)
-        }
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
-            pyr_down_impl(src, dst, tmp)
-        }
-        match crate::isa::isa() {
-            // SAFETY: isa() only reports features detected on this CPU.
-            crate::isa::Isa::Avx512 => return unsafe { avx512(src, dst, tmp) },
-            crate::isa::Isa::Avx2 => return unsafe { avx2(src, dst, tmp) },
-            crate::isa::Isa::Baseline => {}
-        }
-    }
-    pyr_down_impl(src, dst, tmp)
+    crate::isa::dispatch!(fn(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
+        pyr_down_impl(src, dst, tmp)
+    })
 }
 
 #[inline(always)]

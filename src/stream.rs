@@ -117,24 +117,9 @@ impl Stage {
         let (w, s) = (self.w, self.slot(y));
         let t = tmp.as_ptr().align_offset(64).min(LINE);
         let (tmp, out) = (&mut tmp[t..t + w], &mut self.out[s..s + w]);
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx512f,avx2,fma")]
-            unsafe fn avx512(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
-                blur_output_row(rows, tmp, out)
-            }
-            #[target_feature(enable = "avx2,fma")]
-            unsafe fn avx2(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
-                blur_output_row(rows, tmp, out)
-            }
-            match crate::isa::isa() {
-                // SAFETY: isa() only reports features detected on this CPU.
-                crate::isa::Isa::Avx512 => return unsafe { avx512(rows, tmp, out) },
-                crate::isa::Isa::Avx2 => return unsafe { avx2(rows, tmp, out) },
-                crate::isa::Isa::Baseline => {}
-            }
-        }
-        blur_output_row(rows, tmp, out)
+        crate::isa::dispatch!(fn(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
+            blur_output_row(rows, tmp, out)
+        })
     }
 }
 
