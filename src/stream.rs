@@ -1,9 +1,9 @@
 //! The streamed CPU engine for half-octave pyramids with ACF features and the valid border
 //! (the default family): the pyramid is built a row at a time and every band row goes straight
-//! into its [`RowSums`], so no plane is ever stored. The planar engine writes and re-reads about
-//! ten full-size f64 planes per frame (2.4 MB each at 640x480, more than a core's L2); here the
-//! working set is a few rows per stage and stays in cache, which is what made the frame
-//! memory-bound before.
+//! into its [`RowSums`]; the only planes stored are the octaves' quarter-size inputs E_{o+1}.
+//! The planar engine writes and re-reads about ten full-size f64 planes per frame (2.4 MB each
+//! at 640x480, more than a core's L2); here the working set is a few rows per stage and stays
+//! in cache, which is what made the frame memory-bound before.
 //!
 //! The chain (SPEC §2.2), per octave o with E_0 = B∗I and E_{o+1} = decimate(H_o):
 //! O_o = B∗E_o, T_o = B∗O_o, H_o = B∗T_o; laplace bands 2o = E_o − O_o and 2o+1 = O_o − H_o,
