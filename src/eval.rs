@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 pub struct EvalReport {
     pub accuracy: f64,
     pub per_class: BTreeMap<String, f64>,
-    /// confusion[true][predicted], over `classes` (the model's classes, then unknown test labels).
+    /// `confusion[true][predicted]`, over `classes` (the model's classes, then unknown test labels).
     pub confusion: Vec<Vec<u64>>,
     pub classes: Vec<String>,
     pub mode: Mode,

@@ -10,8 +10,8 @@
 //! gauss bands E_o and O_o. A blur stage reads its input rows where they are (the previous
 //! stage's ring, the image or the octave's input plane) and emits output row y once input row
 //! min(y + 2, h − 1) has arrived (reflect-101 at both ends), with the planar engine's formula
-//! ([`blur_output_row`]), so the bands are bit-identical. Rows are pushed depth-first: a
-//! stage's new row is handed on before the next is made, so rings of [`CAP`] rows suffice.
+//! (`pyramid::blur_output_row`), so the bands are bit-identical. Rows are pushed depth-first: a
+//! stage's new row is handed on before the next is made, so rings of `CAP` rows suffice.
 //!
 //! The octaves run one after the other: octave o streams its input through its stages and
 //! writes E_{o+1} (a quarter of its size) to a plane the next octave reads. Each octave is cut

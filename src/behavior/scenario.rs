@@ -18,9 +18,9 @@ pub const DOOR_SCENARIO: &str = include_str!("door.toml");
 #[serde(deny_unknown_fields)]
 pub struct BehaviorsConfig {
     pub names: Vec<String>,
-    /// γ, B x B: competition[i][j] is how strongly an active j suppresses i.
+    /// γ, B x B: `competition[i][j]` is how strongly an active j suppresses i.
     pub competition: Vec<Vec<f64>>,
-    /// A, B x B of 0/1: activation[i][j] = 1 when j must be active before i.
+    /// A, B x B of 0/1: `activation[i][j]` = 1 when j must be active before i.
     pub activation: Vec<Vec<u8>>,
     /// C at t = 0, B values in [0, 1].
     pub contexts: Vec<f64>,
