@@ -628,10 +628,19 @@ fn align64(v: &[f64]) -> usize {
     v.as_ptr().align_offset(64).min(LANES)
 }
 
+/// Vectors per interleaved ring row: the m + 2r the kernels read, rounded up to whole 8x8
+/// blocks so that every row is transposed by blocks (the vectors past m + 2r are never read).
+fn ring_cols(m: usize, r: usize) -> usize {
+    (m + 2 * r).next_multiple_of(LANES)
+}
+
 /// Copies columns of band row `row` into the interleaved layout: lane l of vector j holds
 /// x = x0 + l·m + j − r, so every displacement dx is the aligned vector j + dx. Columns past
-/// x0 + nx + r (only reachable from reference points that do not exist) are zero.
+/// x0 + nx + r (only reachable from reference points that do not exist) are zero. `dst` holds
+/// [`ring_cols`] vectors; `pad` (2 · 8 · ring_cols values) takes zero-padded copies of the
+/// lanes that reach past x0 + nx + r, so every block is a whole 8x8 transpose.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 unsafe fn interleave<S: Simd>(
     row: &[f64],
     minus: Option<&[f64]>,
@@ -640,32 +649,48 @@ unsafe fn interleave<S: Simd>(
     r: usize,
     m: usize,
     dst: &mut [f64],
+    pad: &mut [f64],
 ) {
-    let cols = m + 2 * r;
-    assert!(dst.len() >= cols * LANES);
+    let cols = ring_cols(m, r);
+    assert!(dst.len() >= cols * LANES && pad.len() >= 2 * LANES * cols);
     assert!(minus.is_none_or(|b| b.len() == row.len()));
     let end = x0 + nx + r;
-    let start = |l: usize| x0 + l * m - r;
-    let avail = |l: usize| end.saturating_sub(start(l)).min(cols);
-    // Whole 8x8 blocks while every lane has data, then lane by lane.
-    let full = (0..LANES).map(avail).min().unwrap_or(0) / LANES * LANES;
-    assert!(full == 0 || start(LANES - 1) + full <= row.len());
-    for j0 in (0..full).step_by(LANES) {
-        let at = |p: *const f64| -> [*const f64; LANES] {
-            std::array::from_fn(|l| p.add(start(l) + j0))
-        };
-        let sub = minus.map(|b| at(b.as_ptr()));
-        S::transpose8(at(row.as_ptr()), sub, dst.as_mut_ptr().add(j0 * LANES));
-    }
+    assert!(end <= row.len() && x0 >= r);
+    let (pad_row, pad_minus) = pad.split_at_mut(LANES * cols);
+    let mut src = [row.as_ptr(); LANES];
+    let mut sub = [row.as_ptr(); LANES];
     for l in 0..LANES {
-        let (s, a) = (start(l), avail(l));
-        for j in full..cols {
-            dst[j * LANES + l] = match (j < a, minus) {
-                (false, _) => 0.0,
-                (true, None) => row[s + j],
-                (true, Some(b)) => row[s + j] - b[s + j],
-            };
+        let s = x0 + l * m - r;
+        if s + cols <= end {
+            src[l] = row.as_ptr().add(s);
+            if let Some(b) = minus {
+                sub[l] = b.as_ptr().add(s);
+            }
+            continue;
         }
+        let a = end.saturating_sub(s);
+        let dr = &mut pad_row[l * cols..(l + 1) * cols];
+        if a > 0 {
+            dr[..a].copy_from_slice(&row[s..end]);
+        }
+        dr[a..].fill(0.0);
+        src[l] = dr.as_ptr();
+        if let Some(b) = minus {
+            let dm = &mut pad_minus[l * cols..(l + 1) * cols];
+            if a > 0 {
+                dm[..a].copy_from_slice(&b[s..end]);
+            }
+            dm[a..].fill(0.0);
+            sub[l] = dm.as_ptr();
+        }
+    }
+    for j0 in (0..cols).step_by(LANES) {
+        let minus = minus.map(|_| sub.map(|p| p.add(j0)));
+        S::transpose8(
+            src.map(|p| p.add(j0)),
+            minus,
+            dst.as_mut_ptr().add(j0 * LANES),
+        );
     }
 }
 
@@ -872,7 +897,8 @@ impl RowSums {
         let r = plan.radius;
         assert!(width > 2 * r, "band narrower than the window");
         let m = (width - 2 * r).div_ceil(LANES);
-        let acc = (2 * r + 1) * (m + 2 * r) * LANES + m * LANES;
+        // Ring rows, the reference row, the lanes' padding, then the accumulators.
+        let acc = (2 * r + 1) * ring_cols(m, r) * LANES + m * LANES + 2 * LANES * ring_cols(m, r);
         let need = acc + (plan.len + 1) * LANES + LANES;
         if self.buf.len() < need {
             self.buf.resize(need, 0.0);
@@ -940,14 +966,15 @@ impl RowSums {
     unsafe fn push_impl<S: Simd>(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
         let r = plan.radius;
         let (m, slots) = (self.m, 2 * r + 1);
-        let cols = m + 2 * r;
+        let cols = ring_cols(m, r);
         let ring_len = slots * cols * LANES;
         let nx = self.width - 2 * r;
         let (ring, rest) = self.buf[self.base..].split_at_mut(ring_len);
-        let (uref, acc) = rest.split_at_mut(m * LANES);
+        let (uref, rest) = rest.split_at_mut(m * LANES);
+        let (pad, acc) = rest.split_at_mut(2 * LANES * cols);
         let y = self.rows;
         let s = (y % slots) * cols * LANES;
-        interleave::<S>(row, minus, r, nx, r, m, &mut ring[s..s + cols * LANES]);
+        interleave::<S>(row, minus, r, nx, r, m, &mut ring[s..s + cols * LANES], pad);
         self.rows += 1;
         if y >= 2 * r && self.refs.contains(&(self.first + y - r)) {
             // Reference row y − r: its window is rows y − 2r ..= y.
