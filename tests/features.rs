@@ -595,7 +595,7 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
     assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
 }
 
-/// Striped frames (500 rows: two stripes in every octave, run on the pool) give the same bits with one
+/// Striped frames (500 rows: two stripes in each octave, run on the pool) give the same bits on one
 /// thread, two threads and in a batch.
 #[test]
 fn striped_frames_do_not_depend_on_the_thread_count() {
