@@ -560,7 +560,8 @@ unsafe fn window3<S: Simd>(
 ) {
     // Window vectors: n = row −1, c = row 0, s = row +1; suffix 0, 1, 2 = dx −1, 0, +1.
     macro_rules! window {
-        ($( $row:ident = $src:expr ),*; |$j:ident, $u:ident, $($w:ident),*| centre $c:ident $body:block) => {{
+        ($( $row:ident = $src:expr ),*;
+         |$j:ident, $u:ident, $($w:ident),*| centre $c:ident $body:block) => {{
             $( let mut $row = [S::load($src), S::load($src.add(LANES)), S::zero()]; )*
             for $j in 0..m {
                 let o = ($j + 2) * LANES;
@@ -591,7 +592,8 @@ unsafe fn window3<S: Simd>(
         a[4] = S::fma(u, c[0], a[4]);
         a[5] = S::fma(u, c[1], a[5]);
         let p = S::mul(u, n[0]);
-        for (k, w) in [n[0], n[1], n[2], c[0], c[1], c[2], s[0], s[1], s[2]].into_iter().enumerate() {
+        let seconds = [n[0], n[1], n[2], c[0], c[1], c[2], s[0], s[1], s[2]];
+        for (k, w) in seconds.into_iter().enumerate() {
             a[6 + k] = S::fma(p, w, a[6 + k]);
         }
     });
