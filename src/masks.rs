@@ -97,6 +97,32 @@ pub fn mask_table(grid: Grid, orders: &[u32]) -> Vec<Mask> {
         .collect()
 }
 
+/// `mask_table(grid, orders).len()` without building the table (it is asked per frame, by the
+/// output-length checks): the counts of orders 0 to 2 are taken from the tables once.
+pub fn mask_count(grid: Grid, orders: &[u32]) -> usize {
+    static COUNTS: std::sync::OnceLock<[[usize; 3]; 2]> = std::sync::OnceLock::new();
+    let counts = COUNTS.get_or_init(|| {
+        [Grid::G3x3, Grid::G5x5].map(|g| [0, 1, 2].map(|k| masks_of_order(g.radius(), k).len()))
+    });
+    let g = match grid {
+        Grid::G3x3 => 0,
+        Grid::G5x5 => 1,
+    };
+    let mut seen = 0u64;
+    let mut total = 0;
+    for &k in orders {
+        if k < 64 && seen & (1 << k) != 0 {
+            continue;
+        }
+        seen |= 1u64.checked_shl(k).unwrap_or(0);
+        total += match counts[g].get(k as usize) {
+            Some(&n) => n,
+            None => masks_of_order(grid.radius(), k as usize).len(),
+        };
+    }
+    total
+}
+
 /// Formats a mask as the `vctx masks` line: `index order (dy,dx) (dy,dx) ...`.
 pub fn format_mask(index: usize, mask: &Mask) -> String {
     let mut s = format!("{index} {}", mask.order());

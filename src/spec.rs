@@ -135,7 +135,7 @@ impl FeatureSpec {
 
 /// Length of one image's vector under a configuration (masks, times scales with concat).
 pub fn image_len(config: &FeatureConfig) -> usize {
-    let per_band = mask_table(config.grid, &config.orders).len();
+    let per_band = crate::masks::mask_count(config.grid, &config.orders);
     match config.combine {
         Combine::Add => per_band,
         Combine::Concat => per_band * config.scales as usize,

@@ -130,6 +130,9 @@ struct Tap {
     right: Option<usize>,
 }
 
+/// Most stripes an octave is cut into.
+const MAX_STRIPES: usize = 16;
+
 /// Stripes for an octave whose input is `height` rows: fixed by the size alone, never by the
 /// thread count, so the summation order (and every bit of the result) does not depend on
 /// `--threads`. Two stripes from 96 rows (so two cores share even a 320x240 frame), then one
@@ -138,7 +141,7 @@ pub fn stripe_count(height: usize) -> usize {
     if height < 96 {
         1
     } else {
-        (2 * (height / 480).max(1)).min(16)
+        (2 * (height / 480).max(1)).min(MAX_STRIPES)
     }
 }
 
@@ -370,35 +373,33 @@ impl Streamed {
                     .expect("an octave before another writes E_o+1"),
             };
             let per = oct.taps.len() * stride;
-            // Each stripe's rows of E_{o+1}, split so the stripes write them in parallel.
-            let mut sinks: Vec<&mut [f64]> = Vec::with_capacity(oct.stripes.len());
-            match oct.next.as_mut() {
-                Some(next) => {
-                    let nw = next.width;
-                    let mut data = &mut next.data[..];
-                    for st in &oct.stripes {
-                        let (mine, after) = data.split_at_mut(st.sink.len() * nw);
-                        sinks.push(mine);
-                        data = after;
-                    }
-                }
-                None => sinks.resize_with(oct.stripes.len(), Default::default),
-            }
+            // Each stripe's rows of E_{o+1}, split so the stripes write them in parallel (an
+            // array, not a Vec: nothing is allocated per frame).
+            let nw = oct.next.as_ref().map_or(0, |p| p.width);
+            let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| &mut p.data[..]);
+            let stripes = &oct.stripes;
+            let mut sinks: [&mut [f64]; MAX_STRIPES] = std::array::from_fn(|i| {
+                let len = stripes.get(i).map_or(0, |st| st.sink.len() * nw);
+                let (mine, after) = std::mem::take(&mut rest).split_at_mut(len);
+                rest = after;
+                mine
+            });
+            let sinks = &mut sinks[..oct.stripes.len()];
             let (taps, triggers) = (&oct.taps, &oct.triggers);
-            let job = |((stripe, out), sink): ((&mut Stripe, &mut [f64]), &mut [f64])| {
+            let job = |((stripe, out), sink): ((&mut Stripe, &mut [f64]), &mut &mut [f64])| {
                 stripe.run(input, plan, taps, triggers, out, sink, stride)
             };
             if parallel && oct.stripes.len() > 1 {
                 oct.stripes
                     .par_iter_mut()
                     .zip(oct.partial.par_chunks_mut(per))
-                    .zip(sinks.into_par_iter())
+                    .zip(sinks.par_iter_mut())
                     .for_each(job);
             } else {
                 oct.stripes
                     .iter_mut()
                     .zip(oct.partial.chunks_mut(per))
-                    .zip(sinks)
+                    .zip(sinks.iter_mut())
                     .for_each(job);
             }
             let sums = &mut band_sums[oct.bands.start * stride..oct.bands.end * stride];

@@ -652,3 +652,30 @@ fn the_3x3_window_kernel_maps_masks_by_their_displacements() {
     let (e, i) = common::max_rel_err(&a[..c.len()], &c, scale);
     assert!(e < 1e-13, "mask {i}: window {} groups {}", a[i], c[i]);
 }
+
+/// The table-free mask count (used per frame by the length checks) is the table's length for
+/// every grid and every set of orders, repeated or unsorted ones included.
+#[test]
+fn mask_count_is_the_table_length() {
+    use vctx::masks::mask_count;
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        for orders in [
+            &[0u32][..],
+            &[1],
+            &[2],
+            &[0, 1],
+            &[0, 2],
+            &[1, 2],
+            &[0, 1, 2],
+            &[2, 0, 2],
+        ] {
+            assert_eq!(
+                mask_count(grid, orders),
+                mask_table(grid, orders).len(),
+                "{grid} {orders:?}"
+            );
+        }
+    }
+    assert_eq!(mask_count(Grid::G3x3, &[0, 1, 2]), 35);
+    assert_eq!(mask_count(Grid::G5x5, &[0, 1, 2]), 219);
+}
