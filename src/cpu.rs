@@ -340,18 +340,18 @@ impl CpuExtractor {
         Ok(())
     }
 
+    /// [`crate::spec::check_batch`] on the extractor's pool when it has one (the finite check is
+    /// memory-bound, and it keeps the workers awake for the frame's stripes).
+    fn check_images(&self, images: &[Plane]) -> Result<()> {
+        match &self.pool {
+            Some(pool) => pool.install(|| crate::spec::check_batch(images.iter(), true)),
+            None => crate::spec::check_batch(images.iter(), false),
+        }
+    }
+
     /// Features of one image (ignoring the stereo setting) into `out` (`image_len` values).
     fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
-        let finite = match &self.pool {
-            Some(pool) => pool.install(|| image.all_finite_par()),
-            None => image.all_finite(),
-        };
-        if !finite {
-            return Err(Error::NonFinite {
-                source_name: "image".into(),
-                message: "pixel values must be finite".into(),
-            });
-        }
+        self.check_images(std::slice::from_ref(image))?;
         self.ensure_plans(image.width, image.height, 1)?;
         let pool = self.pool.as_ref();
         self.plans[0].run(image, &self.masks, pool, out)
@@ -393,10 +393,7 @@ impl CpuExtractor {
         let Some(first) = images.first() else {
             return Ok(());
         };
-        match &self.pool {
-            Some(pool) => pool.install(|| crate::spec::check_batch(images.iter(), true))?,
-            None => crate::spec::check_batch(images.iter(), false)?,
-        }
+        self.check_images(images)?;
         let workers = self.threads.min(images.len()).max(1);
         self.ensure_plans(first.width, first.height, workers)?;
         let per = images.len().div_ceil(workers);

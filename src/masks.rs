@@ -108,13 +108,12 @@ pub fn mask_count(grid: Grid, orders: &[u32]) -> usize {
         Grid::G3x3 => 0,
         Grid::G5x5 => 1,
     };
-    let mut seen = 0u64;
     let mut total = 0;
-    for &k in orders {
-        if k < 64 && seen & (1 << k) != 0 {
+    for (i, &k) in orders.iter().enumerate() {
+        // mask_table counts each order once.
+        if orders[..i].contains(&k) {
             continue;
         }
-        seen |= 1u64.checked_shl(k).unwrap_or(0);
         total += match counts[g].get(k as usize) {
             Some(&n) => n,
             None => masks_of_order(grid.radius(), k as usize).len(),

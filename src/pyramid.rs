@@ -33,8 +33,8 @@ pub fn reflect101(p: isize, len: usize) -> usize {
 }
 
 /// The binomial taps as integers: B = [`TAPS`] / 16. Both passes sum unnormalised (16·B, with
-/// two FMAs) and the vertical pass scales by 1/256 once, a power of two, so the only roundings
-/// are those of the sums: 4 operations a pass instead of 7.
+/// two FMAs) and the horizontal (second) pass scales by 1/256 once, a power of two, so the only
+/// roundings are those of the sums: 4 operations a pass instead of 7.
 const TAPS: [f64; 5] = [
     BINOMIAL5[0] * 16.0,
     BINOMIAL5[1] * 16.0,
