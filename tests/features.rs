@@ -616,41 +616,54 @@ fn striped_frames_do_not_depend_on_the_thread_count() {
     assert_eq!(vctx::stream::stripe_count(500), 2);
 }
 
-/// The register-window kernel (the full 3x3 table on AVX-512) finds each mask wherever the
-/// table lists it: a reversed table gives the reversed sums, bit for bit. A table one mask
-/// short is summed by the mask groups instead, and agrees with the window kernel to 1e-13.
+/// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask
+/// wherever the table lists it: a reversed table gives the reversed sums, bit for bit. A table
+/// one mask short is summed by the mask groups instead, and agrees with the window kernel to
+/// 1e-13.
 #[test]
-fn the_3x3_window_kernel_maps_masks_by_their_displacements() {
+fn the_window_kernels_map_masks_by_their_displacements() {
     use vctx::autocorr::{block_sums, MaskPlan, RowBlock};
-    let table = mask_table(Grid::G3x3, &[0, 1, 2]);
-    let plan = MaskPlan::new(&table, 1);
     let avx512 = vctx::isa::isa() == vctx::isa::Isa::Avx512;
-    assert_eq!(plan.uses_window3(), avx512);
-    let reversed: Vec<_> = table.iter().rev().cloned().collect();
-    let rplan = MaskPlan::new(&reversed, 1);
-    assert_eq!(rplan.uses_window3(), avx512);
-    let short = MaskPlan::new(&table[..table.len() - 1], 1);
-    assert!(!short.uses_window3());
-    // 67 columns: 65 reference columns, so the last lanes hold positions past the row.
-    let (w, h) = (67, 9);
-    let band = common::random_plane(w, h, 77);
-    let blk = RowBlock {
-        y0: 1,
-        y1: h - 1,
-        x0: 1,
-        nx: w - 2,
-    };
-    let mut a = vec![0.0; table.len()];
-    block_sums(&plan, &band.data, w, blk, &mut a);
-    let mut b = vec![0.0; table.len()];
-    block_sums(&rplan, &band.data, w, blk, &mut b);
-    b.reverse();
-    assert_eq!(a, b);
-    let mut c = vec![0.0; table.len() - 1];
-    block_sums(&short, &band.data, w, blk, &mut c);
-    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let (e, i) = common::max_rel_err(&a[..c.len()], &c, scale);
-    assert!(e < 1e-13, "mask {i}: window {} groups {}", a[i], c[i]);
+    for (grid, r) in [(Grid::G3x3, 1), (Grid::G5x5, 2)] {
+        let uses = |p: &MaskPlan| match grid {
+            Grid::G3x3 => p.uses_window3(),
+            Grid::G5x5 => p.uses_window5(),
+        };
+        let table = mask_table(grid, &[0, 1, 2]);
+        let plan = MaskPlan::new(&table, r);
+        assert_eq!(uses(&plan), avx512, "{grid}");
+        assert!(!plan.uses_window3() || !plan.uses_window5());
+        let reversed: Vec<_> = table.iter().rev().cloned().collect();
+        let rplan = MaskPlan::new(&reversed, r);
+        assert_eq!(uses(&rplan), avx512);
+        let short = MaskPlan::new(&table[..table.len() - 1], r);
+        assert!(!uses(&short));
+        // 63 + 2r columns: 63 reference columns, so the last lanes hold positions past the row.
+        let (w, h) = (63 + 2 * r, 9);
+        let band = common::random_plane(w, h, 77);
+        let blk = RowBlock {
+            y0: r,
+            y1: h - r,
+            x0: r,
+            nx: w - 2 * r,
+        };
+        let mut a = vec![0.0; table.len()];
+        block_sums(&plan, &band.data, w, blk, &mut a);
+        let mut b = vec![0.0; table.len()];
+        block_sums(&rplan, &band.data, w, blk, &mut b);
+        b.reverse();
+        assert_eq!(a, b, "{grid}");
+        let mut c = vec![0.0; table.len() - 1];
+        block_sums(&short, &band.data, w, blk, &mut c);
+        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let (e, i) = common::max_rel_err(&a[..c.len()], &c, scale);
+        assert!(
+            e < 1e-13,
+            "{grid} mask {i}: window {} groups {}",
+            a[i],
+            c[i]
+        );
+    }
 }
 
 /// The table-free mask count (used per frame by the length checks) is the table's length for
