@@ -617,9 +617,9 @@ fn striped_frames_do_not_depend_on_the_thread_count() {
 }
 
 /// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask
-/// wherever the table lists it: a reversed table gives the reversed sums, bit for bit. A table
-/// one mask short is summed by the mask groups instead, and agrees with the window kernel to
-/// 1e-13.
+/// wherever the table lists it: a reversed table gives the reversed sums, bit for bit (to 1e-13
+/// where the mask groups sum it). A table one mask short is summed by the mask groups instead,
+/// and agrees with the window kernel to 1e-13.
 #[test]
 fn the_window_kernels_map_masks_by_their_displacements() {
     use vctx::autocorr::{block_sums, MaskPlan, RowBlock};
@@ -652,10 +652,16 @@ fn the_window_kernels_map_masks_by_their_displacements() {
         let mut b = vec![0.0; table.len()];
         block_sums(&rplan, &band.data, w, blk, &mut b);
         b.reverse();
-        assert_eq!(a, b, "{grid}");
+        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if avx512 {
+            assert_eq!(a, b, "{grid}");
+        } else {
+            // The groups follow the table's order, so their summation order changes with it.
+            let (e, i) = common::max_rel_err(&a, &b, scale);
+            assert!(e < 1e-13, "{grid} mask {i}: {} reversed {}", a[i], b[i]);
+        }
         let mut c = vec![0.0; table.len() - 1];
         block_sums(&short, &band.data, w, blk, &mut c);
-        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let (e, i) = common::max_rel_err(&a[..c.len()], &c, scale);
         assert!(
             e < 1e-13,
