@@ -187,6 +187,17 @@ trait Simd {
     unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
     /// a·b + c (fused where the CPU has FMA).
     unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// The 5x5 register-window kernel ([`window5`]) for this vector type: only AVX-512 has the
+    /// registers, and plans use it only there ([`MaskPlan::uses_window5`]).
+    unsafe fn window5(
+        _rows: [*const f64; 5],
+        _up: *const f64,
+        _m: usize,
+        _out: &[usize; 219],
+        _acc: *mut f64,
+    ) {
+        unreachable!("the 5x5 window kernel is planned for AVX-512 only")
+    }
     /// Writes the 8x8 block `src[l][j]` (8 rows of 8 values) transposed: `dst[j * 8 + l]`;
     /// with `minus` (8 rows to subtract), src − minus.
     #[inline(always)]
@@ -277,6 +288,16 @@ mod x86 {
         unsafe fn fma(a: __m512d, b: __m512d, c: __m512d) -> __m512d {
             _mm512_fmadd_pd(a, b, c)
         }
+        /// Out of line: the kernel is large, and inlined it slowed the 3x3 path's code around it.
+        unsafe fn window5(
+            rows: [*const f64; 5],
+            up: *const f64,
+            m: usize,
+            out: &[usize; 219],
+            acc: *mut f64,
+        ) {
+            window5_avx512(rows, up, m, out, acc)
+        }
         /// Three shuffle stages (24 shuffles) instead of 64 scalar moves.
         #[inline(always)]
         unsafe fn transpose8(
@@ -319,6 +340,18 @@ mod x86 {
                 _mm512_storeu_pd(dst.add((j + 4) * LANES), c4);
             }
         }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline(never)]
+    unsafe fn window5_avx512(
+        rows: [*const f64; 5],
+        up: *const f64,
+        m: usize,
+        out: &[usize; 219],
+        acc: *mut f64,
+    ) {
+        super::window5::<Avx512>(rows, up, m, out, acc)
     }
 
     /// Two 4-lane registers per 8-lane value.
@@ -767,7 +800,7 @@ unsafe fn reference_row<S: Simd>(
     }
     if let Some(out) = &plan.window5 {
         let rows = [-2, -1, 0, 1, 2].map(|dy| at((dy, -2)));
-        window5::<S>(rows, up, m, out, accp);
+        S::window5(rows, up, m, out, accp);
         return;
     }
     for g in &plan.groups {
