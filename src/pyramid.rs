@@ -72,6 +72,22 @@ pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
     }
 }
 
+/// `dst[i] = src[2 i]`: the even columns of a row (the decimation of `pyr_down` and of the
+/// half-octave cascade), compiled for the CPU's ISA so that LLVM gathers the even lanes with
+/// shuffles rather than one value at a time.
+pub(crate) fn decimate_row(src: &[f64], dst: &mut [f64]) {
+    assert!(src.len() >= 2 * dst.len() - 1 || dst.is_empty());
+    crate::isa::dispatch!(fn(src: &[f64], dst: &mut [f64]) {
+        let pairs = dst.len().min(src.len() / 2);
+        for (d, s) in dst[..pairs].iter_mut().zip(src.chunks_exact(2)) {
+            *d = s[0];
+        }
+        if pairs < dst.len() {
+            dst[pairs] = src[2 * pairs];
+        }
+    })
+}
+
 /// 1/256: the two unnormalised passes' 16 · 16, a power of two (so exact).
 const SCALE: f64 = 1.0 / 256.0;
 

@@ -23,7 +23,7 @@
 use crate::autocorr::{MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
 use crate::plane::Plane;
-use crate::pyramid::{blur_output_row, reflect101};
+use crate::pyramid::{blur_output_row, decimate_row, reflect101};
 use std::ops::Range;
 
 /// Output rows a stage keeps: a band's minuend is read at most 4 rows after it was made, and
@@ -466,12 +466,7 @@ impl Stripe {
             // E_{o+1} row y / 2: the even columns of H_o row y.
             let nw = self.stages[3].w.div_ceil(2);
             let at = (y / 2 - self.sink.start) * nw;
-            for (o, v) in sink[at..at + nw]
-                .iter_mut()
-                .zip(self.stages[3].row(y).iter().step_by(2))
-            {
-                *o = *v;
-            }
+            decimate_row(self.stages[3].row(y), &mut sink[at..at + nw]);
         }
         if i + 1 < self.stages.len() {
             let (lo, hi) = self.stages.split_at_mut(i + 1);
