@@ -288,7 +288,7 @@ mod x86 {
         unsafe fn fma(a: __m512d, b: __m512d, c: __m512d) -> __m512d {
             _mm512_fmadd_pd(a, b, c)
         }
-        /// Out of line: the kernel is large, and inlined it slowed the 3x3 path's code around it.
+        /// Out of line (17 passes of unrolled code), and compiled for this vector type only.
         unsafe fn window5(
             rows: [*const f64; 5],
             up: *const f64,
