@@ -535,6 +535,16 @@ unsafe fn sum0<S: Simd>(u: *const f64, m: usize, acc: *mut f64) {
     S::store(acc, S::add(S::load(acc), total));
 }
 
+/// Adds a window kernel pass's lane accumulators `a` into `acc`, accumulator k at output
+/// `out[k]` (one vector per output).
+#[inline(always)]
+unsafe fn flush<S: Simd>(a: &[S::V], out: &[usize], acc: *mut f64) {
+    for (a, &o) in a.iter().zip(out) {
+        let p = acc.add(o * LANES);
+        S::store(p, S::add(S::load(p), *a));
+    }
+}
+
 /// The masks [`window3`] sums, in the order of its accumulators (the SPEC's 3x3 table).
 const WINDOW3: [&[Disp]; 35] = [
     &[],
@@ -626,14 +636,6 @@ unsafe fn window3<S: Simd>(
             }
         }};
     }
-    macro_rules! flush {
-        ($a:expr, $first:expr) => {
-            for (k, a) in $a.iter().enumerate() {
-                let p = acc.add(out[$first + k] * LANES);
-                S::store(p, S::add(S::load(p), *a));
-            }
-        };
-    }
     let [rn, rc, rs] = rows;
     // Pass 1: order 0, order 1, and the nine masks with a_1 = (−1, −1).
     let mut a = [S::zero(); 15];
@@ -650,7 +652,7 @@ unsafe fn window3<S: Simd>(
             a[6 + k] = S::fma(p, w, a[6 + k]);
         }
     });
-    flush!(a, 0);
+    flush::<S>(&a, &out[0..], acc);
     // Pass 2: a_1 = (−1, 0) and (−1, 1).
     let mut a = [S::zero(); 13];
     window!(wn = rn, wc = rc, ws = rs; |j, u, n, c, s| centre c {
@@ -663,7 +665,7 @@ unsafe fn window3<S: Simd>(
             a[7 + k] = S::fma(p, w, a[7 + k]);
         }
     });
-    flush!(a, 15);
+    flush::<S>(&a, &out[15..], acc);
     // Pass 3: a_1 in row 0 or below (row −1 is not read).
     let mut a = [S::zero(); 7];
     window!(wc = rc, ws = rs; |j, u, c, s| centre c {
@@ -675,7 +677,7 @@ unsafe fn window3<S: Simd>(
         a[5] = S::fma(S::mul(u, c[2]), s[0], a[5]);
         a[6] = S::fma(S::mul(u, s[0]), s[2], a[6]);
     });
-    flush!(a, 28);
+    flush::<S>(&a, &out[28..], acc);
 }
 
 /// Offset of the first 64-byte aligned element of `v`.
