@@ -72,9 +72,9 @@ pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
     }
 }
 
-/// `dst[i] = src[2 i]`: the even columns of a row (the half-octave cascade's decimation, as
-/// the streamed engine makes E_{o+1} from H_o), compiled for the CPU's ISA so that LLVM
-/// gathers the even lanes with shuffles rather than one value at a time.
+/// `dst[i] = src[2 i]`: the even columns of a row (the half-octave cascade's decimation, in
+/// [`decimate`] and as the streamed engine makes E_{o+1} from H_o), compiled for the CPU's ISA
+/// so that LLVM gathers the even lanes with shuffles rather than one value at a time.
 pub(crate) fn decimate_row(src: &[f64], dst: &mut [f64]) {
     assert!(src.len() >= 2 * dst.len() - 1 || dst.is_empty());
     crate::isa::dispatch!(fn(src: &[f64], dst: &mut [f64]) {
@@ -240,10 +240,7 @@ pub fn decimate(src: &Plane, dst: &mut Plane) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     dst.resize(w, h);
     for y in 0..h {
-        let s = src.row(2 * y);
-        for (x, d) in dst.row_mut(y).iter_mut().enumerate() {
-            *d = s[2 * x];
-        }
+        decimate_row(src.row(2 * y), dst.row_mut(y));
     }
 }
 
