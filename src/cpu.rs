@@ -349,12 +349,42 @@ impl CpuExtractor {
         }
     }
 
+    /// Whether a non-finite pixel is found from the features instead of before them: without
+    /// a crop every pixel reaches every band's order-0 sum and rms (a product with ±∞ or NaN is
+    /// never finite, and B's weights are positive), so a frame whose features are all finite
+    /// has finite pixels, and the pixels are only read again (for the error) when a feature is
+    /// not. That saves a pass over the frame (~5% of a 640x480 one). With a crop, pixels outside
+    /// it reach nothing, so they are checked first, as an unused NaN is still an error.
+    fn checks_after(&self) -> bool {
+        self.config.crop == [0; 4]
+    }
+
+    /// The result of extracting `images` into `out` under [`Self::checks_after`]: a failure or
+    /// a non-finite feature is the pixels' error when they have one.
+    fn checked_after(&self, images: &[Plane], out: &[f64], result: Result<()>) -> Result<()> {
+        if result.is_err() || out.iter().any(|v| !v.is_finite()) {
+            self.check_images(images)?;
+        }
+        result
+    }
+
     /// Features of one image (ignoring the stereo setting) into `out` (`image_len` values).
     fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
-        self.check_images(std::slice::from_ref(image))?;
-        self.ensure_plans(image.width, image.height, 1)?;
-        let pool = self.pool.as_ref();
-        self.plans[0].run(image, &self.masks, pool, out)
+        let image = std::slice::from_ref(image);
+        let after = self.checks_after();
+        if !after {
+            self.check_images(image)?;
+        }
+        let result = self
+            .ensure_plans(image[0].width, image[0].height, 1)
+            .and_then(|()| {
+                let pool = self.pool.as_ref();
+                self.plans[0].run(&image[0], &self.masks, pool, out)
+            });
+        match after {
+            true => self.checked_after(image, out, result),
+            false => result,
+        }
     }
 
     /// The feature vector of one mono image (`descriptor_len` values, `stereo` must be `mono`).
@@ -388,12 +418,28 @@ impl CpuExtractor {
     /// Feature vectors of a batch of equally sized mono images into `out`
     /// (`images.len() * descriptor_len` values), whole frames spread over the workers.
     pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
-        let d = self.descriptor_len();
         crate::spec::check_mono_output(&self.config, "extract_batch", images.len(), out.len())?;
-        let Some(first) = images.first() else {
+        if images.is_empty() {
             return Ok(());
-        };
-        self.check_images(images)?;
+        }
+        let after = self.checks_after();
+        if !after {
+            self.check_images(images)?;
+        }
+        let result = self.batch_into(images, out);
+        match after {
+            true => self.checked_after(images, out, result),
+            false => result,
+        }
+    }
+
+    /// [`Self::extract_batch`] after its checks.
+    fn batch_into(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+        let d = self.descriptor_len();
+        let first = &images[0];
+        // check_batch's size rule, which it no longer meets first when the pixels are checked
+        // after (see `checks_after`).
+        crate::spec::check_batch_sizes(images)?;
         let workers = self.threads.min(images.len()).max(1);
         self.ensure_plans(first.width, first.height, workers)?;
         let per = images.len().div_ceil(workers);

@@ -237,16 +237,7 @@ pub fn check_batch<'a>(
         return Ok(());
     };
     for (i, im) in images.enumerate() {
-        if (im.width, im.height) != (first.width, first.height) {
-            return Err(Error::invalid(
-                format!("batch image {i} size"),
-                format!("{}x{}", im.width, im.height),
-                format!(
-                    "{}x{} like the batch's first image",
-                    first.width, first.height
-                ),
-            ));
-        }
+        check_batch_size(i, im, first)?;
         let finite = match parallel {
             true => im.all_finite_par(),
             false => im.all_finite(),
@@ -261,6 +252,31 @@ pub fn check_batch<'a>(
                 message: "pixel values must be finite".into(),
             });
         }
+    }
+    Ok(())
+}
+
+/// [`check_batch`]'s size rule alone.
+pub fn check_batch_sizes(images: &[crate::plane::Plane]) -> Result<()> {
+    let Some(first) = images.first() else {
+        return Ok(());
+    };
+    for (i, im) in images.iter().enumerate() {
+        check_batch_size(i, im, first)?;
+    }
+    Ok(())
+}
+
+fn check_batch_size(i: usize, im: &crate::plane::Plane, first: &crate::plane::Plane) -> Result<()> {
+    if (im.width, im.height) != (first.width, first.height) {
+        return Err(Error::invalid(
+            format!("batch image {i} size"),
+            format!("{}x{}", im.width, im.height),
+            format!(
+                "{}x{} like the batch's first image",
+                first.width, first.height
+            ),
+        ));
     }
     Ok(())
 }

@@ -10,8 +10,10 @@
 //! gauss bands E_o and O_o. A blur stage reads its input rows where they are (the previous
 //! stage's ring, the image or the octave's input plane) and emits output row y once input row
 //! min(y + 2, h − 1) has arrived (reflect-101 at both ends), with the planar engine's formula
-//! (`pyramid::blur_output_row`), so the bands are bit-identical. Rows are pushed depth-first: a
-//! stage's new row is handed on before the next is made, so rings of `CAP` rows suffice.
+//! (`pyramid::blur_output_row`; on AVX-512 `blur_output_row_avx512`, the same bits), so the
+//! bands are bit-identical. Rows go through the chain a block at a time ([`BLOCK`] input rows:
+//! each stage makes every row the block allows, then the next stage), so that a blur's five
+//! input rows stay in L1 from one output row to the next; rings of [`CAP`] rows suffice.
 //!
 //! The octaves run one after the other: octave o streams its input through its stages and
 //! writes E_{o+1} (a quarter of its size) to a plane the next octave reads. Each octave is cut
@@ -23,12 +25,21 @@
 use crate::autocorr::{MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
 use crate::plane::Plane;
-use crate::pyramid::{blur_output_row, decimate_row, reflect101};
+#[cfg(target_arch = "x86_64")]
+use crate::pyramid::blur_output_row_avx512;
+use crate::pyramid::{blur_output_row, blur_tmp_len, decimate_row, reflect101};
 use std::ops::Range;
 
-/// Output rows a stage keeps: a band's minuend is read at most 4 rows after it was made, and
-/// rows are made one at a time, each handed on (depth-first) before the next is made.
-const CAP: usize = 5;
+/// Input rows a stripe takes in per step: each stage in turn makes all the rows they allow
+/// (see [`Stripe::run`]).
+const BLOCK: usize = 16;
+
+/// Output rows a stage keeps. A later stage lags its input by 2 rows (a blur's window), so H_o
+/// runs 8 rows behind E_o (10 from a stripe's first rows), and the band O_o − H_o reads O_o's
+/// rows from where H_o was when the step began: at most a block and 10 rows back from O_o's
+/// newest row, when the block ends the image and every stage catches up. [`Stage::row`]
+/// asserts it.
+const CAP: usize = BLOCK + 12;
 
 /// f64 values per 64-byte cache line.
 const LINE: usize = 8;
@@ -75,6 +86,13 @@ impl Stage {
     }
 
     fn row(&self, y: usize) -> &[f64] {
+        assert!(
+            y < self.next && y + CAP >= self.next,
+            "row {y} is not in the ring (next {}, h {}, w {})",
+            self.next,
+            self.h,
+            self.w
+        );
         let s = self.slot(y);
         &self.out[s..s + self.w]
     }
@@ -86,6 +104,7 @@ impl Stage {
             Kind::Source => {
                 let s = self.slot(k);
                 self.out[s..s + self.w].copy_from_slice(input);
+                self.next = k + 1;
                 k..k + 1
             }
             Kind::Blur => {
@@ -108,13 +127,19 @@ impl Stage {
     }
 
     /// Makes output row `y` of a blur stage from `input(row)`, the input rows y − 2 ..= y + 2
-    /// (reflected here), with `tmp` (a row and a line) for the vertical pass.
+    /// (reflected here), with `tmp` ([`blur_tmp_len`]) for the vertical pass.
     fn make<'a>(&mut self, y: usize, input: impl Fn(usize) -> &'a [f64], tmp: &mut [f64]) {
         debug_assert_eq!(self.kind, Kind::Blur);
         let h = self.h;
         let r = |d: isize| input(reflect101(y as isize + d, h));
         let rows = [r(-2), r(-1), r(0), r(1), r(2)];
         let (w, s) = (self.w, self.slot(y));
+        #[cfg(target_arch = "x86_64")]
+        if crate::isa::isa() == crate::isa::Isa::Avx512 && w >= 5 {
+            // SAFETY: isa() only reports features this CPU has.
+            unsafe { blur_output_row_avx512(rows, tmp, &mut self.out[s..s + w]) };
+            return;
+        }
         let t = tmp.as_ptr().align_offset(64).min(LINE);
         let (tmp, out) = (&mut tmp[t..t + w], &mut self.out[s..s + w]);
         crate::isa::dispatch!(fn(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
@@ -151,7 +176,7 @@ pub fn stripe_count(height: usize) -> usize {
 #[derive(Clone, Debug)]
 struct Stripe {
     stages: Vec<Stage>,
-    /// One row for the blurs' vertical pass (and a line to align it).
+    /// One row for the blurs' vertical pass, with margins ([`blur_tmp_len`]).
     tmp: Vec<f64>,
     sums: Vec<RowSums>,
     input: Range<usize>,
@@ -299,7 +324,7 @@ impl Streamed {
                     }
                     Stripe {
                         stages: stages.clone(),
-                        tmp: vec![0.0; w + LINE],
+                        tmp: vec![0.0; blur_tmp_len(w)],
                         sums: taps
                             .iter()
                             .map(|_| RowSums::new(plan, w, squares))
@@ -412,6 +437,18 @@ impl Streamed {
     }
 }
 
+/// Rows `a` then rows `b`, which follow them.
+fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
+    match (a.is_empty(), b.is_empty()) {
+        (true, _) => b,
+        (false, true) => a,
+        (false, false) => {
+            assert_eq!(a.end, b.start);
+            a.start..b.end
+        }
+    }
+}
+
 impl Stripe {
     #[allow(clippy::too_many_arguments)]
     fn run(
@@ -430,12 +467,44 @@ impl Stripe {
         for (s, refs) in self.sums.iter_mut().zip(&self.refs) {
             s.reset(refs.clone());
         }
-        for k in self.input.clone() {
-            for y in self.stages[0].accept(k, input.row(k)) {
+        let mut k = self.input.start;
+        while k < self.input.end {
+            let block = k..(k + BLOCK).min(self.input.end);
+            k = block.end;
+            // Stage 0 takes a block of input rows, then every later stage the rows the one
+            // before it made: a blur's five input rows stay in L1 from one output row to the
+            // next (row by row through the whole chain, every ring row was evicted before it
+            // was read again: ~170 KB of rows and sums per step at 640 wide).
+            let mut made = 0..0;
+            for kk in block {
+                let rows = self.stages[0].accept(kk, input.row(kk));
                 if self.stages[0].kind == Kind::Blur {
-                    self.stages[0].make(y, |r| input.row(r), &mut self.tmp);
+                    for y in rows.clone() {
+                        self.stages[0].make(y, |r| input.row(r), &mut self.tmp);
+                    }
                 }
-                self.emit(0, y, plan, taps, triggers, sink);
+                made = join(made, rows);
+            }
+            for i in 0..self.stages.len() {
+                if i > 0 {
+                    let mut next = 0..0;
+                    for y in made {
+                        let (lo, hi) = self.stages.split_at_mut(i);
+                        let rows = hi[0].accept(y, lo[i - 1].row(y));
+                        for y2 in rows.clone() {
+                            let (lo, hi) = self.stages.split_at_mut(i);
+                            let input = &lo[i - 1];
+                            hi[0].make(y2, |r| input.row(r), &mut self.tmp);
+                        }
+                        next = join(next, rows);
+                    }
+                    made = next;
+                }
+                // The bands this stage completes, once its rows are made: a band's sums
+                // (~20 KB at 640 wide) and a blur's window do not fit L1 together.
+                for y in made.clone() {
+                    self.complete(i, y, plan, taps, triggers, sink);
+                }
             }
         }
         out.fill(0.0);
@@ -445,9 +514,9 @@ impl Stripe {
         }
     }
 
-    /// Stage `i` has made row `y`: feed the bands it completes, the next stage, and (from H_o)
-    /// the next octave's input.
-    fn emit(
+    /// Stage `i` has made row `y`: feed the bands it completes and (from H_o) the next
+    /// octave's input, while the row is in L1.
+    fn complete(
         &mut self,
         i: usize,
         y: usize,
@@ -467,15 +536,6 @@ impl Stripe {
             let nw = self.stages[3].w.div_ceil(2);
             let at = (y / 2 - self.sink.start) * nw;
             decimate_row(self.stages[3].row(y), &mut sink[at..at + nw]);
-        }
-        if i + 1 < self.stages.len() {
-            let (lo, hi) = self.stages.split_at_mut(i + 1);
-            for y2 in hi[0].accept(y, lo[i].row(y)) {
-                let (lo, hi) = self.stages.split_at_mut(i + 1);
-                let input = &lo[i];
-                hi[0].make(y2, |r| input.row(r), &mut self.tmp);
-                self.emit(i + 1, y2, plan, taps, triggers, sink);
-            }
         }
     }
 }

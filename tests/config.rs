@@ -201,6 +201,95 @@ fn non_finite_pixels_and_constant_bands_under_rms_are_errors() {
     assert!(e.to_string().contains("rms"), "{e}");
 }
 
+/// The CPU extractor finds a non-finite pixel from the features when there is no crop (see
+/// `CpuExtractor::checks_after`): that is only right if a NaN or ±∞ anywhere in the frame,
+/// corners included, makes some feature non-finite, in every configuration family. Checked
+/// here just above each configuration's smallest size, every pixel for the default and the border
+/// rows and columns plus a diagonal for the others; with a crop, a NaN in the cropped-away
+/// margin is still an error.
+#[test]
+fn a_non_finite_pixel_anywhere_is_an_error_in_every_configuration() {
+    let base = FeatureConfig::default();
+    let configs = [
+        base.clone(),
+        FeatureConfig {
+            filter: Filter::Gauss,
+            ..base.clone()
+        },
+        FeatureConfig {
+            orders: vec![2],
+            ..base.clone()
+        },
+        FeatureConfig {
+            grid: Grid::G5x5,
+            scales: 3,
+            ..base.clone()
+        },
+        FeatureConfig {
+            intensity: Intensity::Rms,
+            ..base.clone()
+        },
+        FeatureConfig {
+            normalize: Normalize::Sum,
+            combine: Combine::Concat,
+            ..base.clone()
+        },
+        FeatureConfig {
+            scale_dist: ScaleDist::Octave,
+            scales: 3,
+            ..base.clone()
+        },
+        FeatureConfig {
+            features: FeatureKind::Acv,
+            border: Border::Zero,
+            ..base.clone()
+        },
+        FeatureConfig {
+            subsample: 1,
+            scales: 2,
+            ..base.clone()
+        },
+        FeatureConfig {
+            crop: [2, 1, 0, 3],
+            scales: 2,
+            ..base.clone()
+        },
+    ];
+    for (c, cfg) in configs.iter().enumerate() {
+        let (mw, mh) = FeatureSpec::min_input_size(cfg);
+        let (w, h) = (
+            mw + 3 + 9 * (c == 4) as usize + cfg.crop[0] as usize + cfg.crop[1] as usize,
+            mh + 2 + 9 * (c == 4) as usize + cfg.crop[2] as usize + cfg.crop[3] as usize,
+        );
+        let img = Plane::from_vec(
+            w,
+            h,
+            (0..w * h)
+                .map(|i| ((i * i * 7919 + i * 13) % 997) as f64 / 997.0)
+                .collect(),
+        )
+        .unwrap();
+        let mut ex = CpuExtractor::new(cfg).unwrap();
+        assert!(
+            ex.extract(&img).unwrap().iter().all(|v| v.is_finite()),
+            "config {c}"
+        );
+        let positions: Vec<(usize, usize)> = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| c == 0 || x == 0 || y == 0 || x == w - 1 || y == h - 1 || x == y)
+            .collect();
+        for (k, (x, y)) in positions.into_iter().enumerate() {
+            let mut bad = img.clone();
+            bad.data[y * w + x] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][k % 3];
+            assert!(
+                matches!(ex.extract(&bad), Err(Error::NonFinite { .. })),
+                "config {c}: {} at ({x}, {y}) of {w}x{h}",
+                bad.data[y * w + x]
+            );
+        }
+    }
+}
+
 #[test]
 fn stereo_modes_combine_left_and_right() {
     let l = Plane::from_vec(
