@@ -38,8 +38,9 @@ const BLOCK: usize = 16;
 /// runs 8 rows behind E_o (10 from a stripe's first rows), and the band O_o − H_o reads O_o's
 /// rows from where H_o was when the step began: at most a block and 10 rows back from O_o's
 /// newest row, when the block ends the image and every stage catches up. [`Stage::row`]
-/// asserts it.
-const CAP: usize = BLOCK + 12;
+/// asserts it. A power of two, so a row's slot is a mask (~2% of a frame over `% (BLOCK + 12)`).
+const CAP: usize = 32;
+const _: () = assert!(CAP.is_power_of_two() && CAP >= BLOCK + 12);
 
 /// f64 values per 64-byte cache line.
 const LINE: usize = 8;
@@ -74,7 +75,10 @@ impl Stage {
             kind,
             w,
             h,
-            out: vec![0.0; CAP * w.next_multiple_of(LINE) + LINE],
+            out: match kind {
+                Kind::Blur => vec![0.0; CAP * w.next_multiple_of(LINE) + LINE],
+                Kind::Source => Vec::new(),
+            },
             next: usize::MAX,
         }
     }
@@ -86,6 +90,11 @@ impl Stage {
     }
 
     fn row(&self, y: usize) -> &[f64] {
+        debug_assert_eq!(
+            self.kind,
+            Kind::Blur,
+            "a source stage's rows are its input's"
+        );
         assert!(
             y < self.next && y + CAP >= self.next,
             "row {y} is not in the ring (next {}, h {}, w {})",
@@ -97,13 +106,11 @@ impl Stage {
         &self.out[s..s + self.w]
     }
 
-    /// Input row `k` has arrived (rows arrive in order; a source stage copies it): returns the
-    /// output rows that can now be made.
-    fn accept(&mut self, k: usize, input: &[f64]) -> Range<usize> {
+    /// Input row `k` has arrived (rows arrive in order): returns the output rows that can now
+    /// be made (a source stage's row is the input row itself, read where it is).
+    fn accept(&mut self, k: usize) -> Range<usize> {
         match self.kind {
             Kind::Source => {
-                let s = self.slot(k);
-                self.out[s..s + self.w].copy_from_slice(input);
                 self.next = k + 1;
                 k..k + 1
             }
@@ -145,6 +152,71 @@ impl Stage {
         crate::isa::dispatch!(fn(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
             blur_output_row(rows, tmp, out)
         })
+    }
+}
+
+/// An octave's input rows: the image, or E_{o+1} as the octave before wrote it.
+#[derive(Clone, Copy)]
+struct Rows<'a> {
+    data: &'a [f64],
+    stride: usize,
+    width: usize,
+}
+
+impl<'a> Rows<'a> {
+    fn of(plane: &'a Plane) -> Rows<'a> {
+        Rows {
+            data: &plane.data,
+            stride: plane.width,
+            width: plane.width,
+        }
+    }
+
+    fn row(self, y: usize) -> &'a [f64] {
+        &self.data[y * self.stride..y * self.stride + self.width]
+    }
+}
+
+/// E_{o+1}, the next octave's input: rows on whole 64-byte lines, so that the next octave's
+/// blurs read them in place as aligned vectors (a stage copying them into a ring was ~2% of a
+/// 640x480 frame).
+#[derive(Clone, Debug)]
+struct NextInput {
+    data: Vec<f64>,
+    width: usize,
+    height: usize,
+}
+
+impl NextInput {
+    fn new(width: usize, height: usize) -> NextInput {
+        NextInput {
+            data: vec![0.0; width.next_multiple_of(LINE) * height + LINE],
+            width,
+            height,
+        }
+    }
+
+    fn stride(&self) -> usize {
+        self.width.next_multiple_of(LINE)
+    }
+
+    /// The rows, from the first line-aligned value (taken from the pointer each time, so a
+    /// clone is aligned too).
+    fn start(&self) -> usize {
+        self.data.as_ptr().align_offset(64).min(LINE)
+    }
+
+    fn rows(&self) -> Rows<'_> {
+        Rows {
+            data: &self.data[self.start()..],
+            stride: self.stride(),
+            width: self.width,
+        }
+    }
+
+    fn rows_mut(&mut self) -> &mut [f64] {
+        let (s, len) = (self.start(), self.stride() * self.height);
+        &mut self.data[s..s + len]
     }
 }
 
@@ -198,7 +270,7 @@ struct Octave {
     triggers: Vec<Vec<usize>>,
     stripes: Vec<Stripe>,
     /// E_{o+1}, when a further octave is needed.
-    next: Option<Plane>,
+    next: Option<NextInput>,
     /// Per stripe and band: its sums (the stripes are added in order).
     partial: Vec<f64>,
 }
@@ -341,7 +413,7 @@ impl Streamed {
                 bands,
                 triggers,
                 stripes,
-                next: more.then(|| Plane::zeros(nw, nh)),
+                next: more.then(|| NextInput::new(nw, nh)),
             });
             (w, h) = (nw, nh);
         }
@@ -391,17 +463,18 @@ impl Streamed {
             let (done, rest) = self.octaves.split_at_mut(o);
             let oct = &mut rest[0];
             let input = match o {
-                0 => image,
+                0 => Rows::of(image),
                 _ => done[o - 1]
                     .next
                     .as_ref()
-                    .expect("an octave before another writes E_o+1"),
+                    .expect("an octave before another writes E_o+1")
+                    .rows(),
             };
             let per = oct.taps.len() * stride;
             // Each stripe's rows of E_{o+1}, split so the stripes write them in parallel (an
             // array, not a Vec: nothing is allocated per frame).
-            let nw = oct.next.as_ref().map_or(0, |p| p.width);
-            let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| &mut p.data[..]);
+            let nw = oct.next.as_ref().map_or(0, |p| p.stride());
+            let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| p.rows_mut());
             let stripes = &oct.stripes;
             let mut sinks: [&mut [f64]; MAX_STRIPES] = std::array::from_fn(|i| {
                 let len = stripes.get(i).map_or(0, |st| st.sink.len() * nw);
@@ -437,6 +510,14 @@ impl Streamed {
     }
 }
 
+/// Stage `i`'s row `y`: its ring's, or for a source stage the octave's input row.
+fn stage_row<'a>(stages: &'a [Stage], input: Rows<'a>, i: usize, y: usize) -> &'a [f64] {
+    match stages[i].kind {
+        Kind::Blur => stages[i].row(y),
+        Kind::Source => input.row(y),
+    }
+}
+
 /// Rows `a` then rows `b`, which follow them.
 fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
     match (a.is_empty(), b.is_empty()) {
@@ -453,7 +534,7 @@ impl Stripe {
     #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
-        input: &Plane,
+        input: Rows,
         plan: &MaskPlan,
         taps: &[Tap],
         triggers: &[Vec<usize>],
@@ -477,7 +558,7 @@ impl Stripe {
             // was read again: ~170 KB of rows and sums per step at 640 wide).
             let mut made = 0..0;
             for kk in block {
-                let rows = self.stages[0].accept(kk, input.row(kk));
+                let rows = self.stages[0].accept(kk);
                 if self.stages[0].kind == Kind::Blur {
                     for y in rows.clone() {
                         self.stages[0].make(y, |r| input.row(r), &mut self.tmp);
@@ -490,11 +571,10 @@ impl Stripe {
                     let mut next = 0..0;
                     for y in made {
                         let (lo, hi) = self.stages.split_at_mut(i);
-                        let rows = hi[0].accept(y, lo[i - 1].row(y));
+                        let lo: &[Stage] = lo;
+                        let rows = hi[0].accept(y);
                         for y2 in rows.clone() {
-                            let (lo, hi) = self.stages.split_at_mut(i);
-                            let input = &lo[i - 1];
-                            hi[0].make(y2, |r| input.row(r), &mut self.tmp);
+                            hi[0].make(y2, |r| stage_row(lo, input, i - 1, r), &mut self.tmp);
                         }
                         next = join(next, rows);
                     }
@@ -503,7 +583,7 @@ impl Stripe {
                 // The bands this stage completes, once its rows are made: a band's sums
                 // (~20 KB at 640 wide) and a blur's window do not fit L1 together.
                 for y in made.clone() {
-                    self.complete(i, y, plan, taps, triggers, sink);
+                    self.complete(i, y, input, plan, taps, triggers, sink);
                 }
             }
         }
@@ -516,10 +596,12 @@ impl Stripe {
 
     /// Stage `i` has made row `y`: feed the bands it completes and (from H_o) the next
     /// octave's input, while the row is in L1.
+    #[allow(clippy::too_many_arguments)]
     fn complete(
         &mut self,
         i: usize,
         y: usize,
+        input: Rows,
         plan: &MaskPlan,
         taps: &[Tap],
         triggers: &[Vec<usize>],
@@ -527,14 +609,14 @@ impl Stripe {
     ) {
         for &b in &triggers[i] {
             let tap = taps[b];
-            let left = self.stages[tap.left].row(y);
-            let right = tap.right.map(|r| self.stages[r].row(y));
+            let left = stage_row(&self.stages, input, tap.left, y);
+            let right = tap.right.map(|r| stage_row(&self.stages, input, r, y));
             self.sums[b].push(plan, y, left, right);
         }
         if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
             // E_{o+1} row y / 2: the even columns of H_o row y.
             let nw = self.stages[3].w.div_ceil(2);
-            let at = (y / 2 - self.sink.start) * nw;
+            let at = (y / 2 - self.sink.start) * nw.next_multiple_of(LINE);
             decimate_row(self.stages[3].row(y), &mut sink[at..at + nw]);
         }
     }
