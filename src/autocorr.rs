@@ -680,8 +680,9 @@ unsafe fn window3<S: Simd>(
     flush::<S>(&a, &out[28..], acc);
 }
 
-/// Offset of the first 64-byte aligned element of `v`.
-fn align64(v: &[f64]) -> usize {
+/// Offset of the first 64-byte aligned element of `v` (taken from the pointer, so a clone, in
+/// another allocation, is laid out aligned too).
+pub(crate) fn align64(v: &[f64]) -> usize {
     v.as_ptr().align_offset(64).min(LANES)
 }
 

@@ -359,9 +359,20 @@ impl CpuExtractor {
         self.config.crop == [0; 4]
     }
 
-    /// The result of extracting `images` into `out` under [`Self::checks_after`]: a failure or
-    /// a non-finite feature is the pixels' error when they have one.
-    fn checked_after(&self, images: &[Plane], out: &[f64], result: Result<()>) -> Result<()> {
+    /// `extract` (the features of `images` into `out`) with the finite-pixel check before it,
+    /// or after it under [`Self::checks_after`]: then a failure or a non-finite feature is the
+    /// pixels' error when they have one, the error the check before would have given.
+    fn checked(
+        &mut self,
+        images: &[Plane],
+        out: &mut [f64],
+        extract: impl FnOnce(&mut Self, &mut [f64]) -> Result<()>,
+    ) -> Result<()> {
+        if !self.checks_after() {
+            self.check_images(images)?;
+            return extract(self, out);
+        }
+        let result = extract(self, out);
         if result.is_err() || out.iter().any(|v| !v.is_finite()) {
             self.check_images(images)?;
         }
@@ -370,21 +381,11 @@ impl CpuExtractor {
 
     /// Features of one image (ignoring the stereo setting) into `out` (`image_len` values).
     fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
-        let image = std::slice::from_ref(image);
-        let after = self.checks_after();
-        if !after {
-            self.check_images(image)?;
-        }
-        let result = self
-            .ensure_plans(image[0].width, image[0].height, 1)
-            .and_then(|()| {
-                let pool = self.pool.as_ref();
-                self.plans[0].run(&image[0], &self.masks, pool, out)
-            });
-        match after {
-            true => self.checked_after(image, out, result),
-            false => result,
-        }
+        self.checked(std::slice::from_ref(image), out, |ex, out| {
+            ex.ensure_plans(image.width, image.height, 1)?;
+            let pool = ex.pool.as_ref();
+            ex.plans[0].run(image, &ex.masks, pool, out)
+        })
     }
 
     /// The feature vector of one mono image (`descriptor_len` values, `stereo` must be `mono`).
@@ -422,15 +423,7 @@ impl CpuExtractor {
         if images.is_empty() {
             return Ok(());
         }
-        let after = self.checks_after();
-        if !after {
-            self.check_images(images)?;
-        }
-        let result = self.batch_into(images, out);
-        match after {
-            true => self.checked_after(images, out, result),
-            false => result,
-        }
+        self.checked(images, out, |ex, out| ex.batch_into(images, out))
     }
 
     /// [`Self::extract_batch`] after its checks.

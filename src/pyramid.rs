@@ -102,11 +102,7 @@ pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
         }
         return;
     }
-    // The four border samples with reflect-101 written out.
-    dst[0] = tap5(src[2], src[1], src[0], src[1], src[2]) * SCALE;
-    dst[1] = tap5(src[1], src[0], src[1], src[2], src[3]) * SCALE;
-    dst[n - 2] = tap5(src[n - 4], src[n - 3], src[n - 2], src[n - 1], src[n - 2]) * SCALE;
-    dst[n - 1] = tap5(src[n - 3], src[n - 2], src[n - 1], src[n - 2], src[n - 3]) * SCALE;
+    blur_row_borders(src, dst);
     // Interior: no border; written so LLVM vectorises it.
     for ((((d, a), b), (c, e)), f) in dst[2..n - 2]
         .iter_mut()
@@ -117,6 +113,16 @@ pub(crate) fn blur_row(src: &[f64], dst: &mut [f64]) {
     {
         *d = tap5(*a, *b, *c, *e, *f) * SCALE;
     }
+}
+
+/// The four border outputs of [`blur_row`] (n ≥ 5), reflect-101 written out.
+#[inline(always)]
+fn blur_row_borders(src: &[f64], dst: &mut [f64]) {
+    let n = src.len();
+    dst[0] = tap5(src[2], src[1], src[0], src[1], src[2]) * SCALE;
+    dst[1] = tap5(src[1], src[0], src[1], src[2], src[3]) * SCALE;
+    dst[n - 2] = tap5(src[n - 4], src[n - 3], src[n - 2], src[n - 1], src[n - 2]) * SCALE;
+    dst[n - 1] = tap5(src[n - 3], src[n - 2], src[n - 1], src[n - 2], src[n - 3]) * SCALE;
 }
 
 /// One output row of B ∗ src from its source rows y − 2 ..= y + 2 (border rows already
@@ -151,7 +157,7 @@ pub(crate) unsafe fn blur_output_row_avx512(rows: [&[f64]; 5], tmp: &mut [f64], 
     let w = out.len();
     assert!(w >= 5 && rows.iter().all(|r| r.len() >= w));
     // The row starts on a line, with a line of margin before it.
-    let lead = 8 + tmp.as_ptr().wrapping_add(8).align_offset(64).min(8);
+    let lead = 8 + crate::autocorr::align64(&tmp[8..]);
     assert!(lead + w.next_multiple_of(8) + 8 <= tmp.len());
     let t = tmp.as_mut_ptr().add(lead);
     let p = rows.map(|r| r.as_ptr());
@@ -199,12 +205,8 @@ pub(crate) unsafe fn blur_output_row_avx512(rows: [&[f64]; 5], tmp: &mut [f64], 
         (prev, c) = (c, next);
         i += 8;
     }
-    // The four border outputs, reflect-101 (their vector lanes read the margins).
-    let s = |x: usize| *t.add(x);
-    out[0] = tap5(s(2), s(1), s(0), s(1), s(2)) * SCALE;
-    out[1] = tap5(s(1), s(0), s(1), s(2), s(3)) * SCALE;
-    out[w - 2] = tap5(s(w - 4), s(w - 3), s(w - 2), s(w - 1), s(w - 2)) * SCALE;
-    out[w - 1] = tap5(s(w - 3), s(w - 2), s(w - 1), s(w - 2), s(w - 3)) * SCALE;
+    // The four border outputs (their vector lanes read the margins).
+    blur_row_borders(std::slice::from_raw_parts(t, w), out);
 }
 
 /// Output rows per parallel chunk: about 16k values, at least 8 rows.

@@ -22,7 +22,7 @@
 //! image's own edges), sums its share of the octave's bands' reference rows and writes its
 //! share of E_{o+1}; the stripes' sums are added in order.
 
-use crate::autocorr::{MaskPlan, RowSums};
+use crate::autocorr::{align64, MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
 use crate::plane::Plane;
 #[cfg(target_arch = "x86_64")]
@@ -45,6 +45,13 @@ const _: () = assert!(CAP.is_power_of_two() && CAP >= BLOCK + 12);
 /// f64 values per 64-byte cache line.
 const LINE: usize = 8;
 
+/// Values from one row's start to the next in the rings and in E_{o+1}: whole lines, so every
+/// row of an aligned buffer is aligned (a misaligned 64-byte load spans two lines and costs
+/// two).
+fn line_stride(w: usize) -> usize {
+    w.next_multiple_of(LINE)
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kind {
     /// B ∗ input, same size.
@@ -63,7 +70,7 @@ struct Stage {
     w: usize,
     h: usize,
     /// The last `CAP` output rows, slot = row % CAP, each starting on a 64-byte line (see
-    /// [`Stage::slot`]): a misaligned 64-byte load spans two lines and costs two.
+    /// [`Stage::slot`]); empty for a source stage, whose rows are its input's.
     out: Vec<f64>,
     /// The next row to make (`usize::MAX` before the first input row).
     next: usize,
@@ -76,7 +83,7 @@ impl Stage {
             w,
             h,
             out: match kind {
-                Kind::Blur => vec![0.0; CAP * w.next_multiple_of(LINE) + LINE],
+                Kind::Blur => vec![0.0; CAP * line_stride(w) + LINE],
                 Kind::Source => Vec::new(),
             },
             next: usize::MAX,
@@ -86,7 +93,7 @@ impl Stage {
     /// Where row `y`'s slot starts in `out`: the first line-aligned value, then whole lines per
     /// row. Taken from the pointer each time, so a clone (another allocation) is aligned too.
     fn slot(&self, y: usize) -> usize {
-        self.out.as_ptr().align_offset(64).min(LINE) + (y % CAP) * self.w.next_multiple_of(LINE)
+        align64(&self.out) + (y % CAP) * line_stride(self.w)
     }
 
     fn row(&self, y: usize) -> &[f64] {
@@ -147,7 +154,7 @@ impl Stage {
             unsafe { blur_output_row_avx512(rows, tmp, &mut self.out[s..s + w]) };
             return;
         }
-        let t = tmp.as_ptr().align_offset(64).min(LINE);
+        let t = align64(tmp);
         let (tmp, out) = (&mut tmp[t..t + w], &mut self.out[s..s + w]);
         crate::isa::dispatch!(fn(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
             blur_output_row(rows, tmp, out)
@@ -190,20 +197,19 @@ struct NextInput {
 impl NextInput {
     fn new(width: usize, height: usize) -> NextInput {
         NextInput {
-            data: vec![0.0; width.next_multiple_of(LINE) * height + LINE],
+            data: vec![0.0; line_stride(width) * height + LINE],
             width,
             height,
         }
     }
 
     fn stride(&self) -> usize {
-        self.width.next_multiple_of(LINE)
+        line_stride(self.width)
     }
 
-    /// The rows, from the first line-aligned value (taken from the pointer each time, so a
-    /// clone is aligned too).
+    /// The rows, from the first line-aligned value.
     fn start(&self) -> usize {
-        self.data.as_ptr().align_offset(64).min(LINE)
+        align64(&self.data)
     }
 
     fn rows(&self) -> Rows<'_> {
@@ -473,11 +479,11 @@ impl Streamed {
             let per = oct.taps.len() * stride;
             // Each stripe's rows of E_{o+1}, split so the stripes write them in parallel (an
             // array, not a Vec: nothing is allocated per frame).
-            let nw = oct.next.as_ref().map_or(0, |p| p.stride());
+            let next_stride = oct.next.as_ref().map_or(0, |p| p.stride());
             let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| p.rows_mut());
             let stripes = &oct.stripes;
             let mut sinks: [&mut [f64]; MAX_STRIPES] = std::array::from_fn(|i| {
-                let len = stripes.get(i).map_or(0, |st| st.sink.len() * nw);
+                let len = stripes.get(i).map_or(0, |st| st.sink.len() * next_stride);
                 let (mine, after) = std::mem::take(&mut rest).split_at_mut(len);
                 rest = after;
                 mine
@@ -616,7 +622,7 @@ impl Stripe {
         if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
             // E_{o+1} row y / 2: the even columns of H_o row y.
             let nw = self.stages[3].w.div_ceil(2);
-            let at = (y / 2 - self.sink.start) * nw.next_multiple_of(LINE);
+            let at = (y / 2 - self.sink.start) * line_stride(nw);
             decimate_row(self.stages[3].row(y), &mut sink[at..at + nw]);
         }
     }
