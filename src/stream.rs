@@ -562,30 +562,30 @@ impl Stripe {
             // before it made: a blur's five input rows stay in L1 from one output row to the
             // next (row by row through the whole chain, every ring row was evicted before it
             // was read again: ~170 KB of rows and sums per step at 640 wide).
-            let mut made = 0..0;
-            for kk in block {
-                let rows = self.stages[0].accept(kk);
-                if self.stages[0].kind == Kind::Blur {
-                    for y in rows.clone() {
-                        self.stages[0].make(y, |r| input.row(r), &mut self.tmp);
-                    }
-                }
-                made = join(made, rows);
-            }
+            let mut made = block;
             for i in 0..self.stages.len() {
-                if i > 0 {
-                    let mut next = 0..0;
-                    for y in made {
-                        let (lo, hi) = self.stages.split_at_mut(i);
-                        let lo: &[Stage] = lo;
-                        let rows = hi[0].accept(y);
+                // Stage 0 reads the octave's input, every later stage the one before it.
+                let (lo, hi) = self.stages.split_at_mut(i);
+                let lo: &[Stage] = lo;
+                let mut next = 0..0;
+                for y in made {
+                    let rows = hi[0].accept(y);
+                    if hi[0].kind == Kind::Blur {
+                        // Two calls, so each gets its own reader inlined.
                         for y2 in rows.clone() {
-                            hi[0].make(y2, |r| stage_row(lo, input, i - 1, r), &mut self.tmp);
+                            match i {
+                                0 => hi[0].make(y2, |r| input.row(r), &mut self.tmp),
+                                _ => hi[0].make(
+                                    y2,
+                                    |r| stage_row(lo, input, i - 1, r),
+                                    &mut self.tmp,
+                                ),
+                            }
                         }
-                        next = join(next, rows);
                     }
-                    made = next;
+                    next = join(next, rows);
                 }
+                made = next;
                 // The bands this stage completes, once its rows are made: a band's sums
                 // (~20 KB at 640 wide) and a blur's window do not fit L1 together.
                 for y in made.clone() {
@@ -601,7 +601,7 @@ impl Stripe {
     }
 
     /// Stage `i` has made row `y`: feed the bands it completes and (from H_o) the next
-    /// octave's input, while the row is in L1.
+    /// octave's input.
     #[allow(clippy::too_many_arguments)]
     fn complete(
         &mut self,
