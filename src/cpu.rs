@@ -16,6 +16,7 @@ use crate::plane::Plane;
 use crate::pyramid::{pyr_down, Pyramid};
 use crate::spec::FeatureSpec;
 use crate::stream::Streamed;
+use crate::team::Team;
 use rayon::prelude::*;
 
 /// Pixels per row block: large enough to amortise a task, small enough to balance two cores.
@@ -85,7 +86,7 @@ impl FramePlan {
         &mut self,
         image: &Plane,
         masks: &MaskPlan,
-        pool: Option<&rayon::ThreadPool>,
+        workers: Option<&Workers>,
         out: &mut [f64],
     ) -> Result<()> {
         let cfg = &self.spec.config;
@@ -118,11 +119,8 @@ impl FramePlan {
         }
         let sums = &mut self.band_sums;
         match &mut self.engine {
-            Engine::Streamed(streamed) => match pool {
-                Some(p) => p.install(|| streamed.run(base, masks, sums, true)),
-                None => streamed.run(base, masks, sums, false),
-            },
-            Engine::Planar(planar) => planar.run(cfg, base, masks, pool, sums),
+            Engine::Streamed(streamed) => streamed.run(base, masks, sums, workers.map(|w| &w.team)),
+            Engine::Planar(planar) => planar.run(cfg, base, masks, workers.map(|w| &w.pool), sums),
         }
         // Normalise and combine (SPEC §3.2-§3.3).
         self.spec.finish(&self.band_sums, masks.orders(), out)
@@ -254,12 +252,20 @@ impl Planar {
     }
 }
 
+/// The threads of an extractor with more than one: the team runs the streamed engine's stripes
+/// (a frame's sections start without a hand-off, see [`crate::team`]), the rayon pool the planar
+/// engine (whose pyramid and sums use rayon), a batch's frames and the finite check.
+struct Workers {
+    pool: rayon::ThreadPool,
+    team: Team,
+}
+
 /// Builds feature vectors from images on the CPU. Build it once from a configuration, then call
 /// it per frame: plans are kept per input size and reused, so the steady state allocates nothing.
 pub struct CpuExtractor {
     config: FeatureConfig,
     masks: MaskPlan,
-    pool: Option<rayon::ThreadPool>,
+    workers: Option<Box<Workers>>,
     threads: usize,
     /// Plans for the current input size: one per batch worker (the first also serves `extract`).
     plans: Vec<FramePlan>,
@@ -279,20 +285,22 @@ impl CpuExtractor {
         } else {
             threads
         };
-        let pool = if threads > 1 {
-            Some(
-                rayon::ThreadPoolBuilder::new()
+        let workers = if threads > 1 {
+            let failed = |e: &dyn std::fmt::Display| {
+                Error::invalid(
+                    "threads",
+                    threads,
+                    format!("a thread count the OS can start ({e})"),
+                )
+            };
+            Some(Box::new(Workers {
+                pool: rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
                     .thread_name(|i| format!("vctx-cpu-{i}"))
                     .build()
-                    .map_err(|e| {
-                        Error::invalid(
-                            "threads",
-                            threads,
-                            format!("a thread count the OS can start ({e})"),
-                        )
-                    })?,
-            )
+                    .map_err(|e| failed(&e))?,
+                team: Team::new(threads).map_err(|e| failed(&e))?,
+            }))
         } else {
             None
         };
@@ -301,7 +309,7 @@ impl CpuExtractor {
         Ok(CpuExtractor {
             config: config.clone(),
             masks: MaskPlan::new(&masks, grid.radius()),
-            pool,
+            workers,
             threads,
             plans: Vec::new(),
         })
@@ -340,11 +348,13 @@ impl CpuExtractor {
         Ok(())
     }
 
-    /// [`crate::spec::check_batch`] on the extractor's pool when it has one (the finite check is
-    /// memory-bound, and it keeps the workers awake for the frame's stripes).
+    /// [`crate::spec::check_batch`] on the extractor's rayon pool when it has one (the finite
+    /// check is memory-bound).
     fn check_images(&self, images: &[Plane]) -> Result<()> {
-        match &self.pool {
-            Some(pool) => pool.install(|| crate::spec::check_batch(images.iter(), true)),
+        match &self.workers {
+            Some(w) => w
+                .pool
+                .install(|| crate::spec::check_batch(images.iter(), true)),
             None => crate::spec::check_batch(images.iter(), false),
         }
     }
@@ -383,8 +393,8 @@ impl CpuExtractor {
     fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
         self.checked(std::slice::from_ref(image), out, |ex, out| {
             ex.ensure_plans(image.width, image.height, 1)?;
-            let pool = ex.pool.as_ref();
-            ex.plans[0].run(image, &ex.masks, pool, out)
+            let workers = ex.workers.as_deref();
+            ex.plans[0].run(image, &ex.masks, workers, out)
         })
     }
 
@@ -444,8 +454,9 @@ impl CpuExtractor {
             }
             Ok(())
         };
-        match &self.pool {
-            Some(pool) if workers > 1 => pool.install(|| {
+        // Whole frames per worker: rayon's hand-offs are paid once per batch, not per frame.
+        match &self.workers {
+            Some(w) if workers > 1 => w.pool.install(|| {
                 plans
                     .par_iter_mut()
                     .zip(images.par_chunks(per).zip(out.par_chunks_mut(per * d)))

@@ -24,6 +24,7 @@ pub mod service;
 pub mod spec;
 pub mod stabilize;
 pub mod stream;
+pub mod team;
 
 pub use classify::{Lda, Model, Space};
 pub use config::{Config, FeatureConfig};

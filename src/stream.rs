@@ -28,6 +28,7 @@ use crate::plane::Plane;
 #[cfg(target_arch = "x86_64")]
 use crate::pyramid::blur_output_row_avx512;
 use crate::pyramid::{blur_output_row, blur_tmp_len, decimate_row, reflect101};
+use crate::team::Team;
 use std::ops::Range;
 
 /// Input rows a stripe takes in per step: each stage in turn makes all the rows they allow
@@ -262,6 +263,10 @@ struct Stripe {
     sink: Range<usize>,
 }
 
+/// A stripe's work in one frame: the stripe, its partial sums and its rows of E_{o+1} (taken
+/// by the member of the team that runs it).
+type StripeJob<'a> = Option<(&'a mut Stripe, &'a mut [f64], &'a mut [f64])>;
+
 /// One octave o of the chain: stages E_o, O_o, T_o, H_o (as many as the bands need), bands 2o
 /// and 2o + 1, and (when a further octave is needed) E_{o+1} = H_o decimated, written to a
 /// plane that the next octave reads. The octaves run one after the other; within an octave the
@@ -455,11 +460,16 @@ impl Streamed {
         self.octaves[0].stripes.len()
     }
 
-    /// Streams `image` through the chain, octave by octave, each octave's stripes in parallel on
-    /// the current rayon pool when `parallel`; `band_sums` receives, per band, `plan.len() + 1`
-    /// values: the raw mask sums, then Σ b² (0 when not kept) — the planar engine's layout.
-    pub fn run(&mut self, image: &Plane, plan: &MaskPlan, band_sums: &mut [f64], parallel: bool) {
-        use rayon::prelude::*;
+    /// Streams `image` through the chain, octave by octave, each octave's stripes spread over
+    /// `team` when there is one; `band_sums` receives, per band, `plan.len() + 1` values: the
+    /// raw mask sums, then Σ b² (0 when not kept) — the planar engine's layout.
+    pub fn run(
+        &mut self,
+        image: &Plane,
+        plan: &MaskPlan,
+        band_sums: &mut [f64],
+        team: Option<&Team>,
+    ) {
         assert_eq!((image.width, image.height), (self.width, self.height));
         let stride = plan.len() + 1;
         let bands: usize = self.octaves.iter().map(|o| o.taps.len()).sum();
@@ -488,23 +498,23 @@ impl Streamed {
                 rest = after;
                 mine
             });
-            let sinks = &mut sinks[..oct.stripes.len()];
+            // One job per stripe: the stripe, its sums and its rows of E_{o+1}.
+            let n = oct.stripes.len();
+            let mut parts = oct.partial.chunks_mut(per);
+            let mut jobs: [StripeJob; MAX_STRIPES] = std::array::from_fn(|_| None);
+            for ((job, stripe), sink) in jobs.iter_mut().zip(&mut oct.stripes).zip(&mut sinks) {
+                let part = parts.next().expect("a partial sum per stripe");
+                *job = Some((stripe, part, std::mem::take(sink)));
+            }
+            let jobs = &mut jobs[..n];
             let (taps, triggers) = (&oct.taps, &oct.triggers);
-            let job = |((stripe, out), sink): ((&mut Stripe, &mut [f64]), &mut &mut [f64])| {
+            let job = |job: &mut StripeJob| {
+                let (stripe, out, sink) = job.take().expect("each stripe runs once");
                 stripe.run(input, plan, taps, triggers, out, sink, stride)
             };
-            if parallel && oct.stripes.len() > 1 {
-                oct.stripes
-                    .par_iter_mut()
-                    .zip(oct.partial.par_chunks_mut(per))
-                    .zip(sinks.par_iter_mut())
-                    .for_each(job);
-            } else {
-                oct.stripes
-                    .iter_mut()
-                    .zip(oct.partial.chunks_mut(per))
-                    .zip(sinks.iter_mut())
-                    .for_each(job);
+            match team {
+                Some(team) => team.for_each_mut(jobs, job),
+                None => jobs.iter_mut().for_each(job),
             }
             let sums = &mut band_sums[oct.bands.start * stride..oct.bands.end * stride];
             for part in oct.partial.chunks(per) {

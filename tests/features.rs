@@ -561,7 +561,7 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     assert_eq!(st.stripes(), stripe_count(h));
                     stripes_seen.insert(st.stripes());
                     let mut got = vec![0.0; scales as usize * stride];
-                    st.run(&img, &plan, &mut got, false);
+                    st.run(&img, &plan, &mut got, None);
                     let mut pyr =
                         Pyramid::new(ScaleDist::HalfOctave, filter, scales as usize, w, h);
                     pyr.build(&img);
