@@ -42,6 +42,9 @@ struct Shared {
     /// A helper's job panicked in the current section.
     panicked: AtomicBool,
     stop: AtomicBool,
+    /// A section is running: [`Team::broadcast`] takes `&self`, so two threads (or a job of
+    /// its own) could call it at once; that is refused, not raced.
+    busy: AtomicBool,
 }
 
 // SAFETY: `job` is written only by the caller while no helper reads it (before the epoch bump
@@ -67,6 +70,7 @@ impl Team {
             parked: (0..helpers).map(|_| AtomicU64::new(0)).collect(),
             panicked: AtomicBool::new(false),
             stop: AtomicBool::new(false),
+            busy: AtomicBool::new(false),
         });
         let mut team = Team {
             shared,
@@ -88,12 +92,24 @@ impl Team {
     }
 
     /// Runs `f` once on every member, the caller included, and returns when all have finished.
-    /// A panic in any member is re-raised here, after the others have finished.
+    /// A panic in any member is re-raised here, after the others have finished. One section at
+    /// a time: a call while another runs (from another thread, or from inside `f`) panics.
     pub fn broadcast(&self, f: &(dyn Fn() + Sync)) {
         let s = &*self.shared;
         if self.helpers.is_empty() {
             return f();
         }
+        assert!(
+            !s.busy.swap(true, Ordering::Acquire),
+            "Team::broadcast called while a section of the same team runs"
+        );
+        struct Idle<'a>(&'a AtomicBool);
+        impl Drop for Idle<'_> {
+            fn drop(&mut self) {
+                self.0.store(false, Ordering::Release);
+            }
+        }
+        let _idle = Idle(&s.busy);
         // SAFETY: only the lifetime is erased; the pointer is not used after this call returns
         // (every helper acknowledges the section before we return, even when `f` panics).
         let job: Job = unsafe { std::mem::transmute::<&(dyn Fn() + Sync), Job>(f) };
@@ -258,6 +274,19 @@ mod tests {
             }
         }
         done.send(()).unwrap();
+    }
+
+    #[test]
+    fn a_section_started_inside_a_section_is_refused() {
+        let team = Team::new(2).unwrap();
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            team.broadcast(&|| team.broadcast(&|| ()))
+        }));
+        assert!(r.is_err());
+        // The team is idle again afterwards.
+        let mut items = vec![2u32; 4];
+        team.for_each_mut(&mut items, |v| *v += 1);
+        assert_eq!(items, vec![3; 4]);
     }
 
     #[test]
