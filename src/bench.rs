@@ -48,6 +48,12 @@ pub struct BenchReport {
     pub threads: usize,
     pub batch: usize,
     pub frames: usize,
+    /// Per-frame times of the timed calls (a call's time over its batch): fastest, median and
+    /// 90th percentile, in ms. On a shared machine the mean (`ms_per_frame`) moves with the
+    /// neighbours' load; the fastest calls show what the code itself can do.
+    pub ms_min: f64,
+    pub ms_median: f64,
+    pub ms_p90: f64,
 }
 
 /// Runs `frames` frames (in batches of `batch`) after a short warm-up and reports the rate.
@@ -79,12 +85,18 @@ pub fn run(
         step(extractor)?;
     }
     let rounds = frames.div_ceil(batch).max(1);
+    let mut calls = Vec::with_capacity(rounds);
     let t0 = Instant::now();
     for _ in 0..rounds {
+        let t = Instant::now();
         step(extractor)?;
+        calls.push(t.elapsed().as_secs_f64() * 1e3 / batch as f64);
     }
     let secs = t0.elapsed().as_secs_f64();
     let done = rounds * batch;
+    calls.sort_by(f64::total_cmp);
+    // Nearest-rank percentile of the sorted per-frame times.
+    let rank = |q: f64| calls[((q * rounds as f64).ceil() as usize).clamp(1, rounds) - 1];
     Ok(BenchReport {
         fps: done as f64 / secs,
         ms_per_frame: secs * 1e3 / done as f64,
@@ -96,5 +108,8 @@ pub fn run(
         threads: extractor.threads(),
         batch,
         frames: done,
+        ms_min: calls[0],
+        ms_median: rank(0.5),
+        ms_p90: rank(0.9),
     })
 }

@@ -214,6 +214,10 @@ fn bench_reports_json() {
     assert!(
         (v["ms_per_frame"].as_f64().unwrap() * v["fps"].as_f64().unwrap() - 1000.0).abs() < 1e-6
     );
+    // The per-frame spread: ordered, and the mean of the calls lies within it.
+    let f = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {last}"));
+    assert!(0.0 < f("ms_min") && f("ms_min") <= f("ms_median") && f("ms_median") <= f("ms_p90"));
+    assert!(f("ms_min") <= f("ms_per_frame") * (1.0 + 1e-9), "{last}");
     let (ok, _, err) = vctx(&["bench", "--width", "8", "--height", "8", "--frames", "1"]);
     assert!(!ok && err.contains("9x9"), "{err}");
 }

@@ -590,8 +590,8 @@ fn run(cli: Cli) -> Result<()> {
             let mut ex = Extractor::new(&features, backend, threads)?;
             let r = vctx::bench::run(&mut ex, width, height, frames, batch)?;
             println!(
-                "{}x{} {} features, backend {}, {} threads, batch {}: {:.1} frames/s, {:.3} ms/frame ({} frames)",
-                r.width, r.height, r.features, r.backend, r.threads, r.batch, r.fps, r.ms_per_frame, r.frames
+                "{}x{} {} features, backend {}, {} threads, batch {}: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
+                r.width, r.height, r.features, r.backend, r.threads, r.batch, r.fps, r.ms_per_frame, r.frames, r.ms_min, r.ms_median, r.ms_p90
             );
             if json {
                 println!("{}", serde_json::to_string(&r).expect("report serialises"));
