@@ -487,24 +487,20 @@ impl Streamed {
                     .rows(),
             };
             let per = oct.taps.len() * stride;
-            // Each stripe's rows of E_{o+1}, split so the stripes write them in parallel (an
-            // array, not a Vec: nothing is allocated per frame).
+            // One job per stripe: the stripe, its partial sums and its rows of E_{o+1}, split so
+            // the stripes write them in parallel (an array, not a Vec: nothing is allocated per
+            // frame).
             let next_stride = oct.next.as_ref().map_or(0, |p| p.stride());
             let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| p.rows_mut());
-            let stripes = &oct.stripes;
-            let mut sinks: [&mut [f64]; MAX_STRIPES] = std::array::from_fn(|i| {
-                let len = stripes.get(i).map_or(0, |st| st.sink.len() * next_stride);
-                let (mine, after) = std::mem::take(&mut rest).split_at_mut(len);
-                rest = after;
-                mine
-            });
-            // One job per stripe: the stripe, its sums and its rows of E_{o+1}.
             let n = oct.stripes.len();
             let mut parts = oct.partial.chunks_mut(per);
             let mut jobs: [StripeJob; MAX_STRIPES] = std::array::from_fn(|_| None);
-            for ((job, stripe), sink) in jobs.iter_mut().zip(&mut oct.stripes).zip(&mut sinks) {
+            for (job, stripe) in jobs.iter_mut().zip(&mut oct.stripes) {
+                let len = stripe.sink.len() * next_stride;
+                let (sink, after) = std::mem::take(&mut rest).split_at_mut(len);
+                rest = after;
                 let part = parts.next().expect("a partial sum per stripe");
-                *job = Some((stripe, part, std::mem::take(sink)));
+                *job = Some((stripe, part, sink));
             }
             let jobs = &mut jobs[..n];
             let (taps, triggers) = (&oct.taps, &oct.triggers);
