@@ -331,24 +331,51 @@ pub fn pyr_down(src: &Plane, dst: &mut Plane, tmp: &mut Plane) {
 
 /// [`pyr_down`] with a horizontal-pass buffer that is grown, never shrunk.
 pub fn pyr_down_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
+    pyr_down_par(src, dst, tmp, false)
+}
+
+/// [`pyr_down_with`], its row chunks spread over the current rayon pool when `parallel` (`tmp`
+/// then holds one vertically blurred row per chunk). Every output row is computed the same way
+/// either way, so the bits do not depend on it.
+fn pyr_down_par(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>, parallel: bool) {
+    let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
+    dst.resize(w, h);
+    let rows = if parallel {
+        rows_per_chunk(w)
+    } else {
+        h.max(1)
+    };
+    let (chunks, sw) = (h.div_ceil(rows).max(1), src.width);
+    if tmp.len() < chunks * sw {
+        tmp.resize(chunks * sw, 0.0);
+    }
+    if chunks > 1 {
+        dst.data
+            .par_chunks_mut(rows * w)
+            .zip(tmp.par_chunks_mut(sw))
+            .enumerate()
+            .for_each(|(c, (out, t))| pyr_down_rows(src, c * rows, out, t));
+    } else {
+        pyr_down_rows(src, 0, &mut dst.data, &mut tmp[..sw]);
+    }
+}
+
+/// Output rows y0.. of `pyr_down(src)` into `out` (whole rows); `tmp` is one source row.
+fn pyr_down_rows(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) {
     // The taps are FMAs: compiled for the CPU's features (a plain call of `mul_add` would be a
     // library call per sample).
-    crate::isa::dispatch!(fn(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
-        pyr_down_impl(src, dst, tmp)
+    crate::isa::dispatch!(fn(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) {
+        pyr_down_rows_impl(src, y0, out, tmp)
     })
 }
 
 #[inline(always)]
-fn pyr_down_impl(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
-    let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
+fn pyr_down_rows_impl(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) {
     // Vertical pass at even rows only, then horizontal at even columns ([`blur_output_row`]'s
     // formula at the kept samples).
-    if tmp.len() < src.width {
-        tmp.resize(src.width, 0.0);
-    }
-    let tmp = &mut tmp[..src.width];
-    dst.resize(w, h);
-    for (y, d) in dst.data.chunks_mut(w).enumerate() {
+    let w = src.width.div_ceil(2);
+    for (i, d) in out.chunks_mut(w).enumerate() {
+        let y = y0 + i;
         let r = |dy: isize| src.row(reflect101(2 * y as isize + dy, src.height));
         blur_column([r(-2), r(-1), r(0), r(1), r(2)], tmp);
         for (x, o) in d.iter_mut().enumerate() {
@@ -394,42 +421,79 @@ pub fn pyr_up(src: &Plane, width: usize, height: usize, dst: &mut Plane, tmp: &m
 
 /// [`pyr_up`] with a horizontal-pass buffer that is grown, never shrunk.
 pub fn pyr_up_with(src: &Plane, width: usize, height: usize, dst: &mut Plane, tmp: &mut Vec<f64>) {
+    pyr_up_par(src, width, height, dst, tmp, false)
+}
+
+/// [`pyr_up_with`], both passes in row chunks spread over the current rayon pool when
+/// `parallel` (every output row is computed the same way either way: the same bits).
+fn pyr_up_par(
+    src: &Plane,
+    width: usize,
+    height: usize,
+    dst: &mut Plane,
+    tmp: &mut Vec<f64>,
+    parallel: bool,
+) {
     debug_assert!(width.div_ceil(2) == src.width && height.div_ceil(2) == src.height);
-    let n = width * src.height;
+    let (sw, sh) = (src.width, src.height);
+    let n = width * sh;
     if tmp.len() < n {
         tmp.resize(n, 0.0);
     }
     let tmp = &mut tmp[..n];
-    for (t, s) in tmp.chunks_mut(width).zip(src.data.chunks(src.width)) {
-        expand_line(|i| s[i], src.width, |x, v| t[x] = v, width);
+    // Source rows per chunk (each makes two output rows).
+    let rows = if parallel {
+        rows_per_chunk(2 * width)
+    } else {
+        sh.max(1)
+    };
+    // The horizontal pass: each source row expanded to `width` samples.
+    let expand = |(t, s): (&mut [f64], &[f64])| {
+        for (t, s) in t.chunks_mut(width).zip(s.chunks(sw)) {
+            expand_line(|i| s[i], sw, |x, v| t[x] = v, width);
+        }
+    };
+    if parallel && sh > rows {
+        tmp.par_chunks_mut(rows * width)
+            .zip(src.data.par_chunks(rows * sw))
+            .for_each(expand);
+    } else {
+        expand((&mut *tmp, &src.data));
     }
     dst.resize(width, height);
-    // The vertical pass, a row at a time: rows 2i and 2i+1 from source rows i−1, i, i+1.
-    let scale = 1.0 / 64.0;
-    let sh = src.height;
-    let row = |i: usize| &tmp[i * width..(i + 1) * width];
-    for i in 0..sh {
-        let cur = row(i);
-        let prev = row(if i > 0 {
-            i - 1
-        } else if sh > 1 {
-            1
-        } else {
-            0
-        });
-        let next = row(if i + 1 < sh { i + 1 } else { i });
-        if 2 * i < height {
-            let d = &mut dst.data[2 * i * width..(2 * i + 1) * width];
-            for (((o, p), c), n) in d.iter_mut().zip(prev).zip(cur).zip(next) {
+    // The vertical pass: rows 2i and 2i+1 from source rows i−1, i, i+1.
+    let tmp = &*tmp;
+    let vertical = |(c, d): (usize, &mut [f64])| {
+        let scale = 1.0 / 64.0;
+        let row = |i: usize| &tmp[i * width..(i + 1) * width];
+        for (k, d) in d.chunks_mut(2 * width).enumerate() {
+            let i = c * rows + k;
+            let cur = row(i);
+            let prev = row(if i > 0 {
+                i - 1
+            } else if sh > 1 {
+                1
+            } else {
+                0
+            });
+            let next = row(if i + 1 < sh { i + 1 } else { i });
+            let (even, odd) = d.split_at_mut(width);
+            for (((o, p), c), n) in even.iter_mut().zip(prev).zip(cur).zip(next) {
                 *o = (p + 6.0 * c + n) * scale;
             }
-        }
-        if 2 * i + 1 < height {
-            let d = &mut dst.data[(2 * i + 1) * width..(2 * i + 2) * width];
-            for ((o, c), n) in d.iter_mut().zip(cur).zip(next) {
+            // Absent when the height is odd and this is the last source row.
+            for ((o, c), n) in odd.iter_mut().zip(cur).zip(next) {
                 *o = 4.0 * (c + n) * scale;
             }
         }
+    };
+    if parallel && sh > rows {
+        dst.data
+            .par_chunks_mut(2 * rows * width)
+            .enumerate()
+            .for_each(vertical);
+    } else {
+        vertical((0, &mut dst.data));
     }
 }
 
@@ -550,12 +614,12 @@ impl Pyramid {
             let (lo, hi) = self.levels.split_at_mut(k + 1);
             let g: &Plane = if k == 0 { image } else { &lo[k] };
             if laplace || k + 1 < self.scales {
-                pyr_down_with(g, &mut hi[0], &mut self.tmp);
+                pyr_down_par(g, &mut hi[0], &mut self.tmp, self.parallel);
             }
             let band = &mut self.bands[k];
             if laplace {
                 let up = &mut self.n1[k];
-                pyr_up_with(&hi[0], g.width, g.height, up, &mut self.tmp);
+                pyr_up_par(&hi[0], g.width, g.height, up, &mut self.tmp, self.parallel);
                 sub_into(&mut band.data, &g.data, &up.data);
             } else {
                 band.data.copy_from_slice(&g.data);

@@ -595,6 +595,48 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
     assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
 }
 
+/// The planar engine's configurations give the same bits on one and two threads. The frame is
+/// 2100 columns wide, so the octave pyramid's `pyr_down` and `pyr_up` and the half-octave blurs
+/// are cut into several row chunks on two threads.
+#[test]
+fn planar_frames_do_not_depend_on_the_thread_count() {
+    let img = common::random_plane(2100, 64, 77);
+    let configs = [
+        FeatureConfig {
+            scale_dist: ScaleDist::Octave,
+            scales: 3,
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            scale_dist: ScaleDist::Octave,
+            scales: 3,
+            filter: Filter::Gauss,
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            features: FeatureKind::Acv,
+            scales: 4,
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            border: Border::Zero,
+            scales: 4,
+            ..FeatureConfig::default()
+        },
+    ];
+    for cfg in configs {
+        let one = CpuExtractor::with_threads(&cfg, 1)
+            .unwrap()
+            .extract(&img)
+            .unwrap();
+        let two = CpuExtractor::with_threads(&cfg, 2)
+            .unwrap()
+            .extract(&img)
+            .unwrap();
+        assert_eq!(one, two, "{cfg:?}");
+    }
+}
+
 /// Striped frames (500 rows: two stripes in each octave, run on the pool) give the same bits on one
 /// thread, two threads and in a batch.
 #[test]
