@@ -209,9 +209,14 @@ pub(crate) unsafe fn blur_output_row_avx512(rows: [&[f64]; 5], tmp: &mut [f64], 
     blur_row_borders(std::slice::from_raw_parts(t, w), out);
 }
 
-/// Output rows per parallel chunk: about 16k values, at least 8 rows.
-fn rows_per_chunk(width: usize) -> usize {
-    (16384 / width.max(1)).max(8)
+/// Rows per chunk of a `height`-row pass over rows of `width` values: about 16k values, at least
+/// 8 rows, when the chunks run in `parallel`; else the whole pass is one chunk.
+fn rows_per_chunk(width: usize, height: usize, parallel: bool) -> usize {
+    if parallel {
+        (16384 / width.max(1)).max(8)
+    } else {
+        height.max(1)
+    }
 }
 
 /// Output rows [y0, y1) of dst = B ∗ src, vertical pass first ([`blur_output_row`]): the
@@ -264,11 +269,7 @@ fn blur_diff(
 ) {
     let (w, h) = (src.width, src.height);
     dst.resize(w, h);
-    let rows = if parallel {
-        rows_per_chunk(w)
-    } else {
-        h.max(1)
-    };
+    let rows = rows_per_chunk(w, h, parallel);
     let chunks = h.div_ceil(rows);
     if tmp.len() < chunks * w {
         tmp.resize(chunks * w, 0.0);
@@ -340,11 +341,7 @@ pub fn pyr_down_with(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>) {
 fn pyr_down_par(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>, parallel: bool) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     dst.resize(w, h);
-    let rows = if parallel {
-        rows_per_chunk(w)
-    } else {
-        h.max(1)
-    };
+    let rows = rows_per_chunk(w, h, parallel);
     let (chunks, sw) = (h.div_ceil(rows).max(1), src.width);
     if tmp.len() < chunks * sw {
         tmp.resize(chunks * sw, 0.0);
@@ -442,18 +439,14 @@ fn pyr_up_par(
     }
     let tmp = &mut tmp[..n];
     // Source rows per chunk (each makes two output rows).
-    let rows = if parallel {
-        rows_per_chunk(2 * width)
-    } else {
-        sh.max(1)
-    };
+    let rows = rows_per_chunk(2 * width, sh, parallel);
     // The horizontal pass: each source row expanded to `width` samples.
     let expand = |(t, s): (&mut [f64], &[f64])| {
         for (t, s) in t.chunks_mut(width).zip(s.chunks(sw)) {
             expand_line(|i| s[i], sw, |x, v| t[x] = v, width);
         }
     };
-    if parallel && sh > rows {
+    if sh > rows {
         tmp.par_chunks_mut(rows * width)
             .zip(src.data.par_chunks(rows * sw))
             .for_each(expand);
@@ -487,7 +480,7 @@ fn pyr_up_par(
             }
         }
     };
-    if parallel && sh > rows {
+    if sh > rows {
         dst.data
             .par_chunks_mut(2 * rows * width)
             .enumerate()
