@@ -23,7 +23,7 @@ mod window5;
 use window5::{window5, WINDOW5};
 
 /// f64 lanes per accumulator and of the interleaved layout: one AVX-512 register, two AVX2.
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 /// Most masks summed in one pass over a row (the kernels are instantiated up to this many).
 const MAX_GROUP: usize = 16;
 
@@ -175,7 +175,7 @@ fn hsum(a: &[f64; LANES]) -> f64 {
 }
 
 /// The few vector operations the sums need, on `LANES` f64 values at once.
-trait Simd {
+pub(crate) trait Simd {
     type V: Copy;
     /// Registers one `V` occupies, and the size of the register file (for group sizes).
     const REGS: usize;
@@ -187,6 +187,29 @@ trait Simd {
     unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
     /// a·b + c (fused where the CPU has FMA).
     unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// a·b + c rounded once, as `f64::mul_add` (the blurs' bits must be the planar engine's).
+    #[inline(always)]
+    unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        Self::fma(a, b, c)
+    }
+    /// The lanes moved up one: lane l + 1 gets lane l, lane 0 gets `fill`.
+    #[inline(always)]
+    unsafe fn up(v: Self::V, fill: f64) -> Self::V {
+        let mut a = [0.0; LANES];
+        Self::store(a.as_mut_ptr(), v);
+        a.copy_within(0..LANES - 1, 1);
+        a[0] = fill;
+        Self::load(a.as_ptr())
+    }
+    /// The lanes moved down one: lane l gets lane l + 1, lane 7 gets `fill`.
+    #[inline(always)]
+    unsafe fn down(v: Self::V, fill: f64) -> Self::V {
+        let mut a = [0.0; LANES];
+        Self::store(a.as_mut_ptr(), v);
+        a.copy_within(1..LANES, 0);
+        a[LANES - 1] = fill;
+        Self::load(a.as_ptr())
+    }
     /// The 5x5 register-window kernel ([`window5`]) for this vector type: only AVX-512 has the
     /// registers, and plans use it only there ([`MaskPlan::uses_window5`]).
     unsafe fn window5(
@@ -219,7 +242,7 @@ trait Simd {
 }
 
 /// Plain arrays: what LLVM makes of them with SSE2 (CPUs without AVX2).
-struct Portable;
+pub(crate) struct Portable;
 
 impl Simd for Portable {
     type V = [f64; LANES];
@@ -250,10 +273,14 @@ impl Simd for Portable {
         // Unfused: without FMA hardware `mul_add` is a libm call.
         std::array::from_fn(|l| a[l] * b[l] + c[l])
     }
+    #[inline(always)]
+    unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l].mul_add(b[l], c[l]))
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
-mod x86 {
+pub(crate) mod x86 {
     use super::{Simd, LANES};
     use core::arch::x86_64::*;
 
@@ -287,6 +314,22 @@ mod x86 {
         #[inline(always)]
         unsafe fn fma(a: __m512d, b: __m512d, c: __m512d) -> __m512d {
             _mm512_fmadd_pd(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn up(v: __m512d, fill: f64) -> __m512d {
+            let (v, f) = (
+                _mm512_castpd_si512(v),
+                _mm512_castpd_si512(_mm512_set1_pd(fill)),
+            );
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(v, f))
+        }
+        #[inline(always)]
+        unsafe fn down(v: __m512d, fill: f64) -> __m512d {
+            let (v, f) = (
+                _mm512_castpd_si512(v),
+                _mm512_castpd_si512(_mm512_set1_pd(fill)),
+            );
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(f, v))
         }
         /// Out of line (17 passes of unrolled code), and compiled for this vector type only.
         unsafe fn window5(
@@ -609,14 +652,14 @@ fn window_outputs<const N: usize>(
 /// The full 3x3 table of one reference row in three passes, each keeping a sliding window of
 /// the 3x3 neighbourhood in registers: a step loads one new vector per window row (and u),
 /// where the groups load one vector per mask. `rows[dy + 1]` is the interleaved row dy at the
-/// vector of column −1 (so dx is vector j + 1 + dx); u is the window's centre for vectors
-/// j < `tail` and is read from `u` (the reference row with positions past the row zeroed) from
-/// there on; `out[k]` is the accumulator of [`WINDOW3`]`[k]`.
+/// vector of column −1 (so dx is vector j + 1 + dx); u is the window's centre for the vectors
+/// `centre` and is read from `u` (the reference row with the points not summed zeroed)
+/// elsewhere; `out[k]` is the accumulator of [`WINDOW3`]`[k]`.
 #[inline(always)]
 unsafe fn window3<S: Simd>(
     rows: [*const f64; 3],
     u: *const f64,
-    tail: usize,
+    centre: std::ops::Range<usize>,
     m: usize,
     out: &[usize; 35],
     acc: *mut f64,
@@ -630,7 +673,11 @@ unsafe fn window3<S: Simd>(
                 let o = ($j + 2) * LANES;
                 $( $row[2] = S::load($src.add(o)); )*
                 let [$($w),*] = [$($row),*];
-                let $u = if $j < tail { $c[1] } else { S::load(u.add($j * LANES)) };
+                let $u = if centre.contains(&$j) {
+                    $c[1]
+                } else {
+                    S::load(u.add($j * LANES))
+                };
                 $body
                 $( $row = [$row[1], $row[2], $row[2]]; )*
             }
@@ -667,14 +714,22 @@ unsafe fn window3<S: Simd>(
     });
     flush::<S>(&a, &out[15..], acc);
     // Pass 3: a_1 in row 0 or below (row −1 is not read).
+    // u·c[0] is the step before's u·c[2] (both the product of columns x − 1 and x) when both
+    // steps read u from the ring: one multiplication of 42 saved.
     let mut a = [S::zero(); 7];
+    let mut q = S::zero();
     window!(wc = rc, ws = rs; |j, u, c, s| centre c {
-        let p = S::mul(u, c[0]);
+        let p = if j > centre.start && j < centre.end {
+            q
+        } else {
+            S::mul(u, c[0])
+        };
         for (k, w) in [c[0], c[1], c[2], s[2]].into_iter().enumerate() {
             a[k] = S::fma(p, w, a[k]);
         }
         a[4] = S::fma(S::mul(u, c[1]), c[1], a[4]);
-        a[5] = S::fma(S::mul(u, c[2]), s[0], a[5]);
+        q = S::mul(u, c[2]);
+        a[5] = S::fma(q, s[0], a[5]);
         a[6] = S::fma(S::mul(u, s[0]), s[2], a[6]);
     });
     flush::<S>(&a, &out[28..], acc);
@@ -754,7 +809,9 @@ unsafe fn interleave<S: Simd>(
 
 /// The sums of one reference row into the lane accumulators `acc` (`plan.len()` vectors, then
 /// one for Σ b² when `squares`). `ring` holds the interleaved rows; `slot[dy + r]` is the
-/// offset of the row dy below the reference row. `uref` is scratch for m vectors.
+/// offset of the row dy below the reference row. Lane l of vector j is the reference point
+/// p = l·m + j of the row's lanes, and the points `valid` are summed (the others are zeroed
+/// in `uref`, scratch for m vectors).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn reference_row<S: Simd>(
@@ -762,7 +819,7 @@ unsafe fn reference_row<S: Simd>(
     ring: &[f64],
     slot: &[usize],
     m: usize,
-    nx: usize,
+    valid: std::ops::Range<usize>,
     uref: &mut [f64],
     acc: &mut [f64],
     squares: bool,
@@ -771,18 +828,21 @@ unsafe fn reference_row<S: Simd>(
     let cols = m + 2 * r;
     assert!(slot.len() == 2 * r + 1 && slot.iter().all(|&s| s + cols * LANES <= ring.len()));
     assert!(uref.len() >= m * LANES && acc.len() >= (plan.len + squares as usize) * LANES);
-    // The reference row, zero where lane l·m + j is past the row (only the last lanes have
-    // such positions).
-    // The window kernel reads u from the ring up to the first such vector, so only the
-    // vectors from there on are copied for it.
-    let tail = match (&plan.window3, squares) {
-        (Some(_), false) => nx.saturating_sub((LANES - 1) * m).min(m),
-        _ => 0,
+    // Lane l's valid vectors: lo(l) .. hi(l).
+    let lo = |l: usize| valid.start.saturating_sub(l * m).min(m);
+    let hi = |l: usize| valid.end.saturating_sub(l * m).min(m);
+    // The reference row, zero at the points not summed (only lane 0 has some before its
+    // valid ones, and the last lanes after). The window kernel reads u from the ring where
+    // every lane is valid, so only the vectors outside that are copied for it.
+    let (head, tail) = match (&plan.window3, squares) {
+        (Some(_), false) => (lo(0), hi(LANES - 1).max(lo(0))),
+        _ => (0, 0),
     };
     let s = slot[r] + r * LANES;
+    uref[..head * LANES].copy_from_slice(&ring[s..s + head * LANES]);
     uref[tail * LANES..m * LANES].copy_from_slice(&ring[s + tail * LANES..s + m * LANES]);
     for l in 0..LANES {
-        for j in nx.saturating_sub(l * m).min(m)..m {
+        for j in (0..lo(l)).chain(hi(l).max(lo(l))..m) {
             uref[j * LANES + l] = 0.0;
         }
     }
@@ -798,7 +858,7 @@ unsafe fn reference_row<S: Simd>(
     }
     if let Some(out) = &plan.window3 {
         let rows = [at((-1, -1)), at((0, -1)), at((1, -1))];
-        window3::<S>(rows, up, tail, m, out, accp);
+        window3::<S>(rows, up, head..tail, m, out, accp);
         return;
     }
     if let Some(out) = &plan.window5 {
@@ -914,7 +974,8 @@ pub fn block_sum_squares(data: &[f64], width: usize, blk: RowBlock) -> f64 {
 
 /// The sums of one band fed a row at a time (the streamed engine): rows arrive top to bottom,
 /// each is interleaved into a ring of 2r + 1 rows once, and every valid reference row
-/// [r, h − r) x [r, w − r) is summed as soon as its window is complete.
+/// [r, h − r) x [r, w − r) is summed as soon as its window is complete. Rows come row-major
+/// ([`RowSums::push`]) or already in the streamed engine's lanes ([`RowSums::push_lanes`]).
 #[derive(Clone, Debug)]
 pub struct RowSums {
     width: usize,
@@ -922,6 +983,11 @@ pub struct RowSums {
     radius: usize,
     masks: usize,
     m: usize,
+    /// The ring's layout: lane l of vector j (after the r margin vectors) is the reference
+    /// point p = l·m + j, column r + p of a row-major row (m = ceil((w − 2r) / 8)) or column p
+    /// of a row in `lanes`; the points `valid` are summed.
+    lanes: Option<crate::lanes::Lanes>,
+    valid: std::ops::Range<usize>,
     /// Rows received so far, the band row of the first, and the reference rows to sum.
     rows: usize,
     first: usize,
@@ -942,6 +1008,8 @@ impl RowSums {
             radius: 0,
             masks: 0,
             m: 0,
+            lanes: None,
+            valid: 0..0,
             rows: 0,
             first: 0,
             refs: 0..usize::MAX,
@@ -959,7 +1027,26 @@ impl RowSums {
     pub fn shape(&mut self, plan: &MaskPlan, width: usize, squares: bool) {
         let r = plan.radius;
         assert!(width > 2 * r, "band narrower than the window");
-        let m = (width - 2 * r).div_ceil(LANES);
+        self.lay_out(plan, width, (width - 2 * r).div_ceil(LANES), squares);
+        (self.lanes, self.valid) = (None, 0..width - 2 * r);
+    }
+
+    /// Sums for rows in `lanes` (the streamed engine's layout, see [`crate::lanes`]).
+    pub(crate) fn for_lanes(plan: &MaskPlan, lanes: crate::lanes::Lanes, squares: bool) -> RowSums {
+        let r = plan.radius;
+        assert!(
+            lanes.w > 2 * r && lanes.m >= r,
+            "band narrower than the window"
+        );
+        let mut sums = RowSums::new(plan, lanes.w, squares);
+        sums.lay_out(plan, lanes.w, lanes.m, squares);
+        (sums.lanes, sums.valid) = (Some(lanes), r..lanes.w - r);
+        sums
+    }
+
+    /// The buffer for m vectors per lane.
+    fn lay_out(&mut self, plan: &MaskPlan, width: usize, m: usize, squares: bool) {
+        let r = plan.radius;
         // Ring rows, the reference row, the lanes' padding, then the accumulators.
         let acc = (2 * r + 1) * ring_cols(m, r) * LANES + m * LANES + 2 * LANES * ring_cols(m, r);
         let need = acc + (plan.len + 1) * LANES + LANES;
@@ -989,8 +1076,34 @@ impl RowSums {
     /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
     /// first row. The difference is formed while the row is interleaved (no extra pass).
     pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64], minus: Option<&[f64]>) {
-        assert_eq!(row.len(), self.width);
-        assert!(minus.is_none_or(|b| b.len() == self.width));
+        assert!(self.lanes.is_none(), "rows in lanes go to push_lanes");
+        self.push_any(plan, y, row, minus, self.width)
+    }
+
+    /// [`Self::push`] for a row in the streamed engine's lanes (this `RowSums`'s, see
+    /// [`Self::for_lanes`]), which are the ring's: the row is copied in (or the difference
+    /// formed) and its margins filled, with no transposition.
+    pub(crate) fn push_lanes(
+        &mut self,
+        plan: &MaskPlan,
+        y: usize,
+        row: &[f64],
+        minus: Option<&[f64]>,
+    ) {
+        let lanes = self.lanes.expect("a RowSums made for lanes");
+        self.push_any(plan, y, row, minus, lanes.len())
+    }
+
+    fn push_any(
+        &mut self,
+        plan: &MaskPlan,
+        y: usize,
+        row: &[f64],
+        minus: Option<&[f64]>,
+        len: usize,
+    ) {
+        assert_eq!(row.len(), len);
+        assert!(minus.is_none_or(|b| b.len() == len));
         assert_eq!(
             (plan.radius, plan.len),
             (self.radius, self.masks),
@@ -1031,13 +1144,29 @@ impl RowSums {
         let (m, slots) = (self.m, 2 * r + 1);
         let cols = ring_cols(m, r);
         let ring_len = slots * cols * LANES;
-        let nx = self.width - 2 * r;
+        let valid = self.valid.clone();
         let (ring, rest) = self.buf[self.base..].split_at_mut(ring_len);
         let (uref, rest) = rest.split_at_mut(m * LANES);
         let (pad, acc) = rest.split_at_mut(2 * LANES * cols);
         let y = self.rows;
         let s = (y % slots) * cols * LANES;
-        interleave::<S>(row, minus, r, nx, r, m, &mut ring[s..s + cols * LANES], pad);
+        let dst = &mut ring[s..s + cols * LANES];
+        match self.lanes {
+            None => interleave::<S>(row, minus, r, self.width - 2 * r, r, m, dst, pad),
+            Some(lanes) => {
+                let body = &mut dst[r * LANES..(r + m) * LANES];
+                match minus {
+                    Some(b) => {
+                        for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
+                            *d = a - b;
+                        }
+                    }
+                    None => body.copy_from_slice(row),
+                }
+                // SAFETY: the slot holds the r margin vectors either side of the m (cols ≥ m + 2r).
+                lanes.fill_margins::<S>(dst.as_mut_ptr().add(r * LANES), r);
+            }
+        }
         self.rows += 1;
         if y >= 2 * r && self.refs.contains(&(self.first + y - r)) {
             // Reference row y − r: its window is rows y − 2r ..= y.
@@ -1045,7 +1174,16 @@ impl RowSums {
             for (d, o) in offs[..slots].iter_mut().enumerate() {
                 *o = ((y - 2 * r + d) % slots) * cols * LANES;
             }
-            reference_row::<S>(plan, ring, &offs[..slots], m, nx, uref, acc, self.squares);
+            reference_row::<S>(
+                plan,
+                ring,
+                &offs[..slots],
+                m,
+                valid,
+                uref,
+                acc,
+                self.squares,
+            );
         }
     }
 

@@ -15,6 +15,7 @@ pub mod gpu;
 pub mod image;
 pub mod io;
 pub mod isa;
+mod lanes;
 pub mod logs;
 pub mod masks;
 pub mod plane;

@@ -45,7 +45,7 @@ const TAPS: [f64; 5] = [
 
 /// 16 · (B applied at the centre sample c of a, b, c, d, e).
 #[inline(always)]
-fn tap5(a: f64, b: f64, c: f64, d: f64, e: f64) -> f64 {
+pub(crate) fn tap5(a: f64, b: f64, c: f64, d: f64, e: f64) -> f64 {
     c.mul_add(TAPS[2], (b + d).mul_add(TAPS[1], (a + e) * TAPS[0]))
 }
 
@@ -133,80 +133,6 @@ fn blur_row_borders(src: &[f64], dst: &mut [f64]) {
 pub(crate) fn blur_output_row(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
     blur_column(rows, tmp);
     blur_row(tmp, out);
-}
-
-/// Values of `tmp` that [`blur_output_row_avx512`] needs for rows `w` wide: the row rounded up
-/// to whole 64-byte lines, a line of margin either side and a line to align it.
-pub(crate) fn blur_tmp_len(w: usize) -> usize {
-    w.next_multiple_of(8) + 3 * 8
-}
-
-/// [`blur_output_row`] written with AVX-512 intrinsics, the same operations on every value (so
-/// the same bits; a unit test pins it). LLVM's version of the horizontal pass loads the five
-/// taps at five offsets, four of them across two cache lines, and is bound by those loads
-/// (~6 cycles per 8 outputs here). This one keeps the vertical pass's row in `tmp` on whole
-/// lines, loads the centre and its neighbouring vectors aligned and makes the ±1 taps with
-/// `valignq` (a shuffle port the sums do not use), so only the ±2 taps are unaligned loads:
-/// ~20% less time per blurred row. `tmp` is at least [`blur_tmp_len`] long; its margins are
-/// read, never written, and only feed the four border outputs, which are made afterwards with
-/// the reflect-101 taps as [`blur_row`] makes them.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-pub(crate) unsafe fn blur_output_row_avx512(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
-    use std::arch::x86_64::*;
-    let w = out.len();
-    assert!(w >= 5 && rows.iter().all(|r| r.len() >= w));
-    // The row starts on a line, with a line of margin before it.
-    let lead = 8 + crate::autocorr::align64(&tmp[8..]);
-    assert!(lead + w.next_multiple_of(8) + 8 <= tmp.len());
-    let t = tmp.as_mut_ptr().add(lead);
-    let p = rows.map(|r| r.as_ptr());
-    let (k4, k6) = (_mm512_set1_pd(TAPS[1]), _mm512_set1_pd(TAPS[2]));
-    let full = w / 8 * 8;
-    let tail: __mmask8 = (1u8 << (w - full)) - 1;
-    // Vertical: the last partial vector with masked loads (zeros past the row, no reads past
-    // the slices); its full vector is stored, so tmp holds zeros up to the next line.
-    let column = |v: [__m512d; 5]| {
-        let ae = _mm512_add_pd(v[0], v[4]);
-        let bd = _mm512_add_pd(v[1], v[3]);
-        _mm512_fmadd_pd(v[2], k6, _mm512_fmadd_pd(bd, k4, ae))
-    };
-    let mut i = 0;
-    while i < full {
-        _mm512_store_pd(t.add(i), column(p.map(|r| _mm512_loadu_pd(r.add(i)))));
-        i += 8;
-    }
-    if tail != 0 {
-        let v = p.map(|r| _mm512_maskz_loadu_pd(tail, r.add(full)));
-        _mm512_store_pd(t.add(full), column(v));
-    }
-    // Horizontal: c and its neighbours aligned, ±1 by valignq, ±2 unaligned.
-    let scale = _mm512_set1_pd(SCALE);
-    let o = out.as_mut_ptr();
-    let mut prev = _mm512_castpd_si512(_mm512_load_pd(t.sub(8)));
-    let mut c = _mm512_castpd_si512(_mm512_load_pd(t));
-    let mut i = 0;
-    while i < w {
-        let next = _mm512_castpd_si512(_mm512_load_pd(t.add(i + 8)));
-        let xm1 = _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(c, prev));
-        let xp1 = _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(next, c));
-        let ae = _mm512_add_pd(
-            _mm512_loadu_pd(t.add(i).sub(2)),
-            _mm512_loadu_pd(t.add(i + 2)),
-        );
-        let bd = _mm512_add_pd(xm1, xp1);
-        let v = _mm512_fmadd_pd(_mm512_castsi512_pd(c), k6, _mm512_fmadd_pd(bd, k4, ae));
-        let v = _mm512_mul_pd(v, scale);
-        if i + 8 <= w {
-            _mm512_storeu_pd(o.add(i), v);
-        } else {
-            _mm512_mask_storeu_pd(o.add(i), tail, v);
-        }
-        (prev, c) = (c, next);
-        i += 8;
-    }
-    // The four border outputs (their vector lanes read the margins).
-    blur_row_borders(std::slice::from_raw_parts(t, w), out);
 }
 
 /// Rows per chunk of a `height`-row pass over rows of `width` values: about 16k values, at least
@@ -669,42 +595,5 @@ impl Pyramid {
 fn sub_into(out: &mut [f64], a: &[f64], b: &[f64]) {
     for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
         *o = x - y;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The AVX-512 blur row gives [`blur_output_row`]'s bits at every width from the smallest
-    /// (5) through several partial last vectors, wherever `tmp` starts, with NaN in its margins
-    /// (they may only feed the border outputs, which are made afterwards).
-    #[cfg(target_arch = "x86_64")]
-    #[test]
-    fn the_avx512_blur_row_is_the_portable_one_bit_for_bit() {
-        if crate::isa::isa() != crate::isa::Isa::Avx512 {
-            return;
-        }
-        let mut seed = 7u64;
-        let mut rand = move || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
-        for w in (5..48).chain([63, 64, 65, 640, 641]) {
-            let rows: Vec<Vec<f64>> = (0..5).map(|_| (0..w).map(|_| rand()).collect()).collect();
-            let rows = [&rows[0][..], &rows[1], &rows[2], &rows[3], &rows[4]];
-            let mut want = vec![0.0; w];
-            blur_output_row(rows, &mut vec![0.0; w], &mut want);
-            for shift in 0..8 {
-                let mut tmp = vec![f64::NAN; blur_tmp_len(w) + shift];
-                let mut got = vec![0.0; w];
-                // SAFETY: AVX-512 was detected above.
-                unsafe { blur_output_row_avx512(rows, &mut tmp[shift..], &mut got) };
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&got), bits(&want), "width {w}, tmp offset {shift}");
-            }
-        }
     }
 }

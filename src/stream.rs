@@ -10,8 +10,10 @@
 //! gauss bands E_o and O_o. A blur stage reads its input rows where they are (the previous
 //! stage's ring, the image or the octave's input plane) and emits output row y once input row
 //! min(y + 2, h − 1) has arrived (reflect-101 at both ends), with the planar engine's formula
-//! (`pyramid::blur_output_row`; on AVX-512 `blur_output_row_avx512`, the same bits), so the
-//! bands are bit-identical. Rows go through the chain a block at a time ([`BLOCK`] input rows:
+//! (`pyramid::blur_output_row`), so the bands are bit-identical. Every row is held in the
+//! lane-interleaved layout of [`crate::lanes`] (the image's rows are transposed into it after
+//! the first vertical pass), which the sums read without transposing and in which E_{o+1} is
+//! every other vector of H_o. Rows go through the chain a block at a time ([`BLOCK`] input rows:
 //! each stage makes every row the block allows, then the next stage), so that a blur's five
 //! input rows stay in L1 from one output row to the next; rings of [`CAP`] rows suffice.
 //!
@@ -24,10 +26,9 @@
 
 use crate::autocorr::{align64, MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
+use crate::lanes::{Lanes, MarginRow};
 use crate::plane::Plane;
-#[cfg(target_arch = "x86_64")]
-use crate::pyramid::blur_output_row_avx512;
-use crate::pyramid::{blur_output_row, blur_tmp_len, decimate_row, reflect101};
+use crate::pyramid::reflect101;
 use crate::team::Team;
 use std::ops::Range;
 
@@ -43,15 +44,9 @@ const BLOCK: usize = 16;
 const CAP: usize = 32;
 const _: () = assert!(CAP.is_power_of_two() && CAP >= BLOCK + 12);
 
-/// f64 values per 64-byte cache line.
+/// f64 values per 64-byte cache line (a row in lanes is whole lines, so every row of an
+/// aligned buffer is aligned: a misaligned 64-byte load spans two lines and costs two).
 const LINE: usize = 8;
-
-/// Values from one row's start to the next in the rings and in E_{o+1}: whole lines, so every
-/// row of an aligned buffer is aligned (a misaligned 64-byte load spans two lines and costs
-/// two).
-fn line_stride(w: usize) -> usize {
-    w.next_multiple_of(LINE)
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kind {
@@ -61,14 +56,14 @@ enum Kind {
     Source,
 }
 
-/// One stage of the chain: its output size, its ring of output rows and the next row it will
-/// emit. A blur stage reads its input rows where they are (the previous stage's ring, or the
-/// image): vertical pass first, then horizontal ([`blur_output_row`]), so it keeps no ring of
-/// its own input.
+/// One stage of the chain: its output size and layout, its ring of output rows and the next
+/// row it will emit. A blur stage reads its input rows where they are (the previous stage's
+/// ring, or the image): vertical pass first, then horizontal ([`crate::lanes`]), so it keeps
+/// no ring of its own input.
 #[derive(Clone, Debug)]
 struct Stage {
     kind: Kind,
-    w: usize,
+    lanes: Lanes,
     h: usize,
     /// The last `CAP` output rows, slot = row % CAP, each starting on a 64-byte line (see
     /// [`Stage::slot`]); empty for a source stage, whose rows are its input's.
@@ -78,13 +73,13 @@ struct Stage {
 }
 
 impl Stage {
-    fn new(kind: Kind, w: usize, h: usize) -> Stage {
+    fn new(kind: Kind, lanes: Lanes, h: usize) -> Stage {
         Stage {
             kind,
-            w,
+            lanes,
             h,
             out: match kind {
-                Kind::Blur => vec![0.0; CAP * line_stride(w) + LINE],
+                Kind::Blur => vec![0.0; CAP * lanes.len() + LINE],
                 Kind::Source => Vec::new(),
             },
             next: usize::MAX,
@@ -94,7 +89,7 @@ impl Stage {
     /// Where row `y`'s slot starts in `out`: the first line-aligned value, then whole lines per
     /// row. Taken from the pointer each time, so a clone (another allocation) is aligned too.
     fn slot(&self, y: usize) -> usize {
-        align64(&self.out) + (y % CAP) * line_stride(self.w)
+        align64(&self.out) + (y % CAP) * self.lanes.len()
     }
 
     fn row(&self, y: usize) -> &[f64] {
@@ -105,13 +100,13 @@ impl Stage {
         );
         assert!(
             y < self.next && y + CAP >= self.next,
-            "row {y} is not in the ring (next {}, h {}, w {})",
+            "row {y} is not in the ring (next {}, h {}, {:?})",
             self.next,
             self.h,
-            self.w
+            self.lanes
         );
         let s = self.slot(y);
-        &self.out[s..s + self.w]
+        &self.out[s..s + self.lanes.len()]
     }
 
     /// Input row `k` has arrived (rows arrive in order): returns the output rows that can now
@@ -141,25 +136,37 @@ impl Stage {
         }
     }
 
-    /// Makes output row `y` of a blur stage from `input(row)`, the input rows y − 2 ..= y + 2
-    /// (reflected here), with `tmp` ([`blur_tmp_len`]) for the vertical pass.
-    fn make<'a>(&mut self, y: usize, input: impl Fn(usize) -> &'a [f64], tmp: &mut [f64]) {
+    /// The input rows y − 2 ..= y + 2 of output row `y` (reflected here).
+    fn inputs<'a>(&self, y: usize, input: impl Fn(usize) -> &'a [f64]) -> [&'a [f64]; 5] {
         debug_assert_eq!(self.kind, Kind::Blur);
         let h = self.h;
-        let r = |d: isize| input(reflect101(y as isize + d, h));
-        let rows = [r(-2), r(-1), r(0), r(1), r(2)];
-        let (w, s) = (self.w, self.slot(y));
-        #[cfg(target_arch = "x86_64")]
-        if crate::isa::isa() == crate::isa::Isa::Avx512 && w >= 5 {
-            // SAFETY: isa() only reports features this CPU has.
-            unsafe { blur_output_row_avx512(rows, tmp, &mut self.out[s..s + w]) };
-            return;
-        }
-        let t = align64(tmp);
-        let (tmp, out) = (&mut tmp[t..t + w], &mut self.out[s..s + w]);
-        crate::isa::dispatch!(fn(rows: [&[f64]; 5], tmp: &mut [f64], out: &mut [f64]) {
-            blur_output_row(rows, tmp, out)
-        })
+        [-2, -1, 0, 1, 2].map(|d| input(reflect101(y as isize + d, h)))
+    }
+
+    /// Makes output row `y` of a blur stage from `input(row)`, the input rows in its lanes,
+    /// with `margin` for the vertical pass.
+    fn make<'a>(&mut self, y: usize, input: impl Fn(usize) -> &'a [f64], margin: &mut MarginRow) {
+        let rows = self.inputs(y, input);
+        let (lanes, s) = (self.lanes, self.slot(y));
+        assert!(rows.iter().all(|r| r.len() == lanes.len()));
+        let out = &mut self.out[s..s + lanes.len()];
+        // SAFETY: every row and `out` hold `lanes.len()` values (asserted).
+        unsafe { crate::lanes::blur(lanes, rows.map(|r| r.as_ptr()), margin, out.as_mut_ptr()) };
+    }
+
+    /// The same from row-major input rows (the image), with `flat` for the vertical pass
+    /// ([`crate::lanes::flat_len`] values, zero past the row).
+    fn make_from_image<'a>(
+        &mut self,
+        y: usize,
+        input: impl Fn(usize) -> &'a [f64],
+        flat: &mut [f64],
+        margin: &mut MarginRow,
+    ) {
+        let rows = self.inputs(y, input);
+        let (lanes, s) = (self.lanes, self.slot(y));
+        let out = &mut self.out[s..s + lanes.len()];
+        crate::lanes::blur_image(lanes, rows, flat, margin, out);
     }
 }
 
@@ -185,27 +192,27 @@ impl<'a> Rows<'a> {
     }
 }
 
-/// E_{o+1}, the next octave's input: rows on whole 64-byte lines, so that the next octave's
-/// blurs read them in place as aligned vectors (a stage copying them into a ring was ~2% of a
-/// 640x480 frame).
+/// E_{o+1}, the next octave's input, in its lanes: rows on whole 64-byte lines, so that the
+/// next octave's blurs read them in place as aligned vectors (a stage copying them into a ring
+/// was ~2% of a 640x480 frame).
 #[derive(Clone, Debug)]
 struct NextInput {
     data: Vec<f64>,
-    width: usize,
+    lanes: Lanes,
     height: usize,
 }
 
 impl NextInput {
-    fn new(width: usize, height: usize) -> NextInput {
+    fn new(lanes: Lanes, height: usize) -> NextInput {
         NextInput {
-            data: vec![0.0; line_stride(width) * height + LINE],
-            width,
+            data: vec![0.0; lanes.len() * height + LINE],
+            lanes,
             height,
         }
     }
 
     fn stride(&self) -> usize {
-        line_stride(self.width)
+        self.lanes.len()
     }
 
     /// The rows, from the first line-aligned value.
@@ -217,7 +224,7 @@ impl NextInput {
         Rows {
             data: &self.data[self.start()..],
             stride: self.stride(),
-            width: self.width,
+            width: self.stride(),
         }
     }
 
@@ -255,8 +262,10 @@ pub fn stripe_count(height: usize) -> usize {
 #[derive(Clone, Debug)]
 struct Stripe {
     stages: Vec<Stage>,
-    /// One row for the blurs' vertical pass, with margins ([`blur_tmp_len`]).
-    tmp: Vec<f64>,
+    /// The blurs' vertical pass: in lanes with margins, and (octave 0, whose input is the
+    /// image) row-major first.
+    margin: MarginRow,
+    flat: Vec<f64>,
     sums: Vec<RowSums>,
     input: Range<usize>,
     refs: Vec<Range<usize>>,
@@ -310,6 +319,7 @@ impl Streamed {
         let laplace = filter == Filter::Laplace;
         let stride = plan.len() + 1;
         let count = scales.div_ceil(2);
+        let mut lanes = Lanes::new(width, Lanes::first_octave(width, count));
         let (mut w, mut h) = (width, height);
         let mut octaves = Vec::with_capacity(count);
         for o in 0..count {
@@ -342,7 +352,7 @@ impl Streamed {
                     } else {
                         Kind::Blur
                     };
-                    Stage::new(kind, w, h)
+                    Stage::new(kind, lanes, h)
                 })
                 .collect();
             let mut triggers = vec![Vec::new(); used];
@@ -407,10 +417,14 @@ impl Streamed {
                     }
                     Stripe {
                         stages: stages.clone(),
-                        tmp: vec![0.0; blur_tmp_len(w)],
+                        margin: MarginRow::new(lanes.m),
+                        flat: match o {
+                            0 => vec![0.0; crate::lanes::flat_len(lanes)],
+                            _ => Vec::new(),
+                        },
                         sums: taps
                             .iter()
-                            .map(|_| RowSums::new(plan, w, squares))
+                            .map(|_| RowSums::for_lanes(plan, lanes, squares))
                             .collect(),
                         input,
                         refs,
@@ -424,9 +438,12 @@ impl Streamed {
                 bands,
                 triggers,
                 stripes,
-                next: more.then(|| NextInput::new(nw, nh)),
+                next: more.then(|| NextInput::new(lanes.half(), nh)),
             });
             (w, h) = (nw, nh);
+            if more {
+                lanes = lanes.half();
+            }
         }
         Streamed {
             width,
@@ -450,7 +467,7 @@ impl Streamed {
             .iter()
             .flat_map(|o| {
                 let s = &o.stripes[0].stages;
-                o.taps.iter().map(|t| (s[t.left].w, s[t.left].h))
+                o.taps.iter().map(|t| (s[t.left].lanes.w, s[t.left].h))
             })
             .collect()
     }
@@ -580,11 +597,17 @@ impl Stripe {
                         // Two calls, so each gets its own reader inlined.
                         for y2 in rows.clone() {
                             match i {
-                                0 => hi[0].make(y2, |r| input.row(r), &mut self.tmp),
+                                // Octave 0's first stage: B ∗ the image.
+                                0 => hi[0].make_from_image(
+                                    y2,
+                                    |r| input.row(r),
+                                    &mut self.flat,
+                                    &mut self.margin,
+                                ),
                                 _ => hi[0].make(
                                     y2,
                                     |r| stage_row(lo, input, i - 1, r),
-                                    &mut self.tmp,
+                                    &mut self.margin,
                                 ),
                             }
                         }
@@ -623,13 +646,13 @@ impl Stripe {
             let tap = taps[b];
             let left = stage_row(&self.stages, input, tap.left, y);
             let right = tap.right.map(|r| stage_row(&self.stages, input, r, y));
-            self.sums[b].push(plan, y, left, right);
+            self.sums[b].push_lanes(plan, y, left, right);
         }
         if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
             // E_{o+1} row y / 2: the even columns of H_o row y.
-            let nw = self.stages[3].w.div_ceil(2);
-            let at = (y / 2 - self.sink.start) * line_stride(nw);
-            decimate_row(self.stages[3].row(y), &mut sink[at..at + nw]);
+            let n = self.stages[3].lanes.half().len();
+            let at = (y / 2 - self.sink.start) * n;
+            crate::lanes::decimate(self.stages[3].row(y), &mut sink[at..at + n]);
         }
     }
 }

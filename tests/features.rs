@@ -554,7 +554,19 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     ..FeatureConfig::default()
                 };
                 let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
-                for (w, h) in [(mw, mh), (mw + 5, mh + 3), (mw.max(37), 493), (mw, 977)] {
+                // 64 and 160 wide: rows that fill their lanes exactly at every octave (8m = w),
+                // 65 and 161: one column past them (the reflected columns in the margins).
+                let sizes = [
+                    (mw, mh),
+                    (mw + 5, mh + 3),
+                    (mw.max(37), 493),
+                    (mw, 977),
+                    (mw.max(64), mh.max(40)),
+                    (mw.max(65), mh.max(41)),
+                    (mw.max(160), mh.max(120)),
+                    (mw.max(161), mh.max(121)),
+                ];
+                for (w, h) in sizes {
                     seed += 1;
                     let img = common::random_plane(w, h, seed);
                     let mut st = Streamed::new(filter, scales as usize, w, h, &plan, true);

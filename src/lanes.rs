@@ -1,0 +1,459 @@
+//! The lane-interleaved row layout of the streamed engine: a row of `w` columns is held as `m`
+//! vectors of [`LANES`] values, lane l of vector j holding column l·m + j (8m ≥ w; the
+//! columns from w on are finite filler). A shift by ±dx columns is then the aligned vector
+//! j ± dx in every lane, so a blur's horizontal taps and a window's displacements are aligned
+//! loads of whole vectors: no shuffles and no loads across cache lines, which bound the
+//! row-major blur (its ±1 taps took a shuffle each and its ±2 taps were split loads).
+//!
+//! The price is at the lanes' ends: lane l's columns just left of its first vector are lane
+//! l − 1's last ones, so a row that a kernel reads shifted carries *margins*, vectors −k and
+//! m − 1 + k (k = 1, 2), copied from the neighbouring lanes ([`Lanes::fill_margins`]). Lane 0's
+//! left margin and the columns w and w + 1 hold the reflect-101 values a blur needs at the
+//! row's ends, so every blur output at a column below w has the bits of the row-major blur
+//! (`pyramid::blur_output_row`): the same operations on the same values.
+//!
+//! Decimation keeps the layout: with m even, the even columns of a row are its even vectors
+//! (column l·m + 2i is lane l of vector 2i, and column l·m/2 + i of the half-width row), so
+//! E_{o+1} = H_o decimated is a copy of every other vector.
+
+use crate::autocorr::{Portable, Simd, LANES};
+
+/// Margin vectors a row keeps on each side: a blur's reach (a 5x5 window's too).
+pub(crate) const MARGIN: usize = 2;
+
+/// The layout of one row: `w` columns in `m` vectors per lane.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Lanes {
+    pub w: usize,
+    pub m: usize,
+}
+
+impl Lanes {
+    /// The layout of `w` columns in `m` vectors: 8m ≥ w, and w ≥ 3 and m ≥ [`MARGIN`] so that
+    /// every margin value is one reflection or one lane away.
+    pub fn new(w: usize, m: usize) -> Lanes {
+        assert!(
+            w >= 3 && m >= MARGIN && LANES * m >= w,
+            "{w} columns in {m} vectors"
+        );
+        Lanes { w, m }
+    }
+
+    /// Vectors per lane for the first of `octaves` octaves of a `w`-wide image, the next
+    /// octave's being half: even at every octave that is decimated, and at least [`MARGIN`]
+    /// at the last.
+    pub fn first_octave(w: usize, octaves: usize) -> usize {
+        let unit = 1 << (octaves.max(1) - 1);
+        w.div_ceil(LANES).max(MARGIN * unit).next_multiple_of(unit)
+    }
+
+    /// The layout of the next octave (ceil(w / 2) columns, m / 2 vectors).
+    pub fn half(self) -> Lanes {
+        debug_assert!(self.m.is_multiple_of(2));
+        Lanes::new(self.w.div_ceil(2), self.m / 2)
+    }
+
+    /// Values per row (no margins).
+    pub fn len(self) -> usize {
+        LANES * self.m
+    }
+
+    /// Where column `c` (< 8m) is in a row.
+    pub fn at(self, c: usize) -> usize {
+        (c % self.m) * LANES + c / self.m
+    }
+
+    /// Fills the `k` (≤ [`MARGIN`]) margin vectors on each side of the row whose vector 0 is at
+    /// `p`: first the columns w and w + 1 when they are inside the row (reflect-101: columns
+    /// w − 2 and w − 3), then each lane's margins from its neighbours, lane 0's left ones with
+    /// columns 1 and 2 and lane 7's right ones with the reflections of columns 8m and 8m + 1
+    /// where they are w or w + 1 (zero otherwise: those columns are filler).
+    ///
+    /// # Safety
+    /// `p` must be valid for reads and writes from vector −k to vector m − 1 + k.
+    #[inline(always)]
+    pub unsafe fn fill_margins<S: Simd>(self, p: *mut f64, k: usize) {
+        let (w, m) = (self.w, self.m);
+        debug_assert!(k <= MARGIN);
+        for c in [w, w + 1] {
+            if c < LANES * m {
+                *p.add(self.at(c)) = *p.add(self.at(2 * (w - 1) - c));
+            }
+        }
+        // Whole vectors, moved across lanes in registers: a load of part of a vector just
+        // stored whole is not forwarded from the store and waits for it (~4% of the sums).
+        for d in 1..=k {
+            // Vector −d: lane l holds column l·m − d, lane l − 1's vector m − d.
+            let v = S::load(p.add((m - d) * LANES));
+            S::store(p.sub(d * LANES), S::up(v, *p.add(self.at(d))));
+            // Vector m − 1 + d: lane l holds column (l + 1)·m + d − 1, lane l + 1's vector d − 1.
+            let c = LANES * m + d - 1;
+            let fill = if c <= w + 1 {
+                *p.add(self.at(2 * (w - 1) - c))
+            } else {
+                0.0
+            };
+            let v = S::load(p.add((d - 1) * LANES));
+            S::store(p.add((m - 1 + d) * LANES), S::down(v, fill));
+        }
+    }
+}
+
+/// A row buffer with margins: vector 0 on a 64-byte line, [`MARGIN`] vectors before it, and
+/// room after the row for its margins and for whole 8x8 blocks (see [`blur_image_row`]).
+#[derive(Clone, Debug)]
+pub(crate) struct MarginRow {
+    data: Vec<f64>,
+}
+
+impl MarginRow {
+    pub fn new(m: usize) -> MarginRow {
+        MarginRow {
+            data: vec![0.0; Self::len_for(m)],
+        }
+    }
+
+    fn len_for(m: usize) -> usize {
+        (MARGIN + m.next_multiple_of(LANES) + MARGIN + 1) * LANES
+    }
+
+    /// Vector 0 (the vectors −MARGIN .. m + MARGIN are in the buffer).
+    pub fn origin(&mut self) -> *mut f64 {
+        let a = crate::autocorr::align64(&self.data);
+        // SAFETY: a + MARGIN·LANES is inside the buffer (its length is at least that + m).
+        unsafe { self.data.as_mut_ptr().add(a + MARGIN * LANES) }
+    }
+}
+
+/// Values of the row-major scratch row [`blur_image_row`] needs for `lanes`: the row, zero to
+/// the end of lane 7 and a block beyond (whole 8x8 blocks are read).
+pub(crate) fn flat_len(lanes: Lanes) -> usize {
+    lanes.m.next_multiple_of(LANES) + (LANES - 1) * lanes.m
+}
+
+/// The binomial taps as vectors (the unnormalised 4 and 6, and 1/256).
+#[inline(always)]
+unsafe fn taps<S: Simd>() -> [S::V; 3] {
+    [4.0, 6.0, 1.0 / 256.0].map(|k| S::load([k; LANES].as_ptr()))
+}
+
+/// `pyramid::tap5` on vectors: 6c + (4(b + d) + (a + e)).
+#[inline(always)]
+unsafe fn tap5<S: Simd>(k: &[S::V; 3], a: S::V, b: S::V, c: S::V, d: S::V, e: S::V) -> S::V {
+    S::fused(c, k[1], S::fused(S::add(b, d), k[0], S::add(a, e)))
+}
+
+/// The horizontal pass of a blur: `out` (m vectors) = B ∗ the vertical pass `t` (vector 0 at
+/// `t`, margins filled), the five taps kept in registers as the window slides.
+#[inline(always)]
+unsafe fn horizontal<S: Simd>(t: *const f64, out: *mut f64, m: usize) {
+    let k = taps::<S>();
+    let at = |j: isize| t.offset(j * LANES as isize);
+    let (mut a, mut b, mut c, mut d) = (
+        S::load(at(-2)),
+        S::load(at(-1)),
+        S::load(at(0)),
+        S::load(at(1)),
+    );
+    for j in 0..m {
+        let e = S::load(at(j as isize + 2));
+        S::store(
+            out.add(j * LANES),
+            S::mul(tap5::<S>(&k, a, b, c, d, e), k[2]),
+        );
+        (a, b, c, d) = (b, c, d, e);
+    }
+}
+
+/// One output row of a blur whose input rows y − 2 ..= y + 2 (`rows`, vector 0 of each,
+/// border rows already reflected) are in `lanes`: the vertical pass into `t` (a
+/// [`MarginRow`]'s origin), its margins, then the horizontal pass into `out`.
+#[inline(always)]
+unsafe fn blur_row<S: Simd>(lanes: Lanes, rows: [*const f64; 5], t: *mut f64, out: *mut f64) {
+    let k = taps::<S>();
+    for j in 0..lanes.m {
+        let v = rows.map(|r| S::load(r.add(j * LANES)));
+        S::store(
+            t.add(j * LANES),
+            tap5::<S>(&k, v[0], v[1], v[2], v[3], v[4]),
+        );
+    }
+    lanes.fill_margins::<S>(t, MARGIN);
+    horizontal::<S>(t, out, lanes.m);
+}
+
+/// The vertical pass over row-major rows (`pyramid::blur_column`, the same bits), its loads
+/// aligned to the centre row's cache lines: an image's rows start wherever its allocation put
+/// them, and a misaligned 64-byte load spans two lines and costs two.
+#[inline(always)]
+unsafe fn column_row_major<S: Simd>(rows: [&[f64]; 5], out: &mut [f64]) {
+    let w = out.len();
+    assert!(rows.iter().all(|r| r.len() >= w));
+    let scalar = |x: usize| {
+        let v = rows.map(|r| r[x]);
+        crate::pyramid::tap5(v[0], v[1], v[2], v[3], v[4])
+    };
+    let head = rows[2].as_ptr().align_offset(64).min(w);
+    for (x, o) in out[..head].iter_mut().enumerate() {
+        *o = scalar(x);
+    }
+    let k = taps::<S>();
+    let (p, o) = (rows.map(|r| r.as_ptr()), out.as_mut_ptr());
+    let mut x = head;
+    while x + LANES <= w {
+        let v = p.map(|r| S::load(r.add(x)));
+        S::store(o.add(x), tap5::<S>(&k, v[0], v[1], v[2], v[3], v[4]));
+        x += LANES;
+    }
+    for (x, o) in out.iter_mut().enumerate().skip(x) {
+        *o = scalar(x);
+    }
+}
+
+/// The same for input rows in row-major order (the image): the vertical pass row-major into
+/// `flat` ([`flat_len`] values, zero from column w on: only the first w are written), then
+/// 8x8 transposes into the layout.
+#[inline(always)]
+unsafe fn blur_image_row<S: Simd>(
+    lanes: Lanes,
+    rows: [&[f64]; 5],
+    flat: &mut [f64],
+    t: *mut f64,
+    out: *mut f64,
+) {
+    let (w, m) = (lanes.w, lanes.m);
+    assert!(flat.len() >= flat_len(lanes) && rows.iter().all(|r| r.len() == w));
+    column_row_major::<S>(rows, &mut flat[..w]);
+    let f = flat.as_ptr();
+    for j0 in (0..m).step_by(LANES) {
+        let src = std::array::from_fn(|l| f.add(l * m + j0));
+        S::transpose8(src, None, t.add(j0 * LANES));
+    }
+    lanes.fill_margins::<S>(t, MARGIN);
+    horizontal::<S>(t, out, m);
+}
+
+/// Calls `$body` with `$S` the kernel type of the ISA in use.
+macro_rules! with_simd {
+    (unsafe fn $name:ident($($arg:ident : $ty:ty),*) { $S:ident => $body:expr }) => {{
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512($($arg: $ty),*) {
+            type $S = crate::autocorr::x86::Avx512;
+            $body
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2($($arg: $ty),*) {
+            type $S = crate::autocorr::x86::Avx2;
+            $body
+        }
+        unsafe fn baseline($($arg: $ty),*) {
+            type $S = Portable;
+            $body
+        }
+        match crate::isa::isa() {
+            #[cfg(target_arch = "x86_64")]
+            crate::isa::Isa::Avx512 => avx512($($arg),*),
+            #[cfg(target_arch = "x86_64")]
+            crate::isa::Isa::Avx2 => avx2($($arg),*),
+            _ => baseline($($arg),*),
+        }
+    }};
+}
+
+/// B ∗ five rows in `lanes` into `out` (`lanes.len()` values), with `t` a [`MarginRow`] of
+/// `lanes.m` vectors for the vertical pass.
+///
+/// # Safety
+/// Each of `rows` must hold `lanes.len()` values from its pointer, and `out` as many.
+pub(crate) unsafe fn blur(lanes: Lanes, rows: [*const f64; 5], t: &mut MarginRow, out: *mut f64) {
+    assert!(t.data.len() >= MarginRow::len_for(lanes.m));
+    let t = t.origin();
+    with_simd!(unsafe fn go(lanes: Lanes, rows: [*const f64; 5], t: *mut f64, out: *mut f64) {
+        S => blur_row::<S>(lanes, rows, t, out)
+    })
+}
+
+/// B ∗ five row-major rows (`lanes.w` values each) into `out` in `lanes`.
+pub(crate) fn blur_image(
+    lanes: Lanes,
+    rows: [&[f64]; 5],
+    flat: &mut [f64],
+    t: &mut MarginRow,
+    out: &mut [f64],
+) {
+    assert!(t.data.len() >= MarginRow::len_for(lanes.m) && out.len() >= lanes.len());
+    let (t, o) = (t.origin(), out.as_mut_ptr());
+    // SAFETY: the kernels only use features isa() found; the buffers' sizes are asserted.
+    unsafe {
+        with_simd!(unsafe fn go(lanes: Lanes, rows: [&[f64]; 5], flat: &mut [f64], t: *mut f64, o: *mut f64) {
+            S => blur_image_row::<S>(lanes, rows, flat, t, o)
+        })
+    }
+}
+
+/// `dst` (m / 2 vectors) = the even columns of `src` (m vectors): its even vectors.
+pub(crate) fn decimate(src: &[f64], dst: &mut [f64]) {
+    assert!(dst.len().is_multiple_of(LANES) && src.len() >= 2 * dst.len());
+    let (n, s, d) = (dst.len() / LANES, src.as_ptr(), dst.as_mut_ptr());
+    // SAFETY: n vectors of `dst` and 2n of `src` (asserted); the kernels only use features
+    // isa() found (whole vectors: a plain copy is compiled for SSE2, ~1.4% of a frame).
+    unsafe {
+        with_simd!(unsafe fn go(n: usize, s: *const f64, d: *mut f64) {
+            S => {
+                for i in 0..n {
+                    S::store(d.add(i * LANES), S::load(s.add(2 * i * LANES)));
+                }
+            }
+        })
+    }
+}
+
+/// `row` (`lanes.len()` values) in row-major order: the columns below w.
+#[cfg(test)]
+pub(crate) fn to_row_major(lanes: Lanes, row: &[f64]) -> Vec<f64> {
+    (0..lanes.w).map(|c| row[lanes.at(c)]).collect()
+}
+
+/// A row-major row in `lanes` (filler zero).
+#[cfg(test)]
+pub(crate) fn from_row_major(lanes: Lanes, row: &[f64]) -> Vec<f64> {
+    assert_eq!(row.len(), lanes.w);
+    let mut out = vec![0.0; lanes.len()];
+    for (c, v) in row.iter().enumerate() {
+        out[lanes.at(c)] = *v;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pyramid::{blur_output_row, reflect101};
+
+    fn noise(n: usize, seed: u64) -> Vec<f64> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.3
+            })
+            .collect()
+    }
+
+    /// Widths at lane boundaries and not, 8m = w and 8m > w, the smallest m and w.
+    const SHAPES: [(usize, usize); 9] = [
+        (3, 2),
+        (5, 2),
+        (16, 2),
+        (17, 4),
+        (40, 5),
+        (41, 8),
+        (64, 8),
+        (100, 16),
+        (640, 80),
+    ];
+
+    /// Both blurs give the row-major blur's bits at every column, and the margins hold the
+    /// values a shifted read expects (the neighbouring lane's column, or its reflection).
+    #[test]
+    fn blurs_in_lanes_equal_the_row_major_blur() {
+        for (i, &(w, m)) in SHAPES.iter().enumerate() {
+            let lanes = Lanes::new(w, m);
+            let rows: Vec<Vec<f64>> = (0..5).map(|k| noise(w, 10 * i as u64 + k)).collect();
+            let rm: [&[f64]; 5] = std::array::from_fn(|k| &rows[k][..]);
+            let mut tmp = vec![0.0; w + 64];
+            let mut want = vec![0.0; w];
+            blur_output_row(rm, &mut tmp[..w], &mut want);
+
+            let il: Vec<Vec<f64>> = rows.iter().map(|r| from_row_major(lanes, r)).collect();
+            let mut t = MarginRow::new(m);
+            let mut got = vec![f64::NAN; lanes.len()];
+            unsafe {
+                blur(
+                    lanes,
+                    std::array::from_fn(|k| il[k].as_ptr()),
+                    &mut t,
+                    got.as_mut_ptr(),
+                )
+            };
+            let got_rm = to_row_major(lanes, &got);
+            assert!(
+                got_rm
+                    .iter()
+                    .zip(&want)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w} columns in {m} vectors: {got_rm:?} vs {want:?}"
+            );
+            assert!(got.iter().all(|v| v.is_finite()));
+
+            let mut flat = vec![0.0; flat_len(lanes)];
+            let mut got2 = vec![f64::NAN; lanes.len()];
+            blur_image(lanes, rm, &mut flat, &mut t, &mut got2);
+            assert_eq!(to_row_major(lanes, &got2), got_rm, "{w} in {m}, image rows");
+
+            // The margins of the last vertical pass: every shifted column a blur reads.
+            let p = t.origin();
+            let mut vertical = vec![0.0; w];
+            crate::pyramid::blur_column(rm, &mut vertical);
+            // Reflect-101 at both ends (one reflection: only columns −2 ..= w + 1 are read).
+            let col = |c: isize| {
+                let c = if c < w as isize {
+                    reflect101(c, w)
+                } else {
+                    2 * (w - 1) - c as usize
+                };
+                vertical[c]
+            };
+            for l in 0..LANES {
+                for j in -(MARGIN as isize)..(m + MARGIN) as isize {
+                    let c = (l * m) as isize + j;
+                    if c >= w as isize + 2 {
+                        continue;
+                    }
+                    let v = unsafe { *p.offset(j * LANES as isize + l as isize) };
+                    assert_eq!(
+                        v.to_bits(),
+                        col(c).to_bits(),
+                        "{w} in {m}: lane {l} vector {j}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn decimation_takes_the_even_columns() {
+        for &(w, m) in &SHAPES {
+            if m % 2 == 1 || m < 2 * MARGIN || w < 5 {
+                continue;
+            }
+            let lanes = Lanes::new(w, m);
+            let row = noise(w, w as u64);
+            let mut half = vec![f64::NAN; lanes.len() / 2];
+            decimate(&from_row_major(lanes, &row), &mut half);
+            let want: Vec<f64> = row.iter().step_by(2).copied().collect();
+            assert_eq!(to_row_major(lanes.half(), &half), want, "{w} in {m}");
+        }
+    }
+
+    #[test]
+    fn every_octave_has_an_even_vector_count_and_room() {
+        for w in [3usize, 7, 24, 160, 333, 640, 1280] {
+            for octaves in 1..=6 {
+                if (1..octaves).fold(w, |w, _| w.div_ceil(2)) < 3 {
+                    continue;
+                }
+                let mut lanes = Lanes::new(w, Lanes::first_octave(w, octaves));
+                for _ in 1..octaves {
+                    lanes = lanes.half();
+                }
+                assert!(lanes.m >= MARGIN);
+            }
+        }
+        assert_eq!(Lanes::first_octave(640, 3), 80);
+    }
+}
