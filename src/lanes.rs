@@ -189,13 +189,22 @@ unsafe fn blur_row<S: Simd>(lanes: Lanes, rows: [*const f64; 5], t: *mut f64, ou
 unsafe fn column_row_major<S: Simd>(rows: [&[f64]; 5], out: &mut [f64]) {
     let w = out.len();
     assert!(rows.iter().all(|r| r.len() >= w));
-    let scalar = |x: usize| {
-        let v = rows.map(|r| r[x]);
-        crate::pyramid::tap5(v[0], v[1], v[2], v[3], v[4])
-    };
+    // A macro, not a closure: a closure does not inherit the caller's target features, and
+    // its `mul_add` was a library call.
+    macro_rules! scalar {
+        ($x:expr) => {
+            crate::pyramid::tap5(
+                rows[0][$x],
+                rows[1][$x],
+                rows[2][$x],
+                rows[3][$x],
+                rows[4][$x],
+            )
+        };
+    }
     let head = rows[2].as_ptr().align_offset(64).min(w);
     for (x, o) in out[..head].iter_mut().enumerate() {
-        *o = scalar(x);
+        *o = scalar!(x);
     }
     let k = taps::<S>();
     let (p, o) = (rows.map(|r| r.as_ptr()), out.as_mut_ptr());
@@ -206,7 +215,7 @@ unsafe fn column_row_major<S: Simd>(rows: [&[f64]; 5], out: &mut [f64]) {
         x += LANES;
     }
     for (x, o) in out.iter_mut().enumerate().skip(x) {
-        *o = scalar(x);
+        *o = scalar!(x);
     }
 }
 

@@ -92,6 +92,7 @@ impl Stage {
         align64(&self.out) + (y % CAP) * self.lanes.len()
     }
 
+    #[inline(always)]
     fn row(&self, y: usize) -> &[f64] {
         debug_assert_eq!(
             self.kind,
@@ -137,10 +138,18 @@ impl Stage {
     }
 
     /// The input rows y − 2 ..= y + 2 of output row `y` (reflected here).
+    #[inline(always)]
     fn inputs<'a>(&self, y: usize, input: impl Fn(usize) -> &'a [f64]) -> [&'a [f64]; 5] {
         debug_assert_eq!(self.kind, Kind::Blur);
         let h = self.h;
-        [-2, -1, 0, 1, 2].map(|d| input(reflect101(y as isize + d, h)))
+        // A macro: `array::map`, or a closure called five times, was left out of line (~2% of
+        // a frame).
+        macro_rules! r {
+            ($d:expr) => {
+                input(reflect101(y as isize + $d, h))
+            };
+        }
+        [r!(-2), r!(-1), r!(0), r!(1), r!(2)]
     }
 
     /// Makes output row `y` of a blur stage from `input(row)`, the input rows in its lanes,
@@ -187,6 +196,7 @@ impl<'a> Rows<'a> {
         }
     }
 
+    #[inline(always)]
     fn row(self, y: usize) -> &'a [f64] {
         &self.data[y * self.stride..y * self.stride + self.width]
     }
@@ -540,6 +550,7 @@ impl Streamed {
 }
 
 /// Stage `i`'s row `y`: its ring's, or for a source stage the octave's input row.
+#[inline(always)]
 fn stage_row<'a>(stages: &'a [Stage], input: Rows<'a>, i: usize, y: usize) -> &'a [f64] {
     match stages[i].kind {
         Kind::Blur => stages[i].row(y),
