@@ -52,6 +52,8 @@ struct Planar {
     tasks: Vec<(usize, RowBlock)>,
     /// Per task: the mask sums then Σ b².
     partial: Vec<f64>,
+    /// Per row of the tallest band: its sum (for acv's means).
+    row_sums: Vec<f64>,
 }
 
 impl FramePlan {
@@ -160,6 +162,7 @@ impl Planar {
         }
         Planar {
             partial: vec![0.0; tasks.len() * (spec.masks_len() + 1)],
+            row_sums: vec![0.0; spec.bands.iter().map(|b| b.1).max().unwrap_or(0)],
             pyramid,
             work,
             tasks,
@@ -185,7 +188,8 @@ impl Planar {
         }
 
         // The planes the sums read: the bands themselves for acf with the valid border, else
-        // centred and/or zero-padded copies.
+        // centred and/or zero-padded copies. Both passes run over rows on the pool: serial,
+        // they were a fifth of an acv frame on two threads, with the other core idle.
         let direct = cfg.features == FeatureKind::Acf && cfg.border == Border::Valid;
         for (band, work) in pyramid.bands.iter().zip(self.work.iter_mut()) {
             if direct {
@@ -193,23 +197,46 @@ impl Planar {
             }
             let mean = match cfg.features {
                 FeatureKind::Acf => 0.0,
-                FeatureKind::Acv => band.data.iter().sum::<f64>() / band.data.len() as f64,
+                FeatureKind::Acv => {
+                    let rows = &mut self.row_sums[..band.height];
+                    let sum_rows = |(s, row): (&mut f64, &[f64])| *s = row.iter().sum::<f64>();
+                    match pool {
+                        Some(p) => p.install(|| {
+                            rows.par_iter_mut()
+                                .zip(band.data.par_chunks(band.width))
+                                .for_each(sum_rows)
+                        }),
+                        None => rows
+                            .iter_mut()
+                            .zip(band.data.chunks(band.width))
+                            .for_each(sum_rows),
+                    }
+                    // Rows added in order: the bits do not depend on the thread count.
+                    rows.iter().sum::<f64>() / band.data.len() as f64
+                }
             };
-            match cfg.border {
-                Border::Valid => {
-                    for (w, b) in work.data.iter_mut().zip(&band.data) {
-                        *w = b - mean;
-                    }
+            // Work row y + pad (from column pad) = band row y − mean.
+            let pad = match cfg.border {
+                Border::Valid => 0,
+                Border::Zero => r,
+            };
+            let ww = work.width;
+            let rows = &mut work.data[pad * ww..(pad + band.height) * ww];
+            let centre = |(dst, src): (&mut [f64], &[f64])| {
+                for (w, b) in dst[pad..pad + src.len()].iter_mut().zip(src) {
+                    *w = b - mean;
                 }
-                Border::Zero => {
-                    let ww = work.width;
-                    for y in 0..band.height {
-                        let dst = &mut work.data[(y + r) * ww + r..(y + r) * ww + r + band.width];
-                        for (w, b) in dst.iter_mut().zip(band.row(y)) {
-                            *w = b - mean;
-                        }
-                    }
-                }
+            };
+            match pool {
+                Some(p) => p.install(|| {
+                    rows.par_chunks_mut(ww)
+                        .zip(band.data.par_chunks(band.width))
+                        .for_each(centre)
+                }),
+                None => rows
+                    .chunks_mut(ww)
+                    .zip(band.data.chunks(band.width))
+                    .for_each(centre),
             }
         }
 
