@@ -39,7 +39,8 @@ struct FramePlan {
 #[derive(Debug, Clone)]
 enum Engine {
     Streamed(Streamed),
-    Planar(Planar),
+    /// Boxed: its buffers and plans are several times the streamed engine's handle.
+    Planar(Box<Planar>),
 }
 
 /// Pyramid planes, then the sums over fixed row blocks of each band.
@@ -71,7 +72,7 @@ impl FramePlan {
             debug_assert_eq!(streamed.band_sizes(), spec.bands);
             Engine::Streamed(streamed)
         } else {
-            Engine::Planar(Planar::new(&spec))
+            Engine::Planar(Box::new(Planar::new(&spec)))
         };
         FramePlan {
             band_sums: vec![0.0; spec.bands.len() * (spec.masks_len() + 1)],

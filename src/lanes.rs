@@ -134,7 +134,13 @@ pub(crate) fn flat_len(lanes: Lanes) -> usize {
 /// The binomial taps as vectors (the unnormalised 4 and 6, and 1/256).
 #[inline(always)]
 unsafe fn taps<S: Simd>() -> [S::V; 3] {
-    [4.0, 6.0, 1.0 / 256.0].map(|k| S::load([k; LANES].as_ptr()))
+    let splat = |k: f64| [k; LANES];
+    let (k4, k6, scale) = (splat(4.0), splat(6.0), splat(1.0 / 256.0));
+    [
+        S::load(k4.as_ptr()),
+        S::load(k6.as_ptr()),
+        S::load(scale.as_ptr()),
+    ]
 }
 
 /// `pyramid::tap5` on vectors: 6c + (4(b + d) + (a + e)).
@@ -182,43 +188,6 @@ unsafe fn blur_row<S: Simd>(lanes: Lanes, rows: [*const f64; 5], t: *mut f64, ou
     horizontal::<S>(t, out, lanes.m);
 }
 
-/// The vertical pass over row-major rows (`pyramid::blur_column`, the same bits), its loads
-/// aligned to the centre row's cache lines: an image's rows start wherever its allocation put
-/// them, and a misaligned 64-byte load spans two lines and costs two.
-#[inline(always)]
-unsafe fn column_row_major<S: Simd>(rows: [&[f64]; 5], out: &mut [f64]) {
-    let w = out.len();
-    assert!(rows.iter().all(|r| r.len() >= w));
-    // A macro, not a closure: a closure does not inherit the caller's target features, and
-    // its `mul_add` was a library call.
-    macro_rules! scalar {
-        ($x:expr) => {
-            crate::pyramid::tap5(
-                rows[0][$x],
-                rows[1][$x],
-                rows[2][$x],
-                rows[3][$x],
-                rows[4][$x],
-            )
-        };
-    }
-    let head = rows[2].as_ptr().align_offset(64).min(w);
-    for (x, o) in out[..head].iter_mut().enumerate() {
-        *o = scalar!(x);
-    }
-    let k = taps::<S>();
-    let (p, o) = (rows.map(|r| r.as_ptr()), out.as_mut_ptr());
-    let mut x = head;
-    while x + LANES <= w {
-        let v = p.map(|r| S::load(r.add(x)));
-        S::store(o.add(x), tap5::<S>(&k, v[0], v[1], v[2], v[3], v[4]));
-        x += LANES;
-    }
-    for (x, o) in out.iter_mut().enumerate().skip(x) {
-        *o = scalar!(x);
-    }
-}
-
 /// The same for input rows in row-major order (the image): the vertical pass row-major into
 /// `flat` ([`flat_len`] values, zero from column w on: only the first w are written), then
 /// 8x8 transposes into the layout.
@@ -232,7 +201,8 @@ unsafe fn blur_image_row<S: Simd>(
 ) {
     let (w, m) = (lanes.w, lanes.m);
     assert!(flat.len() >= flat_len(lanes) && rows.iter().all(|r| r.len() == w));
-    column_row_major::<S>(rows, &mut flat[..w]);
+    // Inlined here, so compiled for S's features (`mul_add` an FMA instruction).
+    crate::pyramid::blur_column(rows, &mut flat[..w]);
     let f = flat.as_ptr();
     for j0 in (0..m).step_by(LANES) {
         let src = std::array::from_fn(|l| f.add(l * m + j0));

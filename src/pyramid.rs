@@ -45,7 +45,7 @@ const TAPS: [f64; 5] = [
 
 /// 16 · (B applied at the centre sample c of a, b, c, d, e).
 #[inline(always)]
-pub(crate) fn tap5(a: f64, b: f64, c: f64, d: f64, e: f64) -> f64 {
+fn tap5(a: f64, b: f64, c: f64, d: f64, e: f64) -> f64 {
     c.mul_add(TAPS[2], (b + d).mul_add(TAPS[1], (a + e) * TAPS[0]))
 }
 
