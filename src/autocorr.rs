@@ -988,6 +988,8 @@ pub struct RowSums {
     /// of a row in `lanes`; the points `valid` are summed.
     lanes: Option<crate::lanes::Lanes>,
     valid: std::ops::Range<usize>,
+    /// Rows in lanes are zero-padded (`border = "zero"`), not reflected, past their ends.
+    zero: bool,
     /// Rows received so far, the band row of the first, and the reference rows to sum.
     rows: usize,
     first: usize,
@@ -1010,6 +1012,7 @@ impl RowSums {
             m: 0,
             lanes: None,
             valid: 0..0,
+            zero: false,
             rows: 0,
             first: 0,
             refs: 0..usize::MAX,
@@ -1031,8 +1034,15 @@ impl RowSums {
         (self.lanes, self.valid) = (None, 0..width - 2 * r);
     }
 
-    /// Sums for rows in `lanes` (the streamed engine's layout, see [`crate::lanes`]).
-    pub(crate) fn for_lanes(plan: &MaskPlan, lanes: crate::lanes::Lanes, squares: bool) -> RowSums {
+    /// Sums for rows in `lanes` (the streamed engine's layout, see [`crate::lanes`]). With
+    /// `zero` (`border = "zero"`) every column is a reference point and the columns beyond
+    /// the row are zero; the caller pushes the r zero rows above and below the band.
+    pub(crate) fn for_lanes(
+        plan: &MaskPlan,
+        lanes: crate::lanes::Lanes,
+        squares: bool,
+        zero: bool,
+    ) -> RowSums {
         let r = plan.radius;
         assert!(
             lanes.w > 2 * r && lanes.m >= r,
@@ -1040,7 +1050,9 @@ impl RowSums {
         );
         let mut sums = RowSums::new(plan, lanes.w, squares);
         sums.lay_out(plan, lanes.w, lanes.m, squares);
-        (sums.lanes, sums.valid) = (Some(lanes), r..lanes.w - r);
+        sums.lanes = Some(lanes);
+        sums.zero = zero;
+        sums.valid = if zero { 0..lanes.w } else { r..lanes.w - r };
         sums
     }
 
@@ -1164,7 +1176,12 @@ impl RowSums {
                     None => body.copy_from_slice(row),
                 }
                 // SAFETY: the slot holds the r margin vectors either side of the m (cols ≥ m + 2r).
-                lanes.fill_margins::<S>(dst.as_mut_ptr().add(r * LANES), r);
+                let p = dst.as_mut_ptr().add(r * LANES);
+                if self.zero {
+                    lanes.fill_zero_margins::<S>(p, r);
+                } else {
+                    lanes.fill_margins::<S>(p, r);
+                }
             }
         }
         self.rows += 1;

@@ -2,7 +2,7 @@
 //! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
 //!
 //! Two engines compute the pyramid and sums: the streamed one ([`crate::stream`], the default
-//! family: half-octave, acf, valid border), which stores only each octave's quarter-size input,
+//! family: half-octave, acf, either border), which stores only each octave's quarter-size input,
 //! and the planar one (pyramid planes, then sums over fixed row blocks) for the rest.
 //!
 //! Parallelism: one frame's stripes (streamed) or row blocks (planar), both fixed by the size
@@ -68,6 +68,7 @@ impl FramePlan {
                 spec.base.1,
                 masks,
                 cfg.intensity == Intensity::Rms,
+                cfg.border,
             );
             debug_assert_eq!(streamed.band_sizes(), spec.bands);
             Engine::Streamed(streamed)

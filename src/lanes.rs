@@ -73,11 +73,30 @@ impl Lanes {
     /// `p` must be valid for reads and writes from vector −k to vector m − 1 + k.
     #[inline(always)]
     pub unsafe fn fill_margins<S: Simd>(self, p: *mut f64, k: usize) {
+        self.margins::<S>(p, k, false)
+    }
+
+    /// [`Self::fill_margins`] for a zero-padded row (`border = "zero"`): the columns −k .. 0
+    /// and w .. w + k are zero instead of reflections.
+    ///
+    /// # Safety
+    /// As [`Self::fill_margins`].
+    #[inline(always)]
+    pub unsafe fn fill_zero_margins<S: Simd>(self, p: *mut f64, k: usize) {
+        self.margins::<S>(p, k, true)
+    }
+
+    #[inline(always)]
+    unsafe fn margins<S: Simd>(self, p: *mut f64, k: usize, zero: bool) {
         let (w, m) = (self.w, self.m);
         debug_assert!(k <= MARGIN);
         for c in [w, w + 1] {
             if c < LANES * m {
-                *p.add(self.at(c)) = *p.add(self.at(2 * (w - 1) - c));
+                *p.add(self.at(c)) = if zero {
+                    0.0
+                } else {
+                    *p.add(self.at(2 * (w - 1) - c))
+                };
             }
         }
         // Whole vectors, moved across lanes in registers: a load of part of a vector just
@@ -85,10 +104,11 @@ impl Lanes {
         for d in 1..=k {
             // Vector −d: lane l holds column l·m − d, lane l − 1's vector m − d.
             let v = S::load(p.add((m - d) * LANES));
-            S::store(p.sub(d * LANES), S::up(v, *p.add(self.at(d))));
+            let fill = if zero { 0.0 } else { *p.add(self.at(d)) };
+            S::store(p.sub(d * LANES), S::up(v, fill));
             // Vector m − 1 + d: lane l holds column (l + 1)·m + d − 1, lane l + 1's vector d − 1.
             let c = LANES * m + d - 1;
-            let fill = if c <= w + 1 {
+            let fill = if c <= w + 1 && !zero {
                 *p.add(self.at(2 * (w - 1) - c))
             } else {
                 0.0

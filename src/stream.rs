@@ -1,6 +1,8 @@
-//! The streamed CPU engine for half-octave pyramids with ACF features and the valid border
-//! (the default family): the pyramid is built a row at a time and every band row goes straight
+//! The streamed CPU engine for half-octave pyramids with ACF features, either border (the
+//! default family): the pyramid is built a row at a time and every band row goes straight
 //! into its [`RowSums`]; the only planes stored are the octaves' quarter-size inputs E_{o+1}.
+//! With `border = "zero"` the sums take r zero rows before and after each band and zero
+//! columns beyond its ends ([`crate::lanes::Lanes::fill_zero_margins`]): no padded copy.
 //! The planar engine writes and re-reads about ten full-size f64 planes per frame (2.4 MB each
 //! at 640x480, more than a core's L2); here the working set is a few rows per stage and stays
 //! in cache, which is what made the frame memory-bound before.
@@ -277,6 +279,12 @@ struct Stripe {
     margin: MarginRow,
     flat: Vec<f64>,
     sums: Vec<RowSums>,
+    /// A zero row (zero border only), the sums' row index of band row 0, and per band the
+    /// sums' zero rows above and below the band that this stripe's windows reach.
+    zeros: Vec<f64>,
+    pad: usize,
+    lead: Vec<Range<usize>>,
+    trail: Vec<Range<usize>>,
     input: Range<usize>,
     refs: Vec<Range<usize>>,
     sink: Range<usize>,
@@ -316,6 +324,7 @@ pub struct Streamed {
 impl Streamed {
     /// The engine for `scales` half-octave bands of `width` x `height` base images (sizes are
     /// checked by [`crate::FeatureSpec`]: every band is wider and taller than the window).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         filter: Filter,
         scales: usize,
@@ -323,9 +332,14 @@ impl Streamed {
         height: usize,
         plan: &MaskPlan,
         squares: bool,
+        border: Border,
     ) -> Streamed {
         assert!(scales >= 1);
         let r = plan.radius();
+        // The sums' row index is the band row + pad: with the zero border, r zero rows come
+        // first (and r after), and every band row is a reference row.
+        let zero = border == Border::Zero;
+        let pad = if zero { r } else { 0 };
         let laplace = filter == Filter::Laplace;
         let stride = plan.len() + 1;
         let count = scales.div_ceil(2);
@@ -373,14 +387,29 @@ impl Streamed {
             let n = stripe_count(h);
             let stripes = (0..n)
                 .map(|i| {
-                    // Band rows [r, h − r) and next-input rows [0, nh), cut proportionally.
+                    // Reference rows [r, h + 2 pad − r) of the sums (band rows [r, h − r), or
+                    // all with the zero border) and next-input rows [0, nh), cut
+                    // proportionally.
                     let refs: Vec<Range<usize>> = taps
                         .iter()
                         .map(|_| {
-                            let v = h - 2 * r;
+                            let v = h + 2 * pad - 2 * r;
                             r + v * i / n..r + v * (i + 1) / n
                         })
                         .collect();
+                    // The sums' rows of each band's windows, and of those the zero rows above
+                    // and below the band.
+                    let window = |rows: &Range<usize>| rows.start - r..rows.end + r;
+                    let lead = refs.iter().map(|rows| match rows.is_empty() {
+                        true => 0..0,
+                        false => window(rows).start..pad.max(window(rows).start),
+                    });
+                    let lead: Vec<Range<usize>> = lead.collect();
+                    let trail = refs.iter().map(|rows| match rows.is_empty() {
+                        true => 0..0,
+                        false => (h + pad).min(window(rows).end)..window(rows).end,
+                    });
+                    let trail: Vec<Range<usize>> = trail.collect();
                     let sink = if more {
                         nh * i / n..nh * (i + 1) / n
                     } else {
@@ -402,7 +431,8 @@ impl Streamed {
                         if rows.is_empty() {
                             continue;
                         }
-                        let band = rows.start - r..rows.end + r;
+                        let band =
+                            (rows.start - r).saturating_sub(pad)..(rows.end + r - pad).min(h);
                         widen(&mut need, t.left, band.clone());
                         if let Some(right) = t.right {
                             widen(&mut need, right, band);
@@ -434,8 +464,15 @@ impl Streamed {
                         },
                         sums: taps
                             .iter()
-                            .map(|_| RowSums::for_lanes(plan, lanes, squares))
+                            .map(|_| RowSums::for_lanes(plan, lanes, squares, zero))
                             .collect(),
+                        zeros: match zero {
+                            true => vec![0.0; lanes.len()],
+                            false => Vec::new(),
+                        },
+                        pad,
+                        lead,
+                        trail,
                         input,
                         refs,
                         sink,
@@ -462,13 +499,11 @@ impl Streamed {
         }
     }
 
-    /// Whether a configuration is one this engine computes: half-octave spacing, `acf`,
-    /// `border = "valid"` (acv needs each band's mean before its sums, the zero border a padded
-    /// copy; those, and octave spacing, use the planar engine).
+    /// Whether a configuration is one this engine computes: half-octave spacing and `acf`,
+    /// either border (acv needs each band's mean before its sums; it, and octave spacing, use
+    /// the planar engine).
     pub fn supports(cfg: &FeatureConfig) -> bool {
-        cfg.scale_dist == ScaleDist::HalfOctave
-            && cfg.features == FeatureKind::Acf
-            && cfg.border == Border::Valid
+        cfg.scale_dist == ScaleDist::HalfOctave && cfg.features == FeatureKind::Acf
     }
 
     /// Band sizes, finest first.
@@ -585,8 +620,11 @@ impl Stripe {
         for s in &mut self.stages {
             s.next = usize::MAX;
         }
-        for (s, refs) in self.sums.iter_mut().zip(&self.refs) {
+        for (b, (s, refs)) in self.sums.iter_mut().zip(&self.refs).enumerate() {
             s.reset(refs.clone());
+            for y in self.lead[b].clone() {
+                s.push_lanes(plan, y, &self.zeros, None);
+            }
         }
         let mut k = self.input.start;
         while k < self.input.end {
@@ -633,6 +671,11 @@ impl Stripe {
                 }
             }
         }
+        for (s, trail) in self.sums.iter_mut().zip(&self.trail) {
+            for y in trail.clone() {
+                s.push_lanes(plan, y, &self.zeros, None);
+            }
+        }
         out.fill(0.0);
         for (sums, out) in self.sums.iter().zip(out.chunks_mut(stride)) {
             let n = plan.len() + sums.squares() as usize;
@@ -657,7 +700,7 @@ impl Stripe {
             let tap = taps[b];
             let left = stage_row(&self.stages, input, tap.left, y);
             let right = tap.right.map(|r| stage_row(&self.stages, input, r, y));
-            self.sums[b].push_lanes(plan, y, left, right);
+            self.sums[b].push_lanes(plan, y + self.pad, left, right);
         }
         if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
             // E_{o+1} row y / 2: the even columns of H_o row y.

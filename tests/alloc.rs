@@ -23,10 +23,18 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn extract_into_allocates_nothing_after_the_first_frame() {
-    // Both engines: the streamed default (several octaves and stripes at 200 rows) and the
-    // planar one (octave spacing).
+    // Both engines: the streamed default (several octaves and stripes at 200 rows) and with the
+    // zero border, and the planar one (octave spacing; acv, whose bands are centred first).
     for cfg in [
         FeatureConfig::default(),
+        FeatureConfig {
+            border: vctx::config::Border::Zero,
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            features: vctx::config::FeatureKind::Acv,
+            ..FeatureConfig::default()
+        },
         FeatureConfig {
             grid: Grid::G5x5,
             scale_dist: vctx::config::ScaleDist::Octave,

@@ -530,10 +530,11 @@ fn a_texture_zoomed_by_two_moves_its_band_features_by_two_half_octave_bands() {
     }
 }
 
-/// The streamed engine (default family) against the planar pyramid + block sums it replaces:
-/// both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size, odd sizes and
-/// frames tall enough to be cut into 2 and 4 stripes (whose halos and shares of each band's
-/// reference rows must add up to exactly the whole band).
+/// The streamed engine (half-octave acf) against the planar pyramid + block sums it replaces:
+/// both borders, both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size,
+/// odd sizes and frames tall enough to be cut into 2 and 4 stripes (whose halos and shares of
+/// each band's reference rows, and with the zero border the zero rows above and below, must
+/// add up to exactly the whole band).
 #[test]
 fn streamed_engine_equals_planar_pyramid_and_block_sums() {
     use vctx::autocorr::{block_sum_squares, block_sums, MaskPlan, RowBlock};
@@ -566,10 +567,13 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     (mw.max(160), mh.max(120)),
                     (mw.max(161), mh.max(121)),
                 ];
-                for (w, h) in sizes {
+                for ((w, h), border) in sizes
+                    .into_iter()
+                    .flat_map(|s| [(s, Border::Valid), (s, Border::Zero)])
+                {
                     seed += 1;
                     let img = common::random_plane(w, h, seed);
-                    let mut st = Streamed::new(filter, scales as usize, w, h, &plan, true);
+                    let mut st = Streamed::new(filter, scales as usize, w, h, &plan, true, border);
                     assert_eq!(st.stripes(), stripe_count(h));
                     stripes_seen.insert(st.stripes());
                     let mut got = vec![0.0; scales as usize * stride];
@@ -580,22 +584,52 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     assert_eq!(pyr.bands.len(), st.band_sizes().len());
                     for (b, band) in pyr.bands.iter().enumerate() {
                         assert_eq!(st.band_sizes()[b], (band.width, band.height));
-                        let blk = RowBlock {
-                            y0: r,
-                            y1: band.height - r,
-                            x0: r,
-                            nx: band.width - 2 * r,
+                        let (bw, bh) = (band.width, band.height);
+                        // The planar engine's planes: the band, or a zero-padded copy whose
+                        // every band pixel is a reference point.
+                        let (plane, blk) = match border {
+                            Border::Valid => (
+                                band.clone(),
+                                RowBlock {
+                                    y0: r,
+                                    y1: bh - r,
+                                    x0: r,
+                                    nx: bw - 2 * r,
+                                },
+                            ),
+                            Border::Zero => {
+                                let mut p = Plane::zeros(bw + 2 * r, bh + 2 * r);
+                                for y in 0..bh {
+                                    p.data[(y + r) * (bw + 2 * r) + r..][..bw]
+                                        .copy_from_slice(band.row(y));
+                                }
+                                (
+                                    p,
+                                    RowBlock {
+                                        y0: r,
+                                        y1: bh + r,
+                                        x0: r,
+                                        nx: bw,
+                                    },
+                                )
+                            }
                         };
                         let mut want = vec![0.0; stride];
-                        block_sums(&plan, &band.data, band.width, blk, &mut want[..stride - 1]);
-                        want[stride - 1] = block_sum_squares(&band.data, band.width, blk);
+                        block_sums(
+                            &plan,
+                            &plane.data,
+                            plane.width,
+                            blk,
+                            &mut want[..stride - 1],
+                        );
+                        want[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
                         // Floor: the sums' scale, so cancelling sums are compared absolutely.
                         let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                         let (e, i) =
                             common::max_rel_err(&got[b * stride..(b + 1) * stride], &want, scale);
                         assert!(
                             e < 1e-13,
-                            "{grid} {filter:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
+                            "{grid} {filter:?} {border:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
                             got[b * stride + i],
                             want[i]
                         );
