@@ -180,14 +180,29 @@ impl Planar {
         pool: Option<&rayon::ThreadPool>,
         band_sums: &mut [f64],
     ) {
+        // One hand-off into the pool per frame: each `install` from outside it parks this
+        // thread and wakes a worker (~30 µs here), and a frame has a parallel section per blur,
+        // per band copy and for the sums.
+        match pool {
+            Some(p) => p.install(|| self.sections(cfg, base, masks, true, band_sums)),
+            None => self.sections(cfg, base, masks, false, band_sums),
+        }
+    }
+
+    /// [`Self::run`]'s work, its sections in parallel on the current pool when `parallel`.
+    fn sections(
+        &mut self,
+        cfg: &FeatureConfig,
+        base: &Plane,
+        masks: &MaskPlan,
+        parallel: bool,
+        band_sums: &mut [f64],
+    ) {
         let r = cfg.grid.radius();
         let stride = masks.len() + 1;
         let pyramid = &mut self.pyramid;
-        pyramid.parallel = pool.is_some();
-        match pool {
-            Some(p) => p.install(|| pyramid.build(base)),
-            None => pyramid.build(base),
-        }
+        pyramid.parallel = parallel;
+        pyramid.build(base);
 
         // The planes the sums read: the bands themselves for acf with the valid border, else
         // centred and/or zero-padded copies. Both passes run over rows on the pool: serial,
@@ -202,13 +217,12 @@ impl Planar {
                 FeatureKind::Acv => {
                     let rows = &mut self.row_sums[..band.height];
                     let sum_rows = |(s, row): (&mut f64, &[f64])| *s = row.iter().sum::<f64>();
-                    match pool {
-                        Some(p) => p.install(|| {
-                            rows.par_iter_mut()
-                                .zip(band.data.par_chunks(band.width))
-                                .for_each(sum_rows)
-                        }),
-                        None => rows
+                    match parallel {
+                        true => rows
+                            .par_iter_mut()
+                            .zip(band.data.par_chunks(band.width))
+                            .for_each(sum_rows),
+                        false => rows
                             .iter_mut()
                             .zip(band.data.chunks(band.width))
                             .for_each(sum_rows),
@@ -229,13 +243,12 @@ impl Planar {
                     *w = b - mean;
                 }
             };
-            match pool {
-                Some(p) => p.install(|| {
-                    rows.par_chunks_mut(ww)
-                        .zip(band.data.par_chunks(band.width))
-                        .for_each(centre)
-                }),
-                None => rows
+            match parallel {
+                true => rows
+                    .par_chunks_mut(ww)
+                    .zip(band.data.par_chunks(band.width))
+                    .for_each(centre),
+                false => rows
                     .chunks_mut(ww)
                     .zip(band.data.chunks(band.width))
                     .for_each(centre),
@@ -259,14 +272,13 @@ impl Planar {
                 part[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
             }
         };
-        match pool {
-            Some(pool) if self.tasks.len() > 1 => pool.install(|| {
-                self.tasks
-                    .par_iter()
-                    .zip(self.partial.par_chunks_mut(stride))
-                    .for_each(job)
-            }),
-            _ => self
+        match parallel && self.tasks.len() > 1 {
+            true => self
+                .tasks
+                .par_iter()
+                .zip(self.partial.par_chunks_mut(stride))
+                .for_each(job),
+            false => self
                 .tasks
                 .iter()
                 .zip(self.partial.chunks_mut(stride))
