@@ -990,6 +990,8 @@ pub struct RowSums {
     valid: std::ops::Range<usize>,
     /// Rows in lanes are zero-padded (`border = "zero"`), not reflected, past their ends.
     zero: bool,
+    /// Subtracted from the row being pushed (see [`Self::push_lanes`]).
+    mean: f64,
     /// Rows received so far, the band row of the first, and the reference rows to sum.
     rows: usize,
     first: usize,
@@ -1013,6 +1015,7 @@ impl RowSums {
             lanes: None,
             valid: 0..0,
             zero: false,
+            mean: 0.0,
             rows: 0,
             first: 0,
             refs: 0..usize::MAX,
@@ -1095,14 +1098,18 @@ impl RowSums {
     /// [`Self::push`] for a row in the streamed engine's lanes (this `RowSums`'s, see
     /// [`Self::for_lanes`]), which are the ring's: the row is copied in (or the difference
     /// formed) and its margins filled, with no transposition.
+    /// `mean` is subtracted from every value of the row (acv's centring: (row − minus) −
+    /// mean, as the planar engine centres its band planes; 0 leaves the row as it is).
     pub(crate) fn push_lanes(
         &mut self,
         plan: &MaskPlan,
         y: usize,
         row: &[f64],
         minus: Option<&[f64]>,
+        mean: f64,
     ) {
         let lanes = self.lanes.expect("a RowSums made for lanes");
+        self.mean = mean;
         self.push_any(plan, y, row, minus, lanes.len())
     }
 
@@ -1167,13 +1174,24 @@ impl RowSums {
             None => interleave::<S>(row, minus, r, self.width - 2 * r, r, m, dst, pad),
             Some(lanes) => {
                 let body = &mut dst[r * LANES..(r + m) * LANES];
-                match minus {
-                    Some(b) => {
+                let mean = self.mean;
+                match (minus, mean != 0.0) {
+                    (Some(b), false) => {
                         for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
                             *d = a - b;
                         }
                     }
-                    None => body.copy_from_slice(row),
+                    (Some(b), true) => {
+                        for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
+                            *d = (a - b) - mean;
+                        }
+                    }
+                    (None, false) => body.copy_from_slice(row),
+                    (None, true) => {
+                        for (d, a) in body.iter_mut().zip(row) {
+                            *d = a - mean;
+                        }
+                    }
                 }
                 // SAFETY: the slot holds the r margin vectors either side of the m (cols ≥ m + 2r).
                 let p = dst.as_mut_ptr().add(r * LANES);

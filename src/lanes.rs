@@ -292,6 +292,54 @@ pub(crate) fn blur_image(
     }
 }
 
+/// Σ over the columns below w of `row` − `minus` (or `row`), rows in `lanes`: four vector
+/// partial sums over the vectors whose lanes all hold columns below w, then the lanes, then
+/// the rest one value at a time (a fixed order, whatever the thread count).
+pub(crate) fn row_sum(lanes: Lanes, row: &[f64], minus: Option<&[f64]>) -> f64 {
+    let n = lanes.len();
+    assert!(row.len() >= n && minus.is_none_or(|b| b.len() >= n));
+    let (w, m) = (lanes.w, lanes.m);
+    // Vectors below `full` hold a column below w in every lane.
+    let full = w.saturating_sub((LANES - 1) * m).min(m);
+    let mut vectors = [0.0; LANES];
+    let (r, b, v) = (
+        row.as_ptr(),
+        minus.map(|b| b.as_ptr()),
+        vectors.as_mut_ptr(),
+    );
+    // SAFETY: `full` ≤ m vectors of both rows (asserted); the kernels only use features
+    // isa() found.
+    unsafe {
+        with_simd!(unsafe fn go(r: *const f64, b: Option<*const f64>, full: usize, v: *mut f64) {
+            S => {
+                let mut acc = [S::zero(); 4];
+                let minus_one = S::load([-1.0; LANES].as_ptr());
+                for j in 0..full {
+                    let x = S::load(r.add(j * LANES));
+                    // a − b as a + (−1)·b: rounded once, so the bits of a − b.
+                    let x = match b {
+                        Some(b) => S::fma(S::load(b.add(j * LANES)), minus_one, x),
+                        None => x,
+                    };
+                    acc[j % 4] = S::add(acc[j % 4], x);
+                }
+                S::store(v, S::add(S::add(acc[0], acc[1]), S::add(acc[2], acc[3])));
+            }
+        })
+    }
+    let mut total: f64 = vectors.iter().sum();
+    for l in 0..LANES {
+        for j in full..m.min(w.saturating_sub(l * m)) {
+            let i = j * LANES + l;
+            total += match minus {
+                Some(b) => row[i] - b[i],
+                None => row[i],
+            };
+        }
+    }
+    total
+}
+
 /// `dst` (m / 2 vectors) = the even columns of `src` (m vectors): its even vectors.
 pub(crate) fn decimate(src: &[f64], dst: &mut [f64]) {
     assert!(dst.len().is_multiple_of(LANES) && src.len() >= 2 * dst.len());

@@ -1,8 +1,10 @@
-//! The streamed CPU engine for half-octave pyramids with ACF features, either border (the
-//! default family): the pyramid is built a row at a time and every band row goes straight
-//! into its [`RowSums`]; the only planes stored are the octaves' quarter-size inputs E_{o+1}.
-//! With `border = "zero"` the sums take r zero rows before and after each band and zero
-//! columns beyond its ends ([`crate::lanes::Lanes::fill_zero_margins`]): no padded copy.
+//! The streamed CPU engine for half-octave pyramids (any features, border, filter, grid): the
+//! pyramid is built a row at a time and every band row goes straight into its [`RowSums`]; the
+//! only planes stored are the octaves' quarter-size inputs E_{o+1}. With `border = "zero"` the
+//! sums take r zero rows before and after each band and zero columns beyond its ends
+//! ([`crate::lanes::Lanes::fill_zero_margins`]): no padded copy. With `features = "acv"` a
+//! first pass through the chain takes each band's total ([`Pass::Means`]), and the second
+//! sums the rows centred by the band's mean.
 //! The planar engine writes and re-reads about ten full-size f64 planes per frame (2.4 MB each
 //! at 640x480, more than a core's L2); here the working set is a few rows per stage and stays
 //! in cache, which is what made the frame memory-bound before.
@@ -27,7 +29,7 @@
 //! share of E_{o+1}; the stripes' sums are added in order.
 
 use crate::autocorr::{align64, MaskPlan, RowSums};
-use crate::config::{Border, FeatureConfig, FeatureKind, Filter, ScaleDist};
+use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
 use crate::lanes::{Lanes, MarginRow};
 use crate::plane::Plane;
 use crate::pyramid::reflect101;
@@ -268,6 +270,23 @@ pub fn stripe_count(height: usize) -> usize {
     }
 }
 
+/// A pass through the chain: the bands' sums, or (acv, first) only their totals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Pass {
+    Means,
+    Sums,
+}
+
+/// What every stripe of an octave is given for a pass.
+struct Work<'a> {
+    plan: &'a MaskPlan,
+    taps: &'a [Tap],
+    triggers: &'a [Vec<usize>],
+    pass: Pass,
+    /// The octave's bands' means, subtracted in the sums pass (acv).
+    means: Option<&'a [f64]>,
+}
+
 /// One horizontal stripe of an octave: its own stages and sums, the input rows it reads, per
 /// band the reference rows it sums, and the rows of the next octave's input it writes (the
 /// stripes partition each band's valid rows and the next input's rows).
@@ -285,6 +304,8 @@ struct Stripe {
     pad: usize,
     lead: Vec<Range<usize>>,
     trail: Vec<Range<usize>>,
+    /// Per band, the rows it sums for the band's mean (acv; the stripes partition the band).
+    mean_rows: Vec<Range<usize>>,
     input: Range<usize>,
     refs: Vec<Range<usize>>,
     sink: Range<usize>,
@@ -319,22 +340,21 @@ pub struct Streamed {
     width: usize,
     height: usize,
     octaves: Vec<Octave>,
+    /// `features = "acv"`: a first pass through the chain takes each band's mean, a second
+    /// sums the centred bands (the pyramid is made twice; nothing full-size is stored).
+    acv: bool,
+    /// Per band: its mean (acv), or 0, and its pixel count.
+    means: Vec<f64>,
+    pixels: Vec<usize>,
 }
 
 impl Streamed {
     /// The engine for `scales` half-octave bands of `width` x `height` base images (sizes are
     /// checked by [`crate::FeatureSpec`]: every band is wider and taller than the window).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        filter: Filter,
-        scales: usize,
-        width: usize,
-        height: usize,
-        plan: &MaskPlan,
-        squares: bool,
-        border: Border,
-    ) -> Streamed {
-        assert!(scales >= 1);
+    pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed {
+        let (filter, scales, border) = (cfg.filter, cfg.scales as usize, cfg.border);
+        let squares = cfg.intensity == Intensity::Rms;
+        assert!(Self::supports(cfg) && scales >= 1);
         let r = plan.radius();
         // The sums' row index is the band row + pad: with the zero border, r zero rows come
         // first (and r after), and every band row is a reference row.
@@ -410,6 +430,17 @@ impl Streamed {
                         false => (h + pad).min(window(rows).end)..window(rows).end,
                     });
                     let trail: Vec<Range<usize>> = trail.collect();
+                    // The band rows whose sum this stripe adds to the band's mean (acv): the
+                    // stripes' reference rows, the first and last stretched to the band's ends.
+                    let mean_rows = refs
+                        .iter()
+                        .map(|rows| match (i == 0, i + 1 == n) {
+                            (true, true) => 0..h,
+                            (true, false) => 0..rows.end - pad,
+                            (false, true) => rows.start - pad..h,
+                            (false, false) => rows.start - pad..rows.end - pad,
+                        })
+                        .collect();
                     let sink = if more {
                         nh * i / n..nh * (i + 1) / n
                     } else {
@@ -473,6 +504,7 @@ impl Streamed {
                         pad,
                         lead,
                         trail,
+                        mean_rows,
                         input,
                         refs,
                         sink,
@@ -492,18 +524,23 @@ impl Streamed {
                 lanes = lanes.half();
             }
         }
-        Streamed {
+        let bands = octaves.iter().map(|o| o.taps.len()).sum();
+        let mut streamed = Streamed {
             width,
             height,
             octaves,
-        }
+            acv: cfg.features == FeatureKind::Acv,
+            means: vec![0.0; bands],
+            pixels: Vec::new(),
+        };
+        streamed.pixels = streamed.band_sizes().iter().map(|(w, h)| w * h).collect();
+        streamed
     }
 
-    /// Whether a configuration is one this engine computes: half-octave spacing and `acf`,
-    /// either border (acv needs each band's mean before its sums; it, and octave spacing, use
-    /// the planar engine).
+    /// Whether a configuration is one this engine computes: half-octave spacing (octave
+    /// spacing uses the planar engine).
     pub fn supports(cfg: &FeatureConfig) -> bool {
-        cfg.scale_dist == ScaleDist::HalfOctave && cfg.features == FeatureKind::Acf
+        cfg.scale_dist == ScaleDist::HalfOctave
     }
 
     /// Band sizes, finest first.
@@ -534,9 +571,30 @@ impl Streamed {
     ) {
         assert_eq!((image.width, image.height), (self.width, self.height));
         let stride = plan.len() + 1;
-        let bands: usize = self.octaves.iter().map(|o| o.taps.len()).sum();
-        assert_eq!(band_sums.len(), bands * stride);
+        assert_eq!(band_sums.len(), self.means.len() * stride);
+        if self.acv {
+            // Each band's sum lands where its order-0 mask sum goes; then the means.
+            self.pass(image, plan, band_sums, team, Pass::Means);
+            for (b, (mean, n)) in self.means.iter_mut().zip(&self.pixels).enumerate() {
+                *mean = band_sums[b * stride] / *n as f64;
+            }
+        }
+        self.pass(image, plan, band_sums, team, Pass::Sums);
+    }
+
+    /// One pass through the chain: the bands' sums (centred by `self.means` for acv), or
+    /// their plain totals.
+    fn pass(
+        &mut self,
+        image: &Plane,
+        plan: &MaskPlan,
+        band_sums: &mut [f64],
+        team: Option<&Team>,
+        pass: Pass,
+    ) {
+        let stride = plan.len() + 1;
         band_sums.fill(0.0);
+        let acv = self.acv;
         for o in 0..self.octaves.len() {
             let (done, rest) = self.octaves.split_at_mut(o);
             let oct = &mut rest[0];
@@ -566,9 +624,20 @@ impl Streamed {
             }
             let jobs = &mut jobs[..n];
             let (taps, triggers) = (&oct.taps, &oct.triggers);
+            let means = match (pass, acv) {
+                (Pass::Sums, true) => Some(&self.means[oct.bands.clone()]),
+                _ => None,
+            };
             let job = |job: &mut StripeJob| {
                 let (stripe, out, sink) = job.take().expect("each stripe runs once");
-                stripe.run(input, plan, taps, triggers, out, sink, stride)
+                let work = Work {
+                    plan,
+                    taps,
+                    triggers,
+                    pass,
+                    means,
+                };
+                stripe.run(input, &work, out, sink, stride)
             };
             match team {
                 Some(team) => team.for_each_mut(jobs, job),
@@ -606,24 +675,23 @@ fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
 }
 
 impl Stripe {
-    #[allow(clippy::too_many_arguments)]
-    fn run(
-        &mut self,
-        input: Rows,
-        plan: &MaskPlan,
-        taps: &[Tap],
-        triggers: &[Vec<usize>],
-        out: &mut [f64],
-        sink: &mut [f64],
-        stride: usize,
-    ) {
+    /// Streams the stripe's input rows through its stages: per band, the sums (`out`, the
+    /// planar engine's layout) or, in the means pass, the band's total over this stripe's
+    /// [`Stripe::mean_rows`] (in `out`'s first value per band); and its rows of E_{o+1}.
+    fn run(&mut self, input: Rows, work: &Work, out: &mut [f64], sink: &mut [f64], stride: usize) {
+        let plan = work.plan;
         for s in &mut self.stages {
             s.next = usize::MAX;
         }
+        out.fill(0.0);
+        let sums = work.pass == Pass::Sums;
         for (b, (s, refs)) in self.sums.iter_mut().zip(&self.refs).enumerate() {
+            if !sums {
+                break;
+            }
             s.reset(refs.clone());
             for y in self.lead[b].clone() {
-                s.push_lanes(plan, y, &self.zeros, None);
+                s.push_lanes(plan, y, &self.zeros, None, 0.0);
             }
         }
         let mut k = self.input.start;
@@ -667,40 +735,52 @@ impl Stripe {
                 // The bands this stage completes, once its rows are made: a band's sums
                 // (~20 KB at 640 wide) and a blur's window do not fit L1 together.
                 for y in made.clone() {
-                    self.complete(i, y, input, plan, taps, triggers, sink);
+                    self.complete(i, y, input, work, out, stride, sink);
                 }
             }
         }
+        if !sums {
+            return;
+        }
         for (s, trail) in self.sums.iter_mut().zip(&self.trail) {
             for y in trail.clone() {
-                s.push_lanes(plan, y, &self.zeros, None);
+                s.push_lanes(plan, y, &self.zeros, None, 0.0);
             }
         }
-        out.fill(0.0);
         for (sums, out) in self.sums.iter().zip(out.chunks_mut(stride)) {
             let n = plan.len() + sums.squares() as usize;
             sums.finish(plan, &mut out[..n]);
         }
     }
 
-    /// Stage `i` has made row `y`: feed the bands it completes and (from H_o) the next
-    /// octave's input.
+    /// Stage `i` has made row `y`: feed the bands it completes (their sums, or in the means
+    /// pass their totals) and (from H_o) the next octave's input.
     #[allow(clippy::too_many_arguments)]
     fn complete(
         &mut self,
         i: usize,
         y: usize,
         input: Rows,
-        plan: &MaskPlan,
-        taps: &[Tap],
-        triggers: &[Vec<usize>],
+        work: &Work,
+        out: &mut [f64],
+        stride: usize,
         sink: &mut [f64],
     ) {
-        for &b in &triggers[i] {
-            let tap = taps[b];
+        for &b in &work.triggers[i] {
+            let tap = work.taps[b];
             let left = stage_row(&self.stages, input, tap.left, y);
             let right = tap.right.map(|r| stage_row(&self.stages, input, r, y));
-            self.sums[b].push_lanes(plan, y + self.pad, left, right);
+            match work.pass {
+                Pass::Sums => {
+                    let mean = work.means.map_or(0.0, |m| m[b]);
+                    self.sums[b].push_lanes(work.plan, y + self.pad, left, right, mean);
+                }
+                Pass::Means if self.mean_rows[b].contains(&y) => {
+                    let lanes = self.stages[tap.left].lanes;
+                    out[b * stride] += crate::lanes::row_sum(lanes, left, right);
+                }
+                Pass::Means => {}
+            }
         }
         if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
             // E_{o+1} row y / 2: the even columns of H_o row y.

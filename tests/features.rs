@@ -530,8 +530,8 @@ fn a_texture_zoomed_by_two_moves_its_band_features_by_two_half_octave_bands() {
     }
 }
 
-/// The streamed engine (half-octave acf) against the planar pyramid + block sums it replaces:
-/// both borders, both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size,
+/// The streamed engine (half-octave) against the planar pyramid + block sums it replaces: acf
+/// and acv (centred by each band's mean, taken in a first pass), both borders, both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size,
 /// odd sizes and frames tall enough to be cut into 2 and 4 stripes (whose halos and shares of
 /// each band's reference rows, and with the zero border the zero rows above and below, must
 /// add up to exactly the whole band).
@@ -567,13 +567,23 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     (mw.max(160), mh.max(120)),
                     (mw.max(161), mh.max(121)),
                 ];
-                for ((w, h), border) in sizes
-                    .into_iter()
-                    .flat_map(|s| [(s, Border::Valid), (s, Border::Zero)])
-                {
+                let kinds = [FeatureKind::Acf, FeatureKind::Acv];
+                let borders = [Border::Valid, Border::Zero];
+                let runs = sizes.into_iter().flat_map(|s| {
+                    kinds
+                        .into_iter()
+                        .flat_map(move |k| borders.into_iter().map(move |b| (s, k, b)))
+                });
+                for ((w, h), features, border) in runs {
                     seed += 1;
                     let img = common::random_plane(w, h, seed);
-                    let mut st = Streamed::new(filter, scales as usize, w, h, &plan, true, border);
+                    let cfg = FeatureConfig {
+                        features,
+                        border,
+                        intensity: Intensity::Rms,
+                        ..cfg.clone()
+                    };
+                    let mut st = Streamed::new(&cfg, w, h, &plan);
                     assert_eq!(st.stripes(), stripe_count(h));
                     stripes_seen.insert(st.stripes());
                     let mut got = vec![0.0; scales as usize * stride];
@@ -585,8 +595,16 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     for (b, band) in pyr.bands.iter().enumerate() {
                         assert_eq!(st.band_sizes()[b], (band.width, band.height));
                         let (bw, bh) = (band.width, band.height);
-                        // The planar engine's planes: the band, or a zero-padded copy whose
-                        // every band pixel is a reference point.
+                        // The planar engine's planes: the band (centred for acv), or a
+                        // zero-padded copy whose every band pixel is a reference point.
+                        let mut band = band.clone();
+                        // The uncentred band's largest value: acv's sums are compared against
+                        // (reference points) x max³, the size of the products they cancel from.
+                        let top = band.data.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        if features == FeatureKind::Acv {
+                            let mean = band.data.iter().sum::<f64>() / band.data.len() as f64;
+                            band.data.iter_mut().for_each(|v| *v -= mean);
+                        }
                         let (plane, blk) = match border {
                             Border::Valid => (
                                 band.clone(),
@@ -624,12 +642,23 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                         );
                         want[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
                         // Floor: the sums' scale, so cancelling sums are compared absolutely.
-                        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        let mut scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        // acv: the two means are summed in different orders and a centred band's
+                        // sums cancel, so the means' last bits show in them; against the
+                        // products' size they are ~1e-15 (a missing or extra row: ~1e-3).
+                        let tol = match features {
+                            FeatureKind::Acf => 1e-13,
+                            FeatureKind::Acv => {
+                                let points = (blk.y1 - blk.y0) * blk.nx;
+                                scale = scale.max(points as f64 * top.powi(3));
+                                1e-12
+                            }
+                        };
                         let (e, i) =
                             common::max_rel_err(&got[b * stride..(b + 1) * stride], &want, scale);
                         assert!(
-                            e < 1e-13,
-                            "{grid} {filter:?} {border:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
+                            e < tol,
+                            "{grid} {filter:?} {features:?} {border:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
                             got[b * stride + i],
                             want[i]
                         );
@@ -659,14 +688,17 @@ fn planar_frames_do_not_depend_on_the_thread_count() {
             filter: Filter::Gauss,
             ..FeatureConfig::default()
         },
+        // Octave spacing is the planar engine's: its centred and zero-padded planes too.
         FeatureConfig {
+            scale_dist: ScaleDist::Octave,
             features: FeatureKind::Acv,
-            scales: 4,
+            scales: 3,
             ..FeatureConfig::default()
         },
         FeatureConfig {
+            scale_dist: ScaleDist::Octave,
             border: Border::Zero,
-            scales: 4,
+            scales: 3,
             ..FeatureConfig::default()
         },
     ];
@@ -684,22 +716,35 @@ fn planar_frames_do_not_depend_on_the_thread_count() {
 }
 
 /// Striped frames (500 rows: two stripes in each octave, run on the pool) give the same bits on one
-/// thread, two threads and in a batch.
+/// thread, two threads and in a batch: the default, the zero border (zero rows at the stripes'
+/// outer ends) and acv (the means' totals from the stripes, added in order).
 #[test]
 fn striped_frames_do_not_depend_on_the_thread_count() {
-    let cfg = FeatureConfig::default();
     let imgs: Vec<Plane> = (0..3)
         .map(|s| common::random_plane(40, 500, 900 + s))
         .collect();
-    let d = CpuExtractor::new(&cfg).unwrap().descriptor_len();
-    let mut one = CpuExtractor::with_threads(&cfg, 1).unwrap();
-    let mut two = CpuExtractor::with_threads(&cfg, 2).unwrap();
-    let mut batch = vec![0.0; imgs.len() * d];
-    two.extract_batch(&imgs, &mut batch).unwrap();
-    for (i, img) in imgs.iter().enumerate() {
-        let a = one.extract(img).unwrap();
-        assert_eq!(two.extract(img).unwrap(), a);
-        assert_eq!(&batch[i * d..(i + 1) * d], &a[..]);
+    let configs = [
+        FeatureConfig::default(),
+        FeatureConfig {
+            border: Border::Zero,
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            features: FeatureKind::Acv,
+            ..FeatureConfig::default()
+        },
+    ];
+    for cfg in configs {
+        let d = CpuExtractor::new(&cfg).unwrap().descriptor_len();
+        let mut one = CpuExtractor::with_threads(&cfg, 1).unwrap();
+        let mut two = CpuExtractor::with_threads(&cfg, 2).unwrap();
+        let mut batch = vec![0.0; imgs.len() * d];
+        two.extract_batch(&imgs, &mut batch).unwrap();
+        for (i, img) in imgs.iter().enumerate() {
+            let a = one.extract(img).unwrap();
+            assert_eq!(two.extract(img).unwrap(), a, "{cfg:?}");
+            assert_eq!(&batch[i * d..(i + 1) * d], &a[..], "{cfg:?}");
+        }
     }
     assert_eq!(vctx::stream::stripe_count(500), 2);
 }
