@@ -685,13 +685,12 @@ impl Stripe {
         }
         out.fill(0.0);
         let sums = work.pass == Pass::Sums;
-        for (b, (s, refs)) in self.sums.iter_mut().zip(&self.refs).enumerate() {
-            if !sums {
-                break;
-            }
-            s.reset(refs.clone());
-            for y in self.lead[b].clone() {
-                s.push_lanes(plan, y, &self.zeros, None, 0.0);
+        if sums {
+            for (b, (s, refs)) in self.sums.iter_mut().zip(&self.refs).enumerate() {
+                s.reset(refs.clone());
+                for y in self.lead[b].clone() {
+                    s.push_lanes(plan, y, &self.zeros, None, 0.0);
+                }
             }
         }
         let mut k = self.input.start;
