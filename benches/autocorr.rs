@@ -8,7 +8,7 @@ fn autocorr(c: &mut Criterion) {
     let mut g = c.benchmark_group("features");
     g.sample_size(20);
     for (w, h) in [(160, 120), (320, 240), (640, 480), (1280, 960)] {
-        let img = vctx::bench::synthetic_frame(w, h, 0);
+        let img = vctx::app::bench::synthetic_frame(w, h, 0);
         for grid in [Grid::G3x3, Grid::G5x5] {
             for scales in [1, 3, 6] {
                 for threads in [1, 0] {

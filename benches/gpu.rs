@@ -31,7 +31,7 @@ fn engines(c: &mut Criterion) {
                 ..FeatureConfig::default()
             };
             let size = format!("{w}x{h}");
-            let img = vctx::bench::synthetic_frame(w, h, 0);
+            let img = vctx::app::bench::synthetic_frame(w, h, 0);
             let mut cpu = CpuExtractor::with_threads(&cfg, 0).unwrap();
             let mut out = vec![0.0; cpu.descriptor_len()];
             g.throughput(Throughput::Elements(1));
@@ -45,7 +45,7 @@ fn engines(c: &mut Criterion) {
             );
             let batch = if software { 4 } else { 64 };
             let frames: Vec<_> = (0..batch)
-                .map(|i| vctx::bench::synthetic_frame(w, h, i as u64))
+                .map(|i| vctx::app::bench::synthetic_frame(w, h, i as u64))
                 .collect();
             let mut outs = vec![0.0; batch * out.len()];
             gpu.set_max_batch(batch);

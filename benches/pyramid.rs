@@ -6,7 +6,7 @@ use vctx::pyramid::Pyramid;
 fn pyramid(c: &mut Criterion) {
     let mut g = c.benchmark_group("pyramid");
     for (w, h) in [(160, 120), (320, 240), (640, 480), (1280, 960)] {
-        let img = vctx::bench::synthetic_frame(w, h, 0);
+        let img = vctx::app::bench::synthetic_frame(w, h, 0);
         for (dist, scales) in [
             (ScaleDist::HalfOctave, 1),
             (ScaleDist::HalfOctave, 3),

@@ -6,14 +6,19 @@
 use crate::config::FeatureConfig;
 use crate::cpu::CpuExtractor;
 use crate::error::{Error, Result};
+use crate::frame::AsFrame;
+#[cfg(feature = "gpu")]
 use crate::gpu::GpuExtractor;
-use crate::plane::Plane;
 
 /// Which engine computes the features.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Backend {
+    /// The f64 CPU engine.
     Cpu,
+    /// The WGSL engine (needs the `gpu` feature and an adapter).
     Gpu,
+    /// The GPU when an adapter exists, else the CPU (the reason is logged).
     Auto,
 }
 
@@ -30,8 +35,12 @@ impl std::str::FromStr for Backend {
 }
 
 /// A feature extractor on the backend chosen at construction.
+#[non_exhaustive]
 pub enum Extractor {
+    /// The CPU engine.
     Cpu(CpuExtractor),
+    /// The GPU engine.
+    #[cfg(feature = "gpu")]
     Gpu(Box<GpuExtractor>),
 }
 
@@ -39,6 +48,7 @@ macro_rules! each {
     ($self:expr, $e:ident => $body:expr) => {
         match $self {
             Extractor::Cpu($e) => $body,
+            #[cfg(feature = "gpu")]
             Extractor::Gpu($e) => $body,
         }
     };
@@ -47,17 +57,30 @@ macro_rules! each {
 impl Extractor {
     /// Builds the extractor; `threads` = 0 uses every core (CPU backend).
     pub fn new(config: &FeatureConfig, backend: Backend, threads: usize) -> Result<Extractor> {
+        let cpu = || Ok(Extractor::Cpu(CpuExtractor::with_threads(config, threads)?));
         match backend {
-            Backend::Cpu => Ok(Extractor::Cpu(CpuExtractor::with_threads(config, threads)?)),
+            Backend::Cpu => cpu(),
+            #[cfg(feature = "gpu")]
             Backend::Gpu => Ok(Extractor::Gpu(Box::new(GpuExtractor::new(config)?))),
+            #[cfg(feature = "gpu")]
             Backend::Auto => match GpuExtractor::new(config) {
                 Ok(g) => Ok(Extractor::Gpu(Box::new(g))),
                 Err(e @ Error::Gpu(_)) => {
-                    eprintln!("vctx: backend auto: using the CPU ({e})");
-                    Ok(Extractor::Cpu(CpuExtractor::with_threads(config, threads)?))
+                    log::warn!("backend auto: using the CPU ({e})");
+                    cpu()
                 }
                 Err(e) => Err(e),
             },
+            #[cfg(not(feature = "gpu"))]
+            Backend::Gpu => Err(Error::Unsupported {
+                what: "backend gpu".into(),
+                why: "this vctx was built without the `gpu` feature".into(),
+            }),
+            #[cfg(not(feature = "gpu"))]
+            Backend::Auto => {
+                log::info!("backend auto: using the CPU (built without the `gpu` feature)");
+                cpu()
+            }
         }
     }
 
@@ -65,6 +88,7 @@ impl Extractor {
     pub fn backend_name(&self) -> &'static str {
         match self {
             Extractor::Cpu(_) => "cpu",
+            #[cfg(feature = "gpu")]
             Extractor::Gpu(_) => "gpu",
         }
     }
@@ -73,6 +97,7 @@ impl Extractor {
     pub fn adapter(&self) -> Option<&str> {
         match self {
             Extractor::Cpu(_) => None,
+            #[cfg(feature = "gpu")]
             Extractor::Gpu(g) => Some(g.adapter()),
         }
     }
@@ -86,6 +111,7 @@ impl Extractor {
     pub fn threads(&self) -> usize {
         match self {
             Extractor::Cpu(e) => e.threads(),
+            #[cfg(feature = "gpu")]
             Extractor::Gpu(_) => 1,
         }
     }
@@ -95,23 +121,31 @@ impl Extractor {
         each!(self, e => e.descriptor_len())
     }
 
-    /// The feature vector of one mono image.
-    pub fn extract(&mut self, image: &Plane) -> Result<Vec<f64>> {
+    /// The feature vector of one mono image: an f64 [`crate::Plane`] or a camera [`Frame`].
+    pub fn extract<F: AsFrame + Sync>(&mut self, image: &F) -> Result<Vec<f64>> {
         each!(self, e => e.extract(image))
     }
 
     /// The feature vector of one mono image into `out`.
-    pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+    pub fn extract_into<F: AsFrame + Sync>(&mut self, image: &F, out: &mut [f64]) -> Result<()> {
         each!(self, e => e.extract_into(image, out))
     }
 
     /// The samples of a stereo pair under the configured stereo mode.
-    pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
+    pub fn extract_pair<F: AsFrame + Sync>(
+        &mut self,
+        left: &F,
+        right: &F,
+    ) -> Result<Vec<Vec<f64>>> {
         each!(self, e => e.extract_pair(left, right))
     }
 
     /// Feature vectors of a batch of equally sized mono images.
-    pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+    pub fn extract_batch<F: AsFrame + Sync>(
+        &mut self,
+        images: &[F],
+        out: &mut [f64],
+    ) -> Result<()> {
         each!(self, e => e.extract_batch(images, out))
     }
 }

@@ -3,20 +3,71 @@
 
 use std::path::PathBuf;
 
-/// Errors of every vctx stage.
+/// Errors of every vctx stage. Non-exhaustive: new stages bring new variants.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// What the operating system said.
         #[source]
         source: std::io::Error,
     },
 
-    /// The file is not an image the `image` crate can decode (corrupt, truncated, unknown format).
-    #[error("{path}: cannot decode image: {message}")]
-    Decode { path: PathBuf, message: String },
+    /// Not an image the `image` crate can decode (corrupt, truncated, unknown format, or
+    /// larger than the decoder's limits).
+    #[error("{source_name}: cannot decode image: {message}")]
+    Decode {
+        /// The file or request the bytes came from.
+        source_name: String,
+        /// What is wrong.
+        message: String,
+    },
+
+    /// An option or combination that this vctx does not support (yet): said, never ignored.
+    #[error("{what} is not supported: {why}")]
+    Unsupported {
+        /// The option.
+        what: String,
+        /// Why, and what to use instead.
+        why: String,
+    },
+
+    /// A size or count above a configured limit (request line, image bytes, decoded pixels,
+    /// connections): `key` names the setting that raises it.
+    #[error("{what} is {value}, above the limit of {limit} ({key})")]
+    Limit {
+        /// What was measured.
+        what: String,
+        /// Its value.
+        value: u64,
+        /// The limit.
+        limit: u64,
+        /// The configuration key or option that sets the limit.
+        key: String,
+    },
+
+    /// A file the service may not read: outside its root, not a regular file, or file access
+    /// not enabled.
+    #[error("{path}: refused: {reason}")]
+    Refused {
+        /// The path as requested.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+
+    /// A class name that the model does not have.
+    #[error("unknown class {name:?}: {hint}")]
+    UnknownClass {
+        /// The name.
+        name: String,
+        /// What to do instead.
+        hint: String,
+    },
 
     /// The image is smaller than the configured pyramid needs (SPEC §1).
     #[error(
@@ -24,19 +75,28 @@ pub enum Error {
          {min_width}x{min_height}"
     )]
     ImageTooSmall {
+        /// The image.
         source_name: String,
+        /// Its width.
         width: usize,
+        /// Its height.
         height: usize,
+        /// The smallest width accepted.
         min_width: usize,
+        /// The smallest height accepted.
         min_height: usize,
+        /// The settings that decide the size.
         what: String,
     },
 
     /// A configuration file could not be parsed, has an unknown key or a bad value.
     #[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
     Config {
+        /// The file (or a name for text from elsewhere).
         file: String,
+        /// The line, where known.
         line: Option<usize>,
+        /// What is wrong and what is accepted.
         message: String,
     },
 
@@ -47,24 +107,33 @@ pub enum Error {
     /// A value given to the library or CLI is out of range.
     #[error("invalid {name} = {value}: accepted {accepted}")]
     InvalidValue {
+        /// The setting or argument.
         name: String,
+        /// The value given.
         value: String,
+        /// What is accepted.
         accepted: String,
     },
 
     /// A buffer handed to the library has the wrong length.
     #[error("{what}: expected {expected} values, got {got}")]
     Length {
+        /// The buffer.
         what: String,
+        /// The length expected.
         expected: usize,
+        /// The length given.
         got: usize,
     },
 
     /// A left/right stereo pair whose images differ in size, or a pair where one is missing.
     #[error("stereo pair {left} / {right}: {message}")]
     Stereo {
+        /// The left image.
         left: String,
+        /// The right image.
         right: String,
+        /// What is wrong.
         message: String,
     },
 
@@ -74,12 +143,19 @@ pub enum Error {
 
     /// A model file is corrupt, truncated, of another version or does not fit its use.
     #[error("{path}: {message}")]
-    Model { path: PathBuf, message: String },
+    Model {
+        /// The model file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
 
     /// A feature vector or intermediate value is NaN or infinite.
     #[error("{source_name}: {message}")]
     NonFinite {
+        /// The image, sample or stage.
         source_name: String,
+        /// What is not finite.
         message: String,
     },
 }
@@ -130,6 +206,10 @@ impl Error {
                 what,
             },
             Error::NonFinite { message, .. } => Error::NonFinite {
+                source_name: name.to_string(),
+                message,
+            },
+            Error::Decode { message, .. } => Error::Decode {
                 source_name: name.to_string(),
                 message,
             },

@@ -10,23 +10,50 @@ use std::path::Path;
 /// Decodes an image file into a gray plane with values in [0, 1].
 pub fn load_gray(path: &Path) -> Result<Plane> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    decode_gray(&bytes).map_err(|message| Error::Decode {
-        path: path.to_path_buf(),
-        message,
-    })
+    decode_gray(&bytes).map_err(|e| e.for_source(&path.display().to_string()))
 }
 
-/// Decodes image bytes (format guessed from the content) into a gray plane in [0, 1].
-pub fn decode_gray(bytes: &[u8]) -> std::result::Result<Plane, String> {
-    let reader = ImageReader::new(Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| e.to_string())?;
-    if reader.format().is_none() {
-        return Err(
+/// Decodes image bytes (format guessed from the content) into a gray plane in [0, 1]; errors
+/// name the source "image" (see [`Error::for_source`]).
+pub fn decode_gray(bytes: &[u8]) -> Result<Plane> {
+    decode_gray_limited(bytes, u64::MAX)
+}
+
+/// [`decode_gray`] refusing images of more than `max_pixels` pixels before any pixel buffer is
+/// allocated (the header is read first; the decoder's own allocation limit applies too).
+pub fn decode_gray_limited(bytes: &[u8], max_pixels: u64) -> Result<Plane> {
+    let bad = |message: String| Error::Decode {
+        source_name: "image".into(),
+        message,
+    };
+    let reader = || {
+        ImageReader::new(Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| bad(e.to_string()))
+    };
+    let mut reader_for_pixels = reader()?;
+    if reader_for_pixels.format().is_none() {
+        return Err(bad(
             "unknown image format (accepted: PNG, JPEG, PNM/PGM/PPM, BMP, TIFF, WebP)".into(),
-        );
+        ));
     }
-    let img = reader.decode().map_err(|e| e.to_string())?;
+    let (w, h) = reader()?
+        .into_dimensions()
+        .map_err(|e| bad(e.to_string()))?;
+    let pixels = w as u64 * h as u64;
+    if pixels > max_pixels {
+        return Err(Error::Limit {
+            what: format!("image size {w}x{h} ({pixels} pixels)"),
+            value: pixels,
+            limit: max_pixels,
+            key: "max_pixels".into(),
+        });
+    }
+    // The f64 plane is 8 bytes a pixel: cap the decoder's own buffers at what that allows.
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(max_pixels.saturating_mul(16).max(1 << 20));
+    reader_for_pixels.limits(limits);
+    let img = reader_for_pixels.decode().map_err(|e| bad(e.to_string()))?;
     Ok(to_gray(&img))
 }
 

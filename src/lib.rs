@@ -1,38 +1,68 @@
-#![doc = include_str!("../README.md")]
+//! vctx tells a robot which *visual context* it is in (this room, that door, the corridor) from
+//! a camera frame, fast enough to run on every frame: band-pass image pyramids,
+//! second-order autocorrelation features added over scales, and a linear Bayesian (Fisher LDA)
+//! classifier that learns incrementally, on-line and with a calibrated novelty test.
+//!
+//! The path of a frame: [`Frame`] (a camera buffer, borrowed) or [`Plane`] (an f64 image) →
+//! an [`Extractor`] (the CPU engine, [`CpuExtractor`], or with the `gpu` feature the WGSL engine,
+//! `GpuExtractor`) → a feature vector → a [`Model`] (train, classify, cluster, merge, save) →
+//! optionally a [`Stabilizer`] over a stream, the [`service`] protocol, the [`behavior`]
+//! dynamics.
+//!
+//! ```
+//! use vctx::{CpuExtractor, FeatureConfig, Frame, Plane};
+//!
+//! // Build once, call per frame: plans per input size are kept and reused.
+//! let config = FeatureConfig::default();
+//! let mut extractor = CpuExtractor::with_threads(&config, 1)?;
+//! let frame = Plane::from_u8(32, 24, &vec![128u8; 32 * 24])?;
+//! let features = extractor.extract(&frame)?;
+//! assert_eq!(features.len(), 35);
+//! // A uniform frame has no band-pass energy.
+//! assert!(features.iter().all(|f| f.abs() < 1e-12));
+//! // A camera buffer is taken as it is (u8 rows, any row stride), without a copy.
+//! let pixels = vec![128u8; 40 * 24];
+//! let camera = Frame::mono8(32, 24, 40, &pixels)?;
+//! assert_eq!(extractor.extract_frame(&camera)?, features);
+//! # Ok::<(), vctx::Error>(())
+//! ```
+//!
+//! Cargo features: `gpu` (the wgpu engine) and `cli` (the `vctx` command line and its helpers in
+//! [`app`]) are on by default; `cargo build --no-default-features` builds the CPU engine and the
+//! classifier only. The method is specified in `docs/SPEC.md`, the engines' internals are
+//! described in `docs/ARCHITECTURE.md`.
 
-pub mod autocorr;
+#![warn(missing_docs)]
+
+#[cfg(feature = "cli")]
+pub mod app;
 pub mod behavior;
-pub mod bench;
 pub mod classify;
 pub mod config;
-pub mod cpu;
-pub mod dataset;
-pub mod demo;
-pub mod engine;
+mod cpu;
+mod engine;
 pub mod error;
-pub mod eval;
+mod frame;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod image;
-pub mod io;
-pub mod isa;
-mod lanes;
-pub mod logs;
 pub mod masks;
-pub mod plane;
-pub mod plot;
-pub mod pyramid;
+mod persist;
+mod plane;
 pub mod service;
 pub mod spec;
-pub mod stabilize;
-pub mod stream;
-pub mod team;
+mod stabilize;
 
-pub use classify::{Lda, Model, Space};
+pub use classify::{Decision, Lda, Model, Space};
 pub use config::{Config, FeatureConfig};
+pub use cpu::pyramid;
 pub use cpu::CpuExtractor;
 pub use engine::{Backend, Extractor};
 pub use error::{Error, Result};
+pub use frame::{AsFrame, Encoding, Frame, Pixels};
+#[cfg(feature = "gpu")]
 pub use gpu::{GpuContext, GpuExtractor};
+pub use persist::write_atomic;
 pub use plane::Plane;
 pub use spec::FeatureSpec;
-pub use stabilize::Stabilizer;
+pub use stabilize::{Stabilizer, DEFAULT_BETA};

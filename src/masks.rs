@@ -15,6 +15,7 @@ pub type Disp = (i32, i32);
 /// One mask: the displacements a_1..a_k (the reference point 0 is implicit).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Mask {
+    /// The displacements a_1 .. a_k (order k).
     pub disps: Vec<Disp>,
 }
 

@@ -5,8 +5,11 @@ use crate::error::{Error, Result};
 /// A row-major 2-D array of f64 values, (y, x) = (row, column).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Plane {
+    /// Columns.
     pub width: usize,
+    /// Rows.
     pub height: usize,
+    /// Row-major values, `width · height` of them.
     pub data: Vec<f64>,
 }
 

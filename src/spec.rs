@@ -2,13 +2,15 @@
 //! subsampling, every band's size, the mask table and the descriptor length (SPEC §1-§3).
 
 use crate::config::{Border, Combine, FeatureConfig, Intensity, Normalize, Stereo};
+use crate::cpu::pyramid::{band_sizes, halvings_to_last_band, min_size_for};
 use crate::error::{Error, Result};
+use crate::frame::Frame;
 use crate::masks::{mask_table, Mask};
-use crate::pyramid::{band_sizes, halvings_to_last_band, min_size_for};
 
 /// A [`FeatureConfig`] checked against an input size.
 #[derive(Clone, Debug)]
 pub struct FeatureSpec {
+    /// The configuration.
     pub config: FeatureConfig,
     /// Input image size (width, height), before crop and subsampling.
     pub input: (usize, usize),
@@ -16,6 +18,7 @@ pub struct FeatureSpec {
     pub base: (usize, usize),
     /// Band sizes (width, height), finest first.
     pub bands: Vec<(usize, usize)>,
+    /// The mask table.
     pub masks: Vec<Mask>,
 }
 
@@ -153,7 +156,7 @@ pub fn descriptor_len(config: &FeatureConfig) -> usize {
 
 /// The checks before a single image or a batch of mono images: `stereo` must be `mono`
 /// (`call` names the call, e.g. "extract_batch") and `out` must hold `images` descriptors.
-pub fn check_mono_output(
+pub(crate) fn check_mono_output(
     config: &FeatureConfig,
     call: &str,
     images: usize,
@@ -202,7 +205,7 @@ pub fn feature_names(config: &FeatureConfig) -> Vec<String> {
 
 /// The samples of a stereo pair from its two image vectors (SPEC §1): `add` sums them, `concat`
 /// joins them (left first), `pair` keeps both, `mono` keeps the left.
-pub fn combine_pair(stereo: Stereo, left: Vec<f64>, right: Vec<f64>) -> Vec<Vec<f64>> {
+pub(crate) fn combine_pair(stereo: Stereo, left: Vec<f64>, right: Vec<f64>) -> Vec<Vec<f64>> {
     match stereo {
         Stereo::Mono => vec![left],
         Stereo::Add => vec![left.iter().zip(&right).map(|(a, b)| a + b).collect()],
@@ -212,14 +215,17 @@ pub fn combine_pair(stereo: Stereo, left: Vec<f64>, right: Vec<f64>) -> Vec<Vec<
 }
 
 /// A stereo pair must have equal sizes.
-pub fn check_pair(left: &crate::plane::Plane, right: &crate::plane::Plane) -> Result<()> {
-    if (left.width, left.height) != (right.width, right.height) {
+pub(crate) fn check_pair(left: &Frame, right: &Frame) -> Result<()> {
+    if (left.width(), left.height()) != (right.width(), right.height()) {
         return Err(Error::Stereo {
             left: "left".into(),
             right: "right".into(),
             message: format!(
                 "sizes differ: {}x{} and {}x{}",
-                left.width, left.height, right.width, right.height
+                left.width(),
+                left.height(),
+                right.width(),
+                right.height()
             ),
         });
     }
@@ -228,16 +234,13 @@ pub fn check_pair(left: &crate::plane::Plane, right: &crate::plane::Plane) -> Re
 
 /// A batch must have one size and finite pixels; errors name the image by its index (a batch
 /// of one: "image"). With `parallel`, each image's check is spread over the current rayon pool.
-pub fn check_batch<'a>(
-    images: impl ExactSizeIterator<Item = &'a crate::plane::Plane> + Clone,
+pub(crate) fn check_frames<'a>(
+    images: impl ExactSizeIterator<Item = Frame<'a>> + Clone,
     parallel: bool,
 ) -> Result<()> {
     let single = images.len() == 1;
-    let Some(first) = images.clone().next() else {
-        return Ok(());
-    };
+    check_frame_sizes(images.clone())?;
     for (i, im) in images.enumerate() {
-        check_batch_size(i, im, first)?;
         let finite = match parallel {
             true => im.all_finite_par(),
             false => im.all_finite(),
@@ -256,27 +259,23 @@ pub fn check_batch<'a>(
     Ok(())
 }
 
-/// [`check_batch`]'s size rule alone.
-pub fn check_batch_sizes(images: &[crate::plane::Plane]) -> Result<()> {
-    let Some(first) = images.first() else {
+/// [`check_frames`]'s size rule alone.
+pub(crate) fn check_frame_sizes<'a>(mut images: impl Iterator<Item = Frame<'a>>) -> Result<()> {
+    let Some(first) = images.next() else {
         return Ok(());
     };
-    for (i, im) in images.iter().enumerate() {
-        check_batch_size(i, im, first)?;
-    }
-    Ok(())
-}
-
-fn check_batch_size(i: usize, im: &crate::plane::Plane, first: &crate::plane::Plane) -> Result<()> {
-    if (im.width, im.height) != (first.width, first.height) {
-        return Err(Error::invalid(
-            format!("batch image {i} size"),
-            format!("{}x{}", im.width, im.height),
-            format!(
-                "{}x{} like the batch's first image",
-                first.width, first.height
-            ),
-        ));
+    for (i, im) in images.enumerate() {
+        if (im.width(), im.height()) != (first.width(), first.height()) {
+            return Err(Error::invalid(
+                format!("batch image {} size", i + 1),
+                format!("{}x{}", im.width(), im.height()),
+                format!(
+                    "{}x{} like the batch's first image",
+                    first.width(),
+                    first.height()
+                ),
+            ));
+        }
     }
     Ok(())
 }

@@ -287,12 +287,20 @@ fn model_files_round_trip_and_reject_damage() {
             "bit flip at {pos} accepted"
         );
     }
-    // A failed save leaves the previous model intact: block the temporary file's name.
+    // A failed save leaves the previous model intact (a save over a folder cannot rename; the
+    // full-disk case is in tests/faults.rs).
     let mut other = model_with_dim(6);
     train_all(&mut other, &data[..10]);
-    let blocker = dir.join(format!(".m.vctx.tmp-{}", std::process::id()));
-    std::fs::create_dir_all(blocker.join("x")).unwrap();
-    assert!(other.save(&path).is_err());
+    let blocked = dir.join("blocked.vctx");
+    std::fs::create_dir_all(blocked.join("x")).unwrap();
+    assert!(other.save(&blocked).is_err());
+    assert!(blocked.join("x").is_dir(), "the folder is untouched");
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
     assert_eq!(std::fs::read(&path).unwrap(), bytes, "old model untouched");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -456,7 +456,7 @@ fn train_classify_eval_merge_end_to_end() {
     ]);
     assert!(ok, "{err}");
     let img = image::open(&png).unwrap();
-    assert_eq!((img.width(), img.height()), (800, 600));
+    assert_eq!((img.width(), img.height()), (900, 650));
 }
 
 #[test]

@@ -13,9 +13,11 @@ pub struct DynamicsConfig {
     pub tau: f64,
     /// Refractory fall (input off) and recovery (input on) times, τ_r1 ≪ τ_r2.
     pub tau_r1: f64,
+    /// Slow refractory time constant τ_r2 (s): recovery once the input is on.
     pub tau_r2: f64,
     /// Memory rise (behaviour on) and decay (off) times, τ_m1 ≪ τ_m2.
     pub tau_m1: f64,
+    /// Slow memory time constant τ_m2 (s): how long a behaviour is remembered.
     pub tau_m2: f64,
     /// Steepness c ≫ 1 of the presupposition gate tanh(c m).
     pub c: f64,
@@ -115,6 +117,7 @@ pub struct Noise {
 }
 
 impl Noise {
+    /// A seeded generator.
     pub fn new(seed: u64) -> Noise {
         Noise {
             state: seed,
@@ -156,8 +159,11 @@ pub struct BehaviorSystem {
     noise: Noise,
     /// Activation n, refractory r, memory m, sensor context C.
     pub n: Vec<f64>,
+    /// Refractory state r_i.
     pub r: Vec<f64>,
+    /// Memory state m_i.
     pub m: Vec<f64>,
+    /// Sensor contexts C_i.
     pub context: Vec<f64>,
     /// Simulated time, seconds.
     pub t: f64,

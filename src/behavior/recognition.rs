@@ -23,7 +23,9 @@ pub struct RecognitionConfig {
     pub frame_interval: f64,
     /// Names of the module's behaviours in the system.
     pub recognition: String,
+    /// The behaviour set when the stable class is the target.
     pub recognized: String,
+    /// The behaviour set when the stable class is another class.
     pub not_recognized: String,
     /// The optional NotActive behaviour ("" = none).
     pub not_active: String,
@@ -57,6 +59,7 @@ pub struct Scripted {
 }
 
 impl Scripted {
+    /// A schedule of (time, class) from `schedule`, classifying toward `target`.
     pub fn new(mut schedule: Vec<(f64, String)>, target: &str) -> Result<Scripted> {
         if schedule.is_empty() {
             return Err(Error::invalid(
@@ -109,6 +112,7 @@ pub struct ModelFrames {
 }
 
 impl ModelFrames {
+    /// Classifies `frames` in turn with `model`.
     pub fn new(model: Model, frames: Vec<PathBuf>) -> Result<ModelFrames> {
         if frames.is_empty() {
             return Err(Error::invalid("frames", "none", "at least one frame"));

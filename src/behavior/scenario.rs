@@ -17,6 +17,7 @@ pub const DOOR_SCENARIO: &str = include_str!("door.toml");
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BehaviorsConfig {
+    /// Behaviour names, in matrix order.
     pub names: Vec<String>,
     /// γ, B x B: `competition[i][j]` is how strongly an active j suppresses i.
     pub competition: Vec<Vec<f64>>,
@@ -30,8 +31,11 @@ pub struct BehaviorsConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Event {
+    /// Time (s).
     pub t: f64,
+    /// The behaviour whose context changes.
     pub behavior: String,
+    /// Its new context C.
     pub context: f64,
 }
 
@@ -39,7 +43,9 @@ pub struct Event {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScriptedClass {
+    /// Time (s).
     pub t: f64,
+    /// The class the scripted classifier reports from then on.
     pub class: String,
 }
 
@@ -49,7 +55,9 @@ pub struct ScriptedClass {
 pub struct Timeline {
     /// Simulated seconds.
     pub duration: f64,
+    /// Context changes.
     pub events: Vec<Event>,
+    /// Scripted classifications.
     pub classes: Vec<ScriptedClass>,
 }
 
@@ -68,13 +76,17 @@ impl Default for Timeline {
 #[serde(deny_unknown_fields)]
 pub struct ScenarioConfig {
     #[serde(default)]
+    /// Integration and time constants.
     pub dynamics: DynamicsConfig,
+    /// The behaviours and their matrices.
     pub behaviors: BehaviorsConfig,
     /// The recognition module; absent: no module (pure dynamics).
     pub recognition: Option<RecognitionConfig>,
     #[serde(default)]
+    /// The recognition module's stabiliser.
     pub stabilize: StabilizeConfig,
     #[serde(default)]
+    /// The timeline.
     pub scenario: Timeline,
 }
 
@@ -162,11 +174,15 @@ impl ScenarioConfig {
 /// One recorded step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TraceRow {
+    /// Time (s).
     pub t: f64,
     /// Activity |n|, refractory r, memory m, context C per behaviour.
     pub n: Vec<f64>,
+    /// Refractory state r per behaviour.
     pub r: Vec<f64>,
+    /// Memory state m per behaviour.
     pub m: Vec<f64>,
+    /// Context C per behaviour.
     pub c: Vec<f64>,
     /// The stable class while the recognition module runs.
     pub class: Option<String>,
@@ -175,7 +191,9 @@ pub struct TraceRow {
 /// A simulated run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trace {
+    /// Behaviour names.
     pub names: Vec<String>,
+    /// One row per step.
     pub rows: Vec<TraceRow>,
 }
 
@@ -262,7 +280,9 @@ impl Trace {
                 text.push_str(&format!("{v:.6}"));
             }
             text.push(',');
-            text.push_str(&crate::io::csv_field(r.class.as_deref().unwrap_or("")));
+            text.push_str(&crate::service::logs::csv_field(
+                r.class.as_deref().unwrap_or(""),
+            ));
             text.push('\n');
         }
         let tmp = path.with_extension("csv.tmp");
@@ -271,22 +291,5 @@ impl Trace {
             .map_err(|e| Error::io(&tmp, e))?;
         drop(f);
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
-    }
-
-    /// Plots the activities (solid) and contexts (light) of every behaviour, one strip each
-    /// (figure 6.3 of the thesis), as a PNG.
-    pub fn plot_png(&self, path: &Path) -> Result<()> {
-        let series: Vec<crate::plot::Strip> = self
-            .names
-            .iter()
-            .enumerate()
-            .map(|(i, name)| crate::plot::Strip {
-                label: name.clone(),
-                main: self.rows.iter().map(|r| r.n[i]).collect(),
-                light: self.rows.iter().map(|r| r.c[i]).collect(),
-            })
-            .collect();
-        let t_end = self.rows.last().map_or(1.0, |r| r.t);
-        crate::plot::strips_png(path, &series, t_end)
     }
 }

@@ -151,6 +151,12 @@ impl Model {
             }
             ClusterBorder::Between => lda.between_border(nearest, space),
             ClusterBorder::None => f64::INFINITY,
+            ClusterBorder::Novelty => {
+                return Err(Error::Unsupported {
+                    what: "border novelty in Model::cluster".into(),
+                    why: "use the novelty clusterer".into(),
+                })
+            }
         };
         let distance = local[nearest];
         if distance > border {

@@ -3,15 +3,18 @@
 //! the between-class scatter in the whitened space, both with faer's symmetric solver.
 
 use super::stats::{check_sample, packed_index, Stats};
-use crate::config::{ClassifierConfig, Mode, Priors};
+use crate::config::{ClassifierConfig, Mode, Priors, Shrinkage, RANK_EPSILON};
 use crate::error::{Error, Result};
 use faer::{Mat, Side};
 
 /// What a classification returns: the class, its distance, and all distances and posteriors.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Decision {
+    /// The class with the smallest distance.
     pub class: usize,
+    /// Distances to every class.
     pub distances: Vec<f64>,
+    /// Posterior of every class.
     pub posteriors: Vec<f64>,
 }
 
@@ -36,6 +39,8 @@ pub struct Lda {
     pub discriminant_values: Vec<f64>,
     /// Rank r kept by the whitening.
     pub rank: usize,
+    /// The shrinkage α applied on the correlation scale (`shrinkage = "auto"`; 0 otherwise).
+    pub shrinkage: f64,
 }
 
 fn sym_from_packed(d: usize, packed: &[f64]) -> Mat<f64> {
@@ -81,6 +86,7 @@ impl Lda {
             prototypes: Vec::new(),
             discriminant_values: Vec::new(),
             rank: 0,
+            shrinkage: 0.0,
         }
     }
 
@@ -92,7 +98,6 @@ impl Lda {
         let classes = lda.classes.clone();
         let m = classes.len();
         let n: f64 = classes.iter().map(|&k| stats.classes[k].count as f64).sum();
-        let alpha = cfg.shrinkage.max(min_shrinkage);
         // The pooled covariance needs N > M; with one class it is that class's covariance.
         if m == 0 {
             return Ok(lda);
@@ -129,33 +134,78 @@ impl Lda {
         let sb = aat - &total * total.transpose();
         let dof = if m >= 2 { n - m as f64 } else { n - 1.0 };
         let mut w = sw * faer::Scale(1.0 / dof);
-        if alpha > 0.0 {
-            let tr: f64 = (0..d).map(|i| w[(i, i)]).sum::<f64>() / d as f64;
-            w *= faer::Scale(1.0 - alpha);
-            for i in 0..d {
-                w[(i, i)] += alpha * tr;
+        if let Shrinkage::Fixed(a) = cfg.shrinkage {
+            let alpha = a.max(min_shrinkage);
+            if alpha > 0.0 {
+                let tr: f64 = (0..d).map(|i| w[(i, i)]).sum::<f64>() / d as f64;
+                w *= faer::Scale(1.0 - alpha);
+                for i in 0..d {
+                    w[(i, i)] += alpha * tr;
+                }
             }
         }
-        let evd = w
+        // The rank is decided on the correlation scale (SPEC §4.2): C = Σ⁻¹ W Σ⁻¹ over the
+        // features with within-class spread. A feature's variance at the rounding level of its
+        // second moment (about the shift) is no spread: such a feature is constant within each
+        // class.
+        let r_diag = |i: usize| {
+            classes
+                .iter()
+                .map(|&k| stats.classes[k].scatter[packed_index(d, i, i)])
+                .sum::<f64>()
+                / dof
+        };
+        let spread: Vec<usize> = (0..d)
+            .filter(|&i| w[(i, i)] > 4.0 * d as f64 * RANK_EPSILON * r_diag(i))
+            .collect();
+        if spread.is_empty() {
+            return Err(Error::NonFinite {
+                source_name: "classifier".into(),
+                message: "the within-class covariance is zero: every class's samples are identical (add samples or shrinkage)".into(),
+            });
+        }
+        let sigma: Vec<f64> = spread.iter().map(|&i| w[(i, i)].sqrt()).collect();
+        let ds = spread.len();
+        let mut c = Mat::from_fn(ds, ds, |a, b| {
+            w[(spread[a], spread[b])] / (sigma[a] * sigma[b])
+        });
+        let alpha = match cfg.shrinkage {
+            Shrinkage::Auto => super::shrinkage::oas(&c, n).max(min_shrinkage),
+            Shrinkage::Fixed(_) => 0.0,
+        };
+        if alpha > 0.0 {
+            // (1 − α) C + α I: toward the diagonal of W, with OAS's α on the correlations.
+            c *= faer::Scale(1.0 - alpha);
+            for i in 0..ds {
+                c[(i, i)] += alpha;
+            }
+        }
+        lda.shrinkage = alpha;
+        let evd = c
             .self_adjoint_eigen(Side::Lower)
             .map_err(|e| Error::NonFinite {
                 source_name: "classifier".into(),
-                message: format!("eigendecomposition of the within covariance failed: {e:?}"),
+                message: format!("eigendecomposition of the within correlations failed: {e:?}"),
             })?;
         let (lam, gam) = (evd.S(), evd.U());
-        let lmax = (0..d).map(|i| lam[i]).fold(0.0, f64::max);
+        let lmax = (0..ds).map(|i| lam[i]).fold(0.0, f64::max);
         if lmax.is_nan() || lmax <= 0.0 {
             return Err(Error::NonFinite {
                 source_name: "classifier".into(),
                 message: "the within-class covariance is zero: every class's samples are identical (add samples or shrinkage)".into(),
             });
         }
-        let keep: Vec<usize> = (0..d)
-            .rev()
-            .filter(|&i| lam[i] > cfg.epsilon * lmax)
-            .collect();
+        // numpy's matrix_rank tolerance, times `epsilon`.
+        let tol = cfg.epsilon * ds as f64 * RANK_EPSILON * lmax;
+        let keep: Vec<usize> = (0..ds).rev().filter(|&i| lam[i] > tol).collect();
         let r = keep.len();
-        let p = Mat::from_fn(d, r, |i, j| gam[(i, keep[j])] / lam[keep[j]].sqrt());
+        // P = Σ⁻¹ Γ_r Λ_r^(−1/2), zero rows for the features without spread.
+        let mut p = Mat::zeros(d, r);
+        for (a, &i) in spread.iter().enumerate() {
+            for (j, &k) in keep.iter().enumerate() {
+                p[(i, j)] = gam[(a, k)] / (lam[k].sqrt() * sigma[a]);
+            }
+        }
         lda.rank = r;
         lda.whitened_means = lda.means.iter().map(|mu| project(&p, mu)).collect();
         if m >= 2 {
@@ -383,8 +433,11 @@ pub fn posteriors(d: &[f64], log_priors: &[f64]) -> Vec<f64> {
 /// discriminant axes (transformed mode).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Space {
+    /// The raw feature space.
     Raw,
+    /// The whitened space of the pooled covariance.
     Whitened,
+    /// The discriminant axes.
     Discriminant,
 }
 

@@ -4,6 +4,7 @@
 pub mod cluster;
 pub mod lda;
 pub mod model;
+pub mod shrinkage;
 pub mod stats;
 
 pub use cluster::Clustered;

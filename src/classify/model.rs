@@ -10,7 +10,6 @@ use super::stats::{ClassStats, Stats};
 use crate::config::{Config, Mode};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"VCTXMDL\0";
@@ -38,6 +37,7 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 /// A classifier: its configuration, training statistics and the lazily derived transform.
 #[derive(Clone, Debug)]
 pub struct Model {
+    /// The configuration the model was made with (its features are fixed).
     pub config: Config,
     pub(super) stats: Stats,
     /// Recomputed only after training changed the statistics (the thesis's MODIFIED flag).
@@ -249,27 +249,9 @@ impl Model {
         Model::from_bytes(&bytes, path)
     }
 
-    /// Writes the model atomically: a temporary file beside `path`, synced, then renamed over
-    /// it. A failed save leaves any previous file untouched.
+    /// Writes the model atomically (see [`crate::persist::write_atomic`]): a failed save
+    /// leaves any previous file untouched.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "model".into());
-        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-        let write = || -> std::io::Result<()> {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(&self.to_bytes())?;
-            f.sync_all()?;
-            std::fs::rename(&tmp, path)
-        };
-        write().map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            Error::io(path, e)
-        })
+        crate::persist::write_atomic(path, &self.to_bytes())
     }
 }

@@ -16,6 +16,7 @@ pub fn packed_index(d: usize, i: usize, j: usize) -> usize {
 /// One class's statistics.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClassStats {
+    /// Class name.
     pub name: String,
     /// Number of samples N_k.
     pub count: u64,
@@ -35,6 +36,7 @@ pub struct Stats {
     dim: usize,
     /// The shift c (empty until the first sample).
     pub shift: Vec<f64>,
+    /// Per class, in model order.
     pub classes: Vec<ClassStats>,
 }
 

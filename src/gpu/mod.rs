@@ -8,12 +8,16 @@
 //! nothing on the device. Two staging buffers rotate, so reading back one batch overlaps the
 //! computation of the next.
 
-pub mod plan;
-pub mod shaders;
-pub mod uniforms;
+mod plan;
+mod shaders;
+mod uniforms;
+
+#[cfg(test)]
+mod tests;
 
 use crate::config::{FeatureConfig, Stereo};
 use crate::error::{Error, Result};
+use crate::frame::{AsFrame, Frame};
 use crate::plane::Plane;
 use crate::spec::FeatureSpec;
 use plan::{Layout, OpKind};
@@ -27,7 +31,9 @@ pub const DEFAULT_MAX_BATCH: usize = 64;
 /// A device and queue, made here or handed in by the host application, and the compiled
 /// pipelines (built once per context, shared by its extractors).
 pub struct GpuContext {
+    /// The device.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
     /// The adapter's name and backend, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)".
     pub adapter: String,
@@ -241,6 +247,7 @@ struct GpuPlan {
     orders: Vec<usize>,
     /// Host scratch: one cropped frame in f32, and the per-band sums in f64.
     upload: Vec<f32>,
+    row: Vec<f64>,
     band_sums: Vec<f64>,
 }
 
@@ -455,6 +462,7 @@ impl GpuPlan {
         Ok(GpuPlan {
             orders: spec.masks.iter().map(|m| m.order()).collect(),
             upload: vec![0.0; layout.input.0 * layout.input.1],
+            row: Vec::new(),
             band_sums: vec![0.0; nb * (nm_cpu + 1)],
             ops: layout.ops.iter().map(|(_, o)| *o).collect(),
             spec,
@@ -478,7 +486,7 @@ impl GpuPlan {
         ctx: &GpuContext,
         p: &Pipelines,
         tile_sums: &wgpu::ComputePipeline,
-        frames: &[&Plane],
+        frames: &[Frame],
         slot: usize,
         upload: bool,
     ) -> wgpu::SubmissionIndex {
@@ -488,8 +496,9 @@ impl GpuPlan {
         let stride = self.layout.frame_stride as u64 * 4;
         for (f, img) in frames.iter().enumerate().filter(|_| upload) {
             for y in 0..h {
-                let src = &img.data[(y + ct) * img.width + cl..(y + ct) * img.width + cl + w];
-                for (d, s) in self.upload[y * w..(y + 1) * w].iter_mut().zip(src) {
+                self.row.resize(w, 0.0);
+                img.gray_row(y + ct, cl, &mut self.row);
+                for (d, s) in self.upload[y * w..(y + 1) * w].iter_mut().zip(&self.row) {
                     *d = *s as f32;
                 }
             }
@@ -694,13 +703,16 @@ impl GpuExtractor {
 
     /// Features of images of one size (ignoring `stereo`): `image_len` values each into `out`,
     /// in chunks of at most `max_batch` frames, reading one chunk back while the next runs.
-    fn images_into(&mut self, images: &[&Plane], out: &mut [f64]) -> Result<()> {
+    fn images_into(&mut self, images: &[Frame], out: &mut [f64]) -> Result<()> {
         let Some(first) = images.first() else {
             return Ok(());
         };
-        crate::spec::check_batch(images.iter().copied(), false)?;
+        for im in images {
+            im.check_len()?;
+        }
+        crate::spec::check_frames(images.iter().copied(), false)?;
         let batch = images.len().min(self.max_batch);
-        let pi = self.plan(first.width, first.height, batch)?;
+        let pi = self.plan(first.width(), first.height(), batch)?;
         let ctx = Arc::clone(&self.ctx);
         let plan = &mut self.plans[pi];
         let len = plan.spec.image_len();
@@ -720,21 +732,26 @@ impl GpuExtractor {
     }
 
     /// The feature vector of one mono image into `out` (`stereo` must be `mono`).
-    pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+    pub fn extract_into<F: AsFrame + Sync>(&mut self, image: &F, out: &mut [f64]) -> Result<()> {
         crate::spec::check_mono_output(&self.config, "a single image", 1, out.len())?;
-        self.images_into(&[image], out)
+        self.images_into(&[image.as_frame()], out)
     }
 
     /// The feature vector of one mono image.
-    pub fn extract(&mut self, image: &Plane) -> Result<Vec<f64>> {
+    pub fn extract<F: AsFrame + Sync>(&mut self, image: &F) -> Result<Vec<f64>> {
         let mut out = vec![0.0; self.descriptor_len()];
         self.extract_into(image, &mut out)?;
         Ok(out)
     }
 
     /// The samples of a stereo pair (both images in one submission).
-    pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
-        crate::spec::check_pair(left, right)?;
+    pub fn extract_pair<F: AsFrame + Sync>(
+        &mut self,
+        left: &F,
+        right: &F,
+    ) -> Result<Vec<Vec<f64>>> {
+        let (left, right) = (left.as_frame(), right.as_frame());
+        crate::spec::check_pair(&left, &right)?;
         let n = crate::spec::image_len(&self.config);
         if self.config.stereo == Stereo::Mono {
             let mut l = vec![0.0; n];
@@ -748,10 +765,14 @@ impl GpuExtractor {
     }
 
     /// Feature vectors of a batch of equally sized mono images into `out`.
-    pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+    pub fn extract_batch<F: AsFrame + Sync>(
+        &mut self,
+        images: &[F],
+        out: &mut [f64],
+    ) -> Result<()> {
         crate::spec::check_mono_output(&self.config, "extract_batch", images.len(), out.len())?;
-        let refs: Vec<&Plane> = images.iter().collect();
-        self.images_into(&refs, out)
+        let frames: Vec<Frame> = images.iter().map(AsFrame::as_frame).collect();
+        self.images_into(&frames, out)
     }
 
     /// Runs the device stages on `frames` (one batch, at most `max_batch`) without reading the
@@ -764,7 +785,7 @@ impl GpuExtractor {
         let batch = frames.len().min(self.max_batch);
         let pi = self.plan(first.width, first.height, batch)?;
         let ctx = Arc::clone(&self.ctx);
-        let refs: Vec<&Plane> = frames[..batch].iter().collect();
+        let refs: Vec<Frame> = frames[..batch].iter().map(Frame::from).collect();
         let idx = self.plans[pi].submit(&ctx, &self.pipelines, &self.tile_sums, &refs, 0, upload);
         ctx.wait(idx)?;
         Ok(())

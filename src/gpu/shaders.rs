@@ -6,6 +6,7 @@ pub const PYRAMID: &str = include_str!("../../shaders/pyramid.wgsl");
 pub const AUTOCORR: &str = include_str!("../../shaders/autocorr.wgsl");
 
 /// Every shader: (file name, source, compute entry points).
+#[cfg(test)]
 pub const SHADERS: &[(&str, &str, &[&str])] = &[
     ("pyramid.wgsl", PYRAMID, &["blur", "decimate", "pyr_up"]),
     (
@@ -16,6 +17,7 @@ pub const SHADERS: &[(&str, &str, &[&str])] = &[
 ];
 
 /// Parses and validates a shader with naga (no GPU needed); the error names the file.
+#[cfg(test)]
 pub fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(source)
         .map_err(|e| format!("{name}: {}", e.emit_to_string(source)))?;

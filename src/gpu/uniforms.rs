@@ -68,6 +68,7 @@ pub const CHUNK: u32 = 40;
 pub const WG: u32 = 64;
 
 /// The Rust twins by WGSL struct name and size, for the layout test.
+#[cfg(test)]
 pub const TWINS: &[(&str, usize)] = &[
     ("PlaneOp", std::mem::size_of::<PlaneOp>()),
     ("Params", std::mem::size_of::<Params>()),

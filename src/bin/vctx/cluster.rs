@@ -2,10 +2,11 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use vctx::dataset::extract_files;
+use vctx::app::dataset::extract_files;
+use vctx::app::io;
 use vctx::error::{Error, Result};
-use vctx::logs::Logs;
-use vctx::{io, Backend, Config, Extractor, Model};
+use vctx::service::logs::Logs;
+use vctx::{Backend, Config, Extractor, Model};
 
 /// One output row; `distances` covers the classes that existed when the image came.
 struct Row {

@@ -8,12 +8,13 @@ use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use vctx::app::dataset::{extract_files, load_labels};
+use vctx::app::eval::evaluate;
+use vctx::app::io;
 use vctx::config::{ClusterBorder, Config, Grid, Mode, Stereo, Update};
-use vctx::dataset::{extract_files, load_labels};
 use vctx::error::{Error, Result};
-use vctx::eval::evaluate;
 use vctx::Model;
-use vctx::{io, Backend, Extractor};
+use vctx::{Backend, Extractor};
 
 #[derive(Parser)]
 #[command(
@@ -434,7 +435,7 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 m.config.clone()
             };
-            let logs = vctx::logs::Logs::open(&settings.files)?;
+            let logs = vctx::service::logs::Logs::open(&settings.files)?;
             let service = vctx::service::Service::new(
                 m,
                 save,
@@ -566,10 +567,19 @@ fn run(cli: Cli) -> Result<()> {
                     samples.push((&v[..], class, *hollow));
                 }
             }
-            vctx::plot::lda_scatter_png(&output, lda, &samples)
+            vctx::app::plot::lda_scatter_png(
+                &output,
+                &format!(
+                    "{}: samples on the first two discriminant axes",
+                    model.display()
+                ),
+                lda,
+                &names,
+                &samples,
+            )
         }
         Command::Demo { output } => {
-            print!("{}", vctx::demo::run(&output)?);
+            print!("{}", vctx::app::demo::run(&output)?);
             Ok(())
         }
         Command::Bench {
@@ -588,7 +598,7 @@ fn run(cli: Cli) -> Result<()> {
             // The synthetic frame is mono; a stereo setting would only double the work.
             features.stereo = Stereo::Mono;
             let mut ex = Extractor::new(&features, backend, threads)?;
-            let r = vctx::bench::run(&mut ex, width, height, frames, batch)?;
+            let r = vctx::app::bench::run(&mut ex, width, height, frames, batch)?;
             println!(
                 "{}x{} {} features, backend {}, {} threads, batch {}: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
                 r.width, r.height, r.features, r.backend, r.threads, r.batch, r.fps, r.ms_per_frame, r.frames, r.ms_min, r.ms_median, r.ms_p90

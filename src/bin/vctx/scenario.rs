@@ -57,7 +57,7 @@ pub fn run(a: Args) -> Result<()> {
         (Some(m), Some(dir), None) => Box::new(ModelFrames::new(Model::load(m)?, frames_in(dir)?)?),
         (Some(m), None, Some(list)) => Box::new(ModelFrames::new(
             Model::load(m)?,
-            vctx::io::read_list(list)?,
+            vctx::app::io::read_list(list)?,
         )?),
         (Some(_), None, None) => {
             return Err(Error::invalid(
@@ -94,7 +94,11 @@ pub fn run(a: Args) -> Result<()> {
     let csv = a.output.join("trace.csv");
     let png = a.output.join("activations.png");
     trace.write_csv(&csv)?;
-    trace.plot_png(&png)?;
+    let title = match &target[..] {
+        "" => "vctx scenario: behaviour activations".to_string(),
+        t => format!("vctx scenario: behaviour activations (target {t})"),
+    };
+    vctx::app::plot::trace_png(&png, &title, &trace)?;
     // A summary: when each behaviour first became active.
     for name in &trace.names {
         match trace.first_active(name, 0.5, 0.0) {

@@ -87,6 +87,7 @@ impl Team {
     }
 
     /// Members, the caller included.
+    #[cfg(test)]
     pub fn size(&self) -> usize {
         self.helpers.len() + 1
     }

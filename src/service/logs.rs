@@ -8,10 +8,34 @@
 
 use crate::config::FilesConfig;
 use crate::error::{Error, Result};
-use crate::io::{csv_field, fmt_f64};
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// A CSV field: control characters (newlines included) written as `\u{..}` escapes, so one
+/// record is always one line whatever a name holds, then quoted when it holds a comma or quote.
+pub fn csv_field(s: &str) -> String {
+    let clean: String = if s.chars().any(char::is_control) {
+        s.chars()
+            .map(|c| match c {
+                c if c.is_control() => c.escape_unicode().to_string(),
+                c => c.to_string(),
+            })
+            .collect()
+    } else {
+        s.to_string()
+    };
+    if clean.contains([',', '"']) {
+        format!("\"{}\"", clean.replace('"', "\"\""))
+    } else {
+        clean
+    }
+}
+
+/// Formats a value in Rust's shortest round-trip form (`{:?}`: `0.25`, `1e-7`, `3.0`).
+pub fn fmt_f64(v: f64) -> String {
+    format!("{v:?}")
+}
 
 struct Log {
     path: PathBuf,

@@ -2,7 +2,7 @@
 //! pyramid is built a row at a time and every band row goes straight into its [`RowSums`]; the
 //! only planes stored are the octaves' quarter-size inputs E_{o+1}. With `border = "zero"` the
 //! sums take r zero rows before and after each band and zero columns beyond its ends
-//! ([`crate::lanes::Lanes::fill_zero_margins`]): no padded copy. With `features = "acv"` a
+//! ([`crate::cpu::lanes::Lanes::fill_zero_margins`]): no padded copy. With `features = "acv"` a
 //! first pass through the chain takes each band's total ([`Pass::Means`]), and the second
 //! sums the rows centred by the band's mean.
 //! The planar engine writes and re-reads about ten full-size f64 planes per frame (2.4 MB each
@@ -28,12 +28,13 @@
 //! image's own edges), sums its share of the octave's bands' reference rows and writes its
 //! share of E_{o+1}; the stripes' sums are added in order.
 
-use crate::autocorr::{align64, MaskPlan, RowSums};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
-use crate::lanes::{Lanes, MarginRow};
-use crate::plane::Plane;
-use crate::pyramid::reflect101;
-use crate::team::Team;
+use crate::cpu::autocorr::{MaskPlan, RowSums};
+use crate::cpu::lanes::{Lanes, MarginRow};
+use crate::cpu::pyramid::reflect101;
+use crate::cpu::simd::align64;
+use crate::cpu::team::Team;
+use crate::frame::Frame;
 use std::ops::Range;
 
 /// Input rows a stripe takes in per step: each stage in turn makes all the rows they allow
@@ -164,11 +165,13 @@ impl Stage {
         assert!(rows.iter().all(|r| r.len() == lanes.len()));
         let out = &mut self.out[s..s + lanes.len()];
         // SAFETY: every row and `out` hold `lanes.len()` values (asserted).
-        unsafe { crate::lanes::blur(lanes, rows.map(|r| r.as_ptr()), margin, out.as_mut_ptr()) };
+        unsafe {
+            crate::cpu::lanes::blur(lanes, rows.map(|r| r.as_ptr()), margin, out.as_mut_ptr())
+        };
     }
 
     /// The same from row-major input rows (the image), with `flat` for the vertical pass
-    /// ([`crate::lanes::flat_len`] values, zero past the row).
+    /// ([`crate::cpu::lanes::flat_len`] values, zero past the row).
     fn make_from_image<'a>(
         &mut self,
         y: usize,
@@ -179,7 +182,7 @@ impl Stage {
         let rows = self.inputs(y, input);
         let (lanes, s) = (self.lanes, self.slot(y));
         let out = &mut self.out[s..s + lanes.len()];
-        crate::lanes::blur_image(lanes, rows, flat, margin, out);
+        crate::cpu::lanes::blur_image(lanes, rows, flat, margin, out);
     }
 }
 
@@ -192,19 +195,32 @@ struct Rows<'a> {
 }
 
 impl<'a> Rows<'a> {
-    fn of(plane: &'a Plane) -> Rows<'a> {
-        Rows {
-            data: &plane.data,
-            stride: plane.width,
-            width: plane.width,
-        }
-    }
+    const EMPTY: Rows<'static> = Rows {
+        data: &[],
+        stride: 0,
+        width: 0,
+    };
 
     #[inline(always)]
     fn row(self, y: usize) -> &'a [f64] {
         &self.data[y * self.stride..y * self.stride + self.width]
     }
 }
+
+/// The base image of a frame: `width` x `height` pixels of `frame` from column `x0` and row
+/// `y0` (a crop is only an offset). f64 gray rows are read in place; other pixels (camera
+/// bytes, 16-bit, f32) are converted a row at a time into each stripe's ring of
+/// [`CONVERTED`] rows, once per row, as the first blur takes them in.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Image<'a> {
+    pub frame: Frame<'a>,
+    pub x0: usize,
+    pub y0: usize,
+}
+
+/// Converted image rows a stripe keeps: a blur's output row y is made once input row y + 2 has
+/// arrived and reads rows y − 2 ..= y + 2, so the newest five rows are ever read.
+const CONVERTED: usize = 8;
 
 /// E_{o+1}, the next octave's input, in its lanes: rows on whole 64-byte lines, so that the
 /// next octave's blurs read them in place as aligned vectors (a stage copying them into a ring
@@ -297,6 +313,8 @@ struct Stripe {
     /// image) row-major first.
     margin: MarginRow,
     flat: Vec<f64>,
+    /// Octave 0, an image whose rows are converted: the last [`CONVERTED`] rows, row-major.
+    converted: Vec<f64>,
     sums: Vec<RowSums>,
     /// A zero row (zero border only), the sums' row index of band row 0, and per band the
     /// sums' zero rows above and below the band that this stripe's windows reach.
@@ -490,7 +508,11 @@ impl Streamed {
                         stages: stages.clone(),
                         margin: MarginRow::new(lanes.m),
                         flat: match o {
-                            0 => vec![0.0; crate::lanes::flat_len(lanes)],
+                            0 => vec![0.0; crate::cpu::lanes::flat_len(lanes)],
+                            _ => Vec::new(),
+                        },
+                        converted: match o {
+                            0 => vec![0.0; CONVERTED * w],
                             _ => Vec::new(),
                         },
                         sums: taps
@@ -555,6 +577,7 @@ impl Streamed {
     }
 
     /// Number of stripes of the first (full-size) octave (see [`stripe_count`]).
+    #[cfg(test)]
     pub fn stripes(&self) -> usize {
         self.octaves[0].stripes.len()
     }
@@ -564,12 +587,15 @@ impl Streamed {
     /// raw mask sums, then Σ b² (0 when not kept) — the planar engine's layout.
     pub fn run(
         &mut self,
-        image: &Plane,
+        image: Image<'_>,
         plan: &MaskPlan,
         band_sums: &mut [f64],
         team: Option<&Team>,
     ) {
-        assert_eq!((image.width, image.height), (self.width, self.height));
+        assert!(
+            image.x0 + self.width <= image.frame.width()
+                && image.y0 + self.height <= image.frame.height()
+        );
         let stride = plan.len() + 1;
         assert_eq!(band_sums.len(), self.means.len() * stride);
         if self.acv {
@@ -586,7 +612,7 @@ impl Streamed {
     /// their plain totals.
     fn pass(
         &mut self,
-        image: &Plane,
+        image: Image<'_>,
         plan: &MaskPlan,
         band_sums: &mut [f64],
         team: Option<&Team>,
@@ -598,13 +624,41 @@ impl Streamed {
         for o in 0..self.octaves.len() {
             let (done, rest) = self.octaves.split_at_mut(o);
             let oct = &mut rest[0];
-            let input = match o {
-                0 => Rows::of(image),
-                _ => done[o - 1]
-                    .next
-                    .as_ref()
-                    .expect("an octave before another writes E_o+1")
-                    .rows(),
+            // Octave 0 reads the image (in place when its rows are f64, else converted by each
+            // stripe), the later ones E_o as the octave before wrote it.
+            let (input, convert) = match o {
+                0 => {
+                    let (f, x0, y0) = (image.frame, image.x0, image.y0);
+                    match f.f64_row(y0, x0, self.width) {
+                        Some(_) => {
+                            let (s, end) = (
+                                y0 * f.stride() + x0,
+                                (y0 + self.height - 1) * f.stride() + x0 + self.width,
+                            );
+                            let data = match f.pixels() {
+                                crate::frame::Pixels::F64(p) => &p[s..end],
+                                _ => unreachable!("f64_row is Some for f64 pixels only"),
+                            };
+                            (
+                                Rows {
+                                    data,
+                                    stride: f.stride(),
+                                    width: self.width,
+                                },
+                                None,
+                            )
+                        }
+                        None => (Rows::EMPTY, Some(image)),
+                    }
+                }
+                _ => (
+                    done[o - 1]
+                        .next
+                        .as_ref()
+                        .expect("an octave before another writes E_o+1")
+                        .rows(),
+                    None,
+                ),
             };
             let per = oct.taps.len() * stride;
             // One job per stripe: the stripe, its partial sums and its rows of E_{o+1}, split so
@@ -637,7 +691,7 @@ impl Streamed {
                     pass,
                     means,
                 };
-                stripe.run(input, &work, out, sink, stride)
+                stripe.run(input, convert, &work, out, sink, stride)
             };
             match team {
                 Some(team) => team.for_each_mut(jobs, job),
@@ -678,7 +732,15 @@ impl Stripe {
     /// Streams the stripe's input rows through its stages: per band, the sums (`out`, the
     /// planar engine's layout) or, in the means pass, the band's total over this stripe's
     /// [`Stripe::mean_rows`] (in `out`'s first value per band); and its rows of E_{o+1}.
-    fn run(&mut self, input: Rows, work: &Work, out: &mut [f64], sink: &mut [f64], stride: usize) {
+    fn run(
+        &mut self,
+        input: Rows,
+        convert: Option<Image<'_>>,
+        work: &Work,
+        out: &mut [f64],
+        sink: &mut [f64],
+        stride: usize,
+    ) {
         let plan = work.plan;
         for s in &mut self.stages {
             s.next = usize::MAX;
@@ -708,12 +770,27 @@ impl Stripe {
                 let lo: &[Stage] = lo;
                 let mut next = 0..0;
                 for y in made {
+                    if let (0, Some(im)) = (i, convert) {
+                        let w = hi[0].lanes.w;
+                        let slot = (y % CONVERTED) * w;
+                        im.frame
+                            .gray_row(im.y0 + y, im.x0, &mut self.converted[slot..slot + w]);
+                    }
                     let rows = hi[0].accept(y);
                     if hi[0].kind == Kind::Blur {
                         // Two calls, so each gets its own reader inlined.
                         for y2 in rows.clone() {
                             match i {
                                 // Octave 0's first stage: B ∗ the image.
+                                0 if convert.is_some() => {
+                                    let (conv, w) = (&self.converted, hi[0].lanes.w);
+                                    hi[0].make_from_image(
+                                        y2,
+                                        |r| &conv[(r % CONVERTED) * w..(r % CONVERTED + 1) * w],
+                                        &mut self.flat,
+                                        &mut self.margin,
+                                    )
+                                }
                                 0 => hi[0].make_from_image(
                                     y2,
                                     |r| input.row(r),
@@ -776,7 +853,7 @@ impl Stripe {
                 }
                 Pass::Means if self.mean_rows[b].contains(&y) => {
                     let lanes = self.stages[tap.left].lanes;
-                    out[b * stride] += crate::lanes::row_sum(lanes, left, right);
+                    out[b * stride] += crate::cpu::lanes::row_sum(lanes, left, right);
                 }
                 Pass::Means => {}
             }
@@ -785,7 +862,7 @@ impl Stripe {
             // E_{o+1} row y / 2: the even columns of H_o row y.
             let n = self.stages[3].lanes.half().len();
             let at = (y / 2 - self.sink.start) * n;
-            crate::lanes::decimate(self.stages[3].row(y), &mut sink[at..at + n]);
+            crate::cpu::lanes::decimate(self.stages[3].row(y), &mut sink[at..at + n]);
         }
     }
 }

@@ -77,7 +77,7 @@ pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
 /// so that LLVM gathers the even lanes with shuffles rather than one value at a time.
 pub(crate) fn decimate_row(src: &[f64], dst: &mut [f64]) {
     assert!(src.len() >= 2 * dst.len() - 1 || dst.is_empty());
-    crate::isa::dispatch!(fn(src: &[f64], dst: &mut [f64]) {
+    crate::cpu::isa::dispatch!(fn(src: &[f64], dst: &mut [f64]) {
         let pairs = dst.len().min(src.len() / 2);
         for (d, s) in dst[..pairs].iter_mut().zip(src.chunks_exact(2)) {
             *d = s[0];
@@ -149,7 +149,7 @@ fn rows_per_chunk(width: usize, height: usize, parallel: bool) -> usize {
 /// source rows are read in place and `tmp` is one row, so nothing full-size is written but the
 /// output (the pyramid is memory-bound otherwise).
 fn blur_rows(src: &Plane, y0: usize, y1: usize, out: &mut [f64], tmp: &mut [f64], diff: Diff) {
-    crate::isa::dispatch!(fn(src: &Plane, y0: usize, y1: usize, out: &mut [f64], tmp: &mut [f64], diff: Diff) {
+    crate::cpu::isa::dispatch!(fn(src: &Plane, y0: usize, y1: usize, out: &mut [f64], tmp: &mut [f64], diff: Diff) {
         blur_rows_impl(src, y0, y1, out, tmp, diff)
     })
 }
@@ -287,7 +287,7 @@ fn pyr_down_par(src: &Plane, dst: &mut Plane, tmp: &mut Vec<f64>, parallel: bool
 fn pyr_down_rows(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) {
     // The taps are FMAs: compiled for the CPU's features (a plain call of `mul_add` would be a
     // library call per sample).
-    crate::isa::dispatch!(fn(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) {
+    crate::cpu::isa::dispatch!(fn(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) {
         pyr_down_rows_impl(src, y0, out, tmp)
     })
 }

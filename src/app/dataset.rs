@@ -3,10 +3,10 @@
 //! A label source is a manifest CSV with header `path,label` (relative paths resolved from the
 //! manifest's folder) or a directory `DIR/<label>/<images>` (labels and files sorted by name).
 
+use crate::app::io::load_many;
 use crate::config::Stereo;
 use crate::engine::Extractor;
 use crate::error::{Error, Result};
-use crate::io::load_many;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -95,6 +95,7 @@ pub struct Progress {
 }
 
 impl Progress {
+    /// A progress display for `total` items of `what`.
     pub fn new(what: &'static str, total: usize) -> Progress {
         Progress {
             what,
@@ -104,6 +105,7 @@ impl Progress {
         }
     }
 
+    /// Counts `n` more items done.
     pub fn step(&mut self, n: usize) {
         self.done += n;
         if self.show {

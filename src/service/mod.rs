@@ -16,8 +16,10 @@ use crate::config::{ClusterConfig, Mode, StabilizeConfig, Stereo};
 use crate::engine::{Backend, Extractor};
 use crate::error::{Error, Result};
 use crate::image::load_gray;
-use crate::logs::Logs;
+pub mod logs;
+
 use crate::stabilize::Stabilizer;
+use logs::Logs;
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
 use std::io::{BufRead, Write};

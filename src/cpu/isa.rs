@@ -67,12 +67,12 @@ macro_rules! dispatch {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
         unsafe fn avx2($($arg: $ty),*) $(-> $ret)? $body
-        match $crate::isa::isa() {
+        match $crate::cpu::isa::isa() {
             // SAFETY: isa() only reports features detected on this CPU.
             #[cfg(target_arch = "x86_64")]
-            $crate::isa::Isa::Avx512 => unsafe { avx512($($arg),*) },
+            $crate::cpu::isa::Isa::Avx512 => unsafe { avx512($($arg),*) },
             #[cfg(target_arch = "x86_64")]
-            $crate::isa::Isa::Avx2 => unsafe { avx2($($arg),*) },
+            $crate::cpu::isa::Isa::Avx2 => unsafe { avx2($($arg),*) },
             _ => baseline($($arg),*),
         }
     }};

@@ -3,19 +3,19 @@
 //! windows of the lower half seen from 1x, √2x and 2x the distance (a window √2 or 2 times
 //! larger, resampled to 128x128); compare 1 scale with 6 half-octave scales (SPEC §9).
 
+use crate::app::eval::evaluate;
 use crate::classify::Model;
 use crate::config::{Config, Mode};
 use crate::cpu::CpuExtractor;
 use crate::error::Result;
-use crate::eval::evaluate;
 use crate::image::decode_gray;
 use crate::plane::Plane;
 use std::path::Path;
 
 const TEXTURES: [(&str, &[u8]); 3] = [
-    ("brick", include_bytes!("../data/brick.png")),
-    ("grass", include_bytes!("../data/grass.png")),
-    ("gravel", include_bytes!("../data/gravel.png")),
+    ("brick", include_bytes!("../../data/brick.png")),
+    ("grass", include_bytes!("../../data/grass.png")),
+    ("gravel", include_bytes!("../../data/gravel.png")),
 ];
 const WIN: usize = 128;
 /// Zoom factors (distance ratios) of the test windows.
@@ -62,10 +62,8 @@ fn windows() -> Result<(Vec<(String, Plane)>, Vec<Vec<(String, Plane)>>)> {
     let mut train = Vec::new();
     let mut test = vec![Vec::new(); ZOOMS.len()];
     for (name, bytes) in TEXTURES {
-        let img = decode_gray(bytes).map_err(|m| crate::Error::Decode {
-            path: format!("<embedded {name}.png>").into(),
-            message: m,
-        })?;
+        let img =
+            decode_gray(bytes).map_err(|e| e.for_source(&format!("<embedded {name}.png>")))?;
         let half = img.height / 2;
         for y in (0..=half - WIN).step_by(64) {
             for x in (0..=img.width - WIN).step_by(64) {
@@ -147,7 +145,13 @@ pub fn run(out_dir: &Path) -> Result<String> {
         }
         std::fs::create_dir_all(out_dir).map_err(|e| crate::Error::io(out_dir, e))?;
         let path = out_dir.join("demo_lda.png");
-        crate::plot::lda_scatter_png(&path, lda, &samples)?;
+        crate::app::plot::lda_scatter_png(
+            &path,
+            "vctx demo: 6 half-octave scales on the first two discriminant axes",
+            lda,
+            &names,
+            &samples,
+        )?;
         report.push_str(&format!(
             "\nplot: {} (6 scales; first two discriminant axes; filled: training windows, hollow: test windows at 2x; crosses: prototypes; blue brick, orange grass, green gravel)\n",
             path.display()

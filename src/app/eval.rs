@@ -9,11 +9,15 @@ use std::collections::BTreeMap;
 /// The result of classifying a labelled test set.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
+    /// Fraction of the test samples classified as their label.
     pub accuracy: f64,
+    /// Per label: the fraction of its samples classified as it.
     pub per_class: BTreeMap<String, f64>,
     /// `confusion[true][predicted]`, over `classes` (the model's classes, then unknown test labels).
     pub confusion: Vec<Vec<u64>>,
+    /// The class names of the confusion matrix.
     pub classes: Vec<String>,
+    /// The classification mode.
     pub mode: Mode,
 }
 

@@ -9,18 +9,26 @@
 //! alone, run on the thread pool and are added in order, so the result does not depend on the
 //! thread count; a batch gives each worker whole frames instead.
 
-use crate::autocorr::{block_sum_squares, block_sums, row_blocks, MaskPlan, RowBlock};
-use crate::config::{Border, FeatureConfig, FeatureKind, Intensity, Stereo};
-use crate::error::{Error, Result};
-use crate::plane::Plane;
-use crate::pyramid::{pyr_down, Pyramid};
-use crate::spec::FeatureSpec;
-use crate::stream::Streamed;
-use crate::team::Team;
-use rayon::prelude::*;
+pub(crate) mod autocorr;
+pub(crate) mod isa;
+pub(crate) mod lanes;
+mod planar;
+pub mod pyramid;
+pub(crate) mod simd;
+pub(crate) mod stream;
+pub(crate) mod team;
 
-/// Pixels per row block: large enough to amortise a task, small enough to balance two cores.
-const BLOCK_PIXELS: usize = 8192;
+use crate::config::{FeatureConfig, Stereo};
+use crate::error::{Error, Result};
+use crate::frame::{AsFrame, Frame};
+use crate::plane::Plane;
+use crate::spec::FeatureSpec;
+use autocorr::MaskPlan;
+use planar::Planar;
+use pyramid::pyr_down;
+use rayon::prelude::*;
+use stream::{Image, Streamed};
+use team::Team;
 
 /// Everything one frame of one input size needs; allocated once per size.
 #[derive(Debug, Clone)]
@@ -43,20 +51,6 @@ enum Engine {
     Planar(Box<Planar>),
 }
 
-/// Pyramid planes, then the sums over fixed row blocks of each band.
-#[derive(Debug, Clone)]
-struct Planar {
-    pyramid: Pyramid,
-    /// The planes the sums read: the band itself, centred (acv) and/or zero-padded.
-    work: Vec<Plane>,
-    /// (band, block) of every task, in the fixed summation order.
-    tasks: Vec<(usize, RowBlock)>,
-    /// Per task: the mask sums then Σ b².
-    partial: Vec<f64>,
-    /// Per row of the tallest band: its sum (for acv's means).
-    row_sums: Vec<f64>,
-}
-
 impl FramePlan {
     fn new(spec: FeatureSpec, masks: &MaskPlan) -> FramePlan {
         let cfg = &spec.config;
@@ -77,29 +71,52 @@ impl FramePlan {
         }
     }
 
-    /// Features of one image into `out` (length `spec.image_len()`).
+    /// Features of one image into `out` (length `spec.image_len()`); `plane` is the image
+    /// itself when it is an f64 plane (the planar engine then reads it without a copy).
     fn run(
         &mut self,
-        image: &Plane,
+        image: &Frame,
+        plane: Option<&Plane>,
         masks: &MaskPlan,
         workers: Option<&Workers>,
         out: &mut [f64],
     ) -> Result<()> {
+        self.sums(image, plane, masks, workers);
+        // Normalise and combine (SPEC §3.2-§3.3).
+        self.spec.finish(&self.band_sums, masks.orders(), out)
+    }
+
+    /// The raw per-band sums of one image into `self.band_sums`: crop, then subsample (SPEC
+    /// §1), then the engine.
+    fn sums(
+        &mut self,
+        image: &Frame,
+        plane: Option<&Plane>,
+        masks: &MaskPlan,
+        workers: Option<&Workers>,
+    ) {
         let cfg = &self.spec.config;
-        // Crop, then subsample (SPEC §1).
         let [cl, cr, ct, cb] = cfg.crop.map(|v| v as usize);
-        let mut base: &Plane = image;
-        if cfg.crop != [0; 4] {
-            self.cropped.copy_rect_from(
-                image,
-                cl,
-                ct,
-                image.width - cl - cr,
-                image.height - ct - cb,
-            );
-            base = &self.cropped;
-        }
+        let (w, h) = (image.width() - cl - cr, image.height() - ct - cb);
         let halvings = cfg.subsample as usize;
+        let team = workers.map(|w| &w.team);
+        let sums = &mut self.band_sums;
+        if let (Engine::Streamed(streamed), 0) = (&mut self.engine, halvings) {
+            // The crop is an offset: the engine reads (or converts) the rows where they are.
+            let at = Image {
+                frame: *image,
+                x0: cl,
+                y0: ct,
+            };
+            return streamed.run(at, masks, sums, team);
+        }
+        let mut base: &Plane = match plane {
+            Some(p) if cfg.crop == [0; 4] => p,
+            _ => {
+                image.gray_rect_into(cl, ct, w, h, &mut self.cropped);
+                &self.cropped
+            }
+        };
         for i in 0..halvings {
             // Ping-pong between the two scratch planes: step i writes sub[i % 2].
             let [s0, s1] = &mut self.sub;
@@ -113,174 +130,16 @@ impl FramePlan {
         if halvings > 0 {
             base = &self.sub[(halvings - 1) % 2];
         }
-        let sums = &mut self.band_sums;
         match &mut self.engine {
-            Engine::Streamed(streamed) => streamed.run(base, masks, sums, workers.map(|w| &w.team)),
+            Engine::Streamed(streamed) => {
+                let at = Image {
+                    frame: Frame::from(base),
+                    x0: 0,
+                    y0: 0,
+                };
+                streamed.run(at, masks, sums, team)
+            }
             Engine::Planar(planar) => planar.run(cfg, base, masks, workers.map(|w| &w.pool), sums),
-        }
-        // Normalise and combine (SPEC §3.2-§3.3).
-        self.spec.finish(&self.band_sums, masks.orders(), out)
-    }
-}
-
-impl Planar {
-    fn new(spec: &FeatureSpec) -> Planar {
-        let cfg = &spec.config;
-        let r = cfg.grid.radius();
-        let pyramid = Pyramid::new(
-            cfg.scale_dist,
-            cfg.filter,
-            cfg.scales as usize,
-            spec.base.0,
-            spec.base.1,
-        );
-        let mut tasks = Vec::new();
-        let mut work = Vec::new();
-        for (b, &(w, h)) in spec.bands.iter().enumerate() {
-            let blocks = match cfg.border {
-                Border::Valid => {
-                    let direct = cfg.features == FeatureKind::Acf;
-                    work.push(if direct {
-                        Plane::default()
-                    } else {
-                        Plane::zeros(w, h)
-                    });
-                    row_blocks(r, h - r, r, w - 2 * r, BLOCK_PIXELS)
-                }
-                Border::Zero => {
-                    work.push(Plane::zeros(w + 2 * r, h + 2 * r));
-                    row_blocks(r, h + r, r, w, BLOCK_PIXELS)
-                }
-            };
-            tasks.extend(blocks.into_iter().map(|blk| (b, blk)));
-        }
-        Planar {
-            partial: vec![0.0; tasks.len() * (spec.masks_len() + 1)],
-            row_sums: vec![0.0; spec.bands.iter().map(|b| b.1).max().unwrap_or(0)],
-            pyramid,
-            work,
-            tasks,
-        }
-    }
-
-    /// The raw sums (then Σ b²) of every band of `base` into `band_sums`.
-    fn run(
-        &mut self,
-        cfg: &FeatureConfig,
-        base: &Plane,
-        masks: &MaskPlan,
-        pool: Option<&rayon::ThreadPool>,
-        band_sums: &mut [f64],
-    ) {
-        // One hand-off into the pool per frame: each `install` from outside it parks this
-        // thread and wakes a worker (~30 µs here), and a frame has a parallel section per blur,
-        // per band copy and for the sums.
-        match pool {
-            Some(p) => p.install(|| self.sections(cfg, base, masks, true, band_sums)),
-            None => self.sections(cfg, base, masks, false, band_sums),
-        }
-    }
-
-    /// [`Self::run`]'s work, its sections in parallel on the current pool when `parallel`.
-    fn sections(
-        &mut self,
-        cfg: &FeatureConfig,
-        base: &Plane,
-        masks: &MaskPlan,
-        parallel: bool,
-        band_sums: &mut [f64],
-    ) {
-        let r = cfg.grid.radius();
-        let stride = masks.len() + 1;
-        let pyramid = &mut self.pyramid;
-        pyramid.parallel = parallel;
-        pyramid.build(base);
-
-        // The planes the sums read: the bands themselves for acf with the valid border, else
-        // centred and/or zero-padded copies. Both passes run over rows on the pool: serial,
-        // they were a fifth of an acv frame on two threads, with the other core idle.
-        let direct = cfg.features == FeatureKind::Acf && cfg.border == Border::Valid;
-        for (band, work) in pyramid.bands.iter().zip(self.work.iter_mut()) {
-            if direct {
-                break;
-            }
-            let mean = match cfg.features {
-                FeatureKind::Acf => 0.0,
-                FeatureKind::Acv => {
-                    let rows = &mut self.row_sums[..band.height];
-                    let sum_rows = |(s, row): (&mut f64, &[f64])| *s = row.iter().sum::<f64>();
-                    match parallel {
-                        true => rows
-                            .par_iter_mut()
-                            .zip(band.data.par_chunks(band.width))
-                            .for_each(sum_rows),
-                        false => rows
-                            .iter_mut()
-                            .zip(band.data.chunks(band.width))
-                            .for_each(sum_rows),
-                    }
-                    // Rows added in order: the bits do not depend on the thread count.
-                    rows.iter().sum::<f64>() / band.data.len() as f64
-                }
-            };
-            // Work row y + pad (from column pad) = band row y − mean.
-            let pad = match cfg.border {
-                Border::Valid => 0,
-                Border::Zero => r,
-            };
-            let ww = work.width;
-            let rows = &mut work.data[pad * ww..(pad + band.height) * ww];
-            let centre = |(dst, src): (&mut [f64], &[f64])| {
-                for (w, b) in dst[pad..pad + src.len()].iter_mut().zip(src) {
-                    *w = b - mean;
-                }
-            };
-            match parallel {
-                true => rows
-                    .par_chunks_mut(ww)
-                    .zip(band.data.par_chunks(band.width))
-                    .for_each(centre),
-                false => rows
-                    .chunks_mut(ww)
-                    .zip(band.data.chunks(band.width))
-                    .for_each(centre),
-            }
-        }
-
-        // Sums over fixed row blocks, in parallel, then added in block order.
-        let rms = cfg.intensity == Intensity::Rms;
-        let planes = if direct { &pyramid.bands } else { &self.work };
-        let job = |(&(b, blk), part): (&(usize, RowBlock), &mut [f64])| {
-            part.fill(0.0);
-            let plane = &planes[b];
-            block_sums(
-                masks,
-                &plane.data,
-                plane.width,
-                blk,
-                &mut part[..stride - 1],
-            );
-            if rms {
-                part[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
-            }
-        };
-        match parallel && self.tasks.len() > 1 {
-            true => self
-                .tasks
-                .par_iter()
-                .zip(self.partial.par_chunks_mut(stride))
-                .for_each(job),
-            false => self
-                .tasks
-                .iter()
-                .zip(self.partial.chunks_mut(stride))
-                .for_each(job),
-        }
-        band_sums.fill(0.0);
-        for (&(b, _), part) in self.tasks.iter().zip(self.partial.chunks(stride)) {
-            for (acc, v) in band_sums[b * stride..(b + 1) * stride].iter_mut().zip(part) {
-                *acc += v;
-            }
         }
     }
 }
@@ -358,6 +217,12 @@ impl CpuExtractor {
         self.threads
     }
 
+    /// The kernel variant in use: `"avx512"`, `"avx2"` or `"baseline"` (the best the CPU
+    /// has, capped by `VCTX_ISA`).
+    pub fn kernels(&self) -> &'static str {
+        isa::isa().name()
+    }
+
     /// Length of one sample's feature vector.
     pub fn descriptor_len(&self) -> usize {
         crate::spec::descriptor_len(&self.config)
@@ -381,14 +246,13 @@ impl CpuExtractor {
         Ok(())
     }
 
-    /// [`crate::spec::check_batch`] on the extractor's rayon pool when it has one (the finite
+    /// [`crate::spec::check_frames`] on the extractor's rayon pool when it has one (the finite
     /// check is memory-bound).
-    fn check_images(&self, images: &[Plane]) -> Result<()> {
+    fn check_images<F: AsFrame + Sync>(&self, images: &[F]) -> Result<()> {
+        let frames = images.iter().map(AsFrame::as_frame);
         match &self.workers {
-            Some(w) => w
-                .pool
-                .install(|| crate::spec::check_batch(images.iter(), true)),
-            None => crate::spec::check_batch(images.iter(), false),
+            Some(w) => w.pool.install(|| crate::spec::check_frames(frames, true)),
+            None => crate::spec::check_frames(frames, false),
         }
     }
 
@@ -398,6 +262,7 @@ impl CpuExtractor {
     /// has finite pixels, and the pixels are only read again (for the error) when a feature is
     /// not. That saves a pass over the frame (~5% of a 640x480 one). With a crop, pixels outside
     /// it reach nothing, so they are checked first, as an unused NaN is still an error.
+    /// Integer pixels (camera frames) cannot be NaN and are never checked.
     fn checks_after(&self) -> bool {
         self.config.crop == [0; 4]
     }
@@ -405,12 +270,15 @@ impl CpuExtractor {
     /// `extract` (the features of `images` into `out`) with the finite-pixel check before it,
     /// or after it under [`Self::checks_after`]: then a failure or a non-finite feature is the
     /// pixels' error when they have one, the error the check before would have given.
-    fn checked(
+    fn checked<F: AsFrame + Sync>(
         &mut self,
-        images: &[Plane],
+        images: &[F],
         out: &mut [f64],
         extract: impl FnOnce(&mut Self, &mut [f64]) -> Result<()>,
     ) -> Result<()> {
+        for im in images {
+            im.as_frame().check_len()?;
+        }
         if !self.checks_after() {
             self.check_images(images)?;
             return extract(self, out);
@@ -423,31 +291,42 @@ impl CpuExtractor {
     }
 
     /// Features of one image (ignoring the stereo setting) into `out` (`image_len` values).
-    fn image_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+    fn image_into<F: AsFrame + Sync>(&mut self, image: &F, out: &mut [f64]) -> Result<()> {
         self.checked(std::slice::from_ref(image), out, |ex, out| {
-            ex.ensure_plans(image.width, image.height, 1)?;
+            let frame = image.as_frame();
+            ex.ensure_plans(frame.width(), frame.height(), 1)?;
             let workers = ex.workers.as_deref();
-            ex.plans[0].run(image, &ex.masks, workers, out)
+            ex.plans[0].run(&frame, image.as_plane(), &ex.masks, workers, out)
         })
     }
 
-    /// The feature vector of one mono image (`descriptor_len` values, `stereo` must be `mono`).
-    pub fn extract_into(&mut self, image: &Plane, out: &mut [f64]) -> Result<()> {
+    /// The feature vector of one mono image (`descriptor_len` values, `stereo` must be
+    /// `mono`): an f64 [`Plane`] or a borrowed camera [`Frame`].
+    pub fn extract_into<F: AsFrame + Sync>(&mut self, image: &F, out: &mut [f64]) -> Result<()> {
         crate::spec::check_mono_output(&self.config, "a single image", 1, out.len())?;
         self.image_into(image, out)
     }
 
     /// The feature vector of one mono image.
-    pub fn extract(&mut self, image: &Plane) -> Result<Vec<f64>> {
+    pub fn extract<F: AsFrame + Sync>(&mut self, image: &F) -> Result<Vec<f64>> {
         let mut out = vec![0.0; self.descriptor_len()];
         self.extract_into(image, &mut out)?;
         Ok(out)
     }
 
+    /// The feature vector of one camera frame (the same as [`Self::extract`]).
+    pub fn extract_frame(&mut self, frame: &Frame) -> Result<Vec<f64>> {
+        self.extract(frame)
+    }
+
     /// The samples of a stereo pair under the configured `stereo` mode: one vector for `mono`
     /// (left only), `add` and `concat`; two (left, right) for `pair`.
-    pub fn extract_pair(&mut self, left: &Plane, right: &Plane) -> Result<Vec<Vec<f64>>> {
-        crate::spec::check_pair(left, right)?;
+    pub fn extract_pair<F: AsFrame + Sync>(
+        &mut self,
+        left: &F,
+        right: &F,
+    ) -> Result<Vec<Vec<f64>>> {
+        crate::spec::check_pair(&left.as_frame(), &right.as_frame())?;
         let n = crate::spec::image_len(&self.config);
         let mut l = vec![0.0; n];
         self.image_into(left, &mut l)?;
@@ -461,7 +340,11 @@ impl CpuExtractor {
 
     /// Feature vectors of a batch of equally sized mono images into `out`
     /// (`images.len() * descriptor_len` values), whole frames spread over the workers.
-    pub fn extract_batch(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+    pub fn extract_batch<F: AsFrame + Sync>(
+        &mut self,
+        images: &[F],
+        out: &mut [f64],
+    ) -> Result<()> {
         crate::spec::check_mono_output(&self.config, "extract_batch", images.len(), out.len())?;
         if images.is_empty() {
             return Ok(());
@@ -470,20 +353,20 @@ impl CpuExtractor {
     }
 
     /// [`Self::extract_batch`] after its checks.
-    fn batch_into(&mut self, images: &[Plane], out: &mut [f64]) -> Result<()> {
+    fn batch_into<F: AsFrame + Sync>(&mut self, images: &[F], out: &mut [f64]) -> Result<()> {
         let d = self.descriptor_len();
-        let first = &images[0];
-        // check_batch's size rule, which it no longer meets first when the pixels are checked
+        let first = images[0].as_frame();
+        // check_frames's size rule, which it no longer meets first when the pixels are checked
         // after (see `checks_after`).
-        crate::spec::check_batch_sizes(images)?;
+        crate::spec::check_frame_sizes(images.iter().map(AsFrame::as_frame))?;
         let workers = self.threads.min(images.len()).max(1);
-        self.ensure_plans(first.width, first.height, workers)?;
+        self.ensure_plans(first.width(), first.height(), workers)?;
         let per = images.len().div_ceil(workers);
         let masks = &self.masks;
         let plans = &mut self.plans[..workers];
-        let job = |(plan, (ims, outs)): (&mut FramePlan, (&[Plane], &mut [f64]))| -> Result<()> {
+        let job = |(plan, (ims, outs)): (&mut FramePlan, (&[F], &mut [f64]))| -> Result<()> {
             for (im, o) in ims.iter().zip(outs.chunks_mut(d)) {
-                plan.run(im, masks, None, o)?;
+                plan.run(&im.as_frame(), im.as_plane(), masks, None, o)?;
             }
             Ok(())
         };
@@ -503,3 +386,6 @@ impl CpuExtractor {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -16,7 +16,7 @@
 //! (column l·m + 2i is lane l of vector 2i, and column l·m/2 + i of the half-width row), so
 //! E_{o+1} = H_o decimated is a copy of every other vector.
 
-use crate::autocorr::{Portable, Simd, LANES};
+use crate::cpu::simd::{Portable, Simd, LANES};
 
 /// Margin vectors a row keeps on each side: a blur's reach (a 5x5 window's too).
 pub(crate) const MARGIN: usize = 2;
@@ -139,7 +139,7 @@ impl MarginRow {
 
     /// Vector 0 (the vectors −MARGIN .. m + MARGIN are in the buffer).
     pub fn origin(&mut self) -> *mut f64 {
-        let a = crate::autocorr::align64(&self.data);
+        let a = crate::cpu::simd::align64(&self.data);
         // SAFETY: a + MARGIN·LANES is inside the buffer (its length is at least that + m).
         unsafe { self.data.as_mut_ptr().add(a + MARGIN * LANES) }
     }
@@ -222,7 +222,7 @@ unsafe fn blur_image_row<S: Simd>(
     let (w, m) = (lanes.w, lanes.m);
     assert!(flat.len() >= flat_len(lanes) && rows.iter().all(|r| r.len() == w));
     // Inlined here, so compiled for S's features (`mul_add` an FMA instruction).
-    crate::pyramid::blur_column(rows, &mut flat[..w]);
+    crate::cpu::pyramid::blur_column(rows, &mut flat[..w]);
     let f = flat.as_ptr();
     for j0 in (0..m).step_by(LANES) {
         let src = std::array::from_fn(|l| f.add(l * m + j0));
@@ -238,24 +238,24 @@ macro_rules! with_simd {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f,avx2,fma")]
         unsafe fn avx512($($arg: $ty),*) {
-            type $S = crate::autocorr::x86::Avx512;
+            type $S = crate::cpu::simd::x86::Avx512;
             $body
         }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
         unsafe fn avx2($($arg: $ty),*) {
-            type $S = crate::autocorr::x86::Avx2;
+            type $S = crate::cpu::simd::x86::Avx2;
             $body
         }
         unsafe fn baseline($($arg: $ty),*) {
             type $S = Portable;
             $body
         }
-        match crate::isa::isa() {
+        match crate::cpu::isa::isa() {
             #[cfg(target_arch = "x86_64")]
-            crate::isa::Isa::Avx512 => avx512($($arg),*),
+            crate::cpu::isa::Isa::Avx512 => avx512($($arg),*),
             #[cfg(target_arch = "x86_64")]
-            crate::isa::Isa::Avx2 => avx2($($arg),*),
+            crate::cpu::isa::Isa::Avx2 => avx2($($arg),*),
             _ => baseline($($arg),*),
         }
     }};
@@ -377,7 +377,7 @@ pub(crate) fn from_row_major(lanes: Lanes, row: &[f64]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pyramid::{blur_output_row, reflect101};
+    use crate::cpu::pyramid::{blur_output_row, reflect101};
 
     fn noise(n: usize, seed: u64) -> Vec<f64> {
         let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
@@ -445,7 +445,7 @@ mod tests {
             // The margins of the last vertical pass: every shifted column a blur reads.
             let p = t.origin();
             let mut vertical = vec![0.0; w];
-            crate::pyramid::blur_column(rm, &mut vertical);
+            crate::cpu::pyramid::blur_column(rm, &mut vertical);
             // Reflect-101 at both ends (one reflection: only columns −2 ..= w + 1 are read).
             let col = |c: isize| {
                 let c = if c < w as isize {

@@ -37,22 +37,33 @@ pub fn synthetic_frame(width: usize, height: usize, seed: u64) -> Plane {
 /// What a benchmark run measured.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchReport {
+    /// Frames per second over the timed calls.
     pub fps: f64,
+    /// Mean milliseconds per frame.
     pub ms_per_frame: f64,
+    /// Frame width.
     pub width: usize,
+    /// Frame height.
     pub height: usize,
+    /// Length of a feature vector.
     pub features: usize,
+    /// `"cpu"` or `"gpu"`.
     pub backend: String,
     /// The GPU adapter (null on the CPU).
     pub adapter: Option<String>,
+    /// Worker threads (CPU).
     pub threads: usize,
+    /// Frames per call.
     pub batch: usize,
+    /// Frames timed.
     pub frames: usize,
     /// Per-frame times of the timed calls (a call's time over its batch): fastest, median and
     /// 90th percentile, in ms. On a shared machine the mean (`ms_per_frame`) moves with the
     /// neighbours' load; the fastest calls show what the code itself can do.
     pub ms_min: f64,
+    /// Median per-frame time of the timed calls (ms).
     pub ms_median: f64,
+    /// 90th percentile per-frame time of the timed calls (ms).
     pub ms_p90: f64,
 }
 

@@ -19,19 +19,7 @@ pub fn read_list(path: &Path) -> Result<Vec<PathBuf>> {
         .collect())
 }
 
-/// Quotes a CSV field when it holds a comma, quote or line break.
-pub fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
-/// Formats a value in Rust's shortest round-trip form (`{:?}`: `0.25`, `1e-7`, `3.0`).
-pub fn fmt_f64(v: f64) -> String {
-    format!("{v:?}")
-}
+pub use crate::service::logs::{csv_field, fmt_f64};
 
 /// Writes one CSV row: a name then values.
 pub fn write_row(out: &mut dyn Write, name: &str, values: &[f64]) -> std::io::Result<()> {

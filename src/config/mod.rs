@@ -1,0 +1,770 @@
+//! Configuration (SPEC §8): the modern TOML form and the thesis's legacy `recog.cfg` form
+//! ([`legacy`]). Every key is optional; defaults are the SPEC's.
+//!
+//! ```toml
+//! [features]      # SPEC §1-§3: what a feature vector is
+//! features = "acf"        # acf | acv
+//! grid = "3x3"            # 3x3 | 5x5
+//! scales = 6              # 1..12
+//! scale_dist = "half_octave"  # octave | half_octave
+//! filter = "laplace"      # laplace | gauss
+//! orders = [0, 1, 2]      # any non-empty ascending subset of 0, 1, 2
+//! border = "valid"        # valid | zero
+//! normalize = "mean"      # mean | sum
+//! intensity = "none"      # none | rms
+//! combine = "add"         # add | concat
+//! crop = [0, 0, 0, 0]     # pixels removed: left, right, top, bottom
+//! subsample = 0           # pyr_down halvings before the pyramid
+//! stereo = "mono"         # mono | add | concat | pair
+//!
+//! [classifier]    # SPEC §4
+//! mode = "transformed"    # transformed | complete | euclidean
+//! priors = "empirical"    # empirical | uniform
+//! shrinkage = 0.0         # 0 <= alpha < 1, or "auto" (OAS on the correlation scale)
+//! epsilon = 1.0           # rank tolerance, a multiple of numpy's D·2⁻⁵² (SPEC §4.2)
+//! max_classes = 42        # 2..200
+//! scale_shifts = 0        # band-shift training (SPEC §9.1): k extra shifted samples per image
+//! power = 1.0             # signed power of the features before the classifier (1 = off)
+//!
+//! [cluster]       # SPEC §5
+//! border = "between"      # none | between | within | novelty
+//! within_sigmas = 2.0
+//! update = "all"          # all | new
+//!
+//! [novelty]       # SPEC §5.1: the novelty test of classify --reject and border = "novelty"
+//! false_alarm = 0.01      # 0 < rate < 1: known-class samples called novel
+//! persist = 3             # consecutive novel frames that found a class
+//! shrinkage = 0.05        # alpha of the covariance the test uses
+//!
+//! [stabilize]     # SPEC §6, for streams: beta, or tau_filter with dt
+//! beta = 0.2              # 0 < beta <= 1
+//!
+//! [service]       # vctx serve: limits and file access
+//! root = "frames"         # image paths resolve inside this folder (default: none)
+//! allow_any_path = false  # without a root: read any path the client names
+//! max_line_bytes = 33554432
+//! max_image_bytes = 67108864
+//! max_pixels = 16777216   # 4096 x 4096
+//! max_connections = 64
+//! idle_timeout = 300      # seconds without a request before a connection is closed
+//! workers = 0             # decode and extraction threads (0: one per core)
+//!
+//! [files]         # the legacy file keys; only from a configuration the operator passes,
+//! use_classifier = "model.vctx"   # never from a model file
+//! ```
+//!
+//! The clustering border lives in `[cluster]` so that it cannot be confused with the feature
+//! border (`[features] border`), which is a different thing with the same name in the SPEC.
+
+mod legacy;
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// An enumerated setting: serde and clap spell it as the configuration does.
+macro_rules! string_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $s:literal),+ $(,)? } default $def:ident) => {
+        $(#[$m])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+        pub enum $name { $($(#[$vm])* #[serde(rename = $s)] #[cfg_attr(feature = "cli", value(name = $s))] $var),+ }
+        impl Default for $name { fn default() -> Self { $name::$def } }
+        impl $name {
+            /// The accepted spellings, as the configuration and CLI write them.
+            pub const NAMES: &'static [&'static str] = &[$($s),+];
+            /// The configuration spelling of this value.
+            pub fn as_str(self) -> &'static str { match self { $($name::$var => $s),+ } }
+            /// Parses a configuration spelling; `key` names the setting in the error.
+            pub fn parse(key: &str, s: &str) -> Result<Self> {
+                match s { $($s => Ok($name::$var),)+
+                    _ => Err(Error::invalid(key, s, Self::NAMES.join(" | "))) }
+            }
+        }
+        impl std::fmt::Display for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result { f.write_str(self.as_str()) }
+        }
+        impl std::str::FromStr for $name {
+            type Err = Error;
+            fn from_str(s: &str) -> Result<Self> { Self::parse(stringify!($name), s) }
+        }
+    };
+}
+
+string_enum!(
+    /// Autocorrelation of the band as it is, or of the band minus its mean (SPEC §3.2).
+    FeatureKind {
+        /// Autocorrelation: the band as it is.
+        Acf = "acf",
+        /// Autocovariance: the band minus its mean.
+        Acv = "acv",
+    } default Acf);
+string_enum!(
+    /// Displacement window: radius 1 or 2 (SPEC §3.1).
+    Grid {
+        /// Radius 1: 35 masks.
+        G3x3 = "3x3",
+        /// Radius 2: 219 masks.
+        G5x5 = "5x5",
+    } default G3x3);
+string_enum!(
+    /// Pyramid spacing (SPEC §2).
+    ScaleDist {
+        /// Burt & Adelson octaves (OpenCV `pyrDown` / `pyrUp`).
+        Octave = "octave",
+        /// Half octaves: a cascade of binomial blurs, decimated every two levels.
+        HalfOctave = "half_octave",
+    } default HalfOctave);
+string_enum!(
+    /// Band-pass (difference of levels) or low-pass (the levels) bands (SPEC §2).
+    Filter {
+        /// Band-pass: each level minus the next.
+        Laplace = "laplace",
+        /// Low-pass: the levels themselves.
+        Gauss = "gauss",
+    } default Laplace);
+string_enum!(
+    /// Reference points of the sums: valid interior or zero outside the band (SPEC §3.2).
+    Border {
+        /// The points whose window lies inside the band.
+        Valid = "valid",
+        /// Every point, the band zero outside.
+        Zero = "zero",
+    } default Valid);
+string_enum!(
+    /// Per-band mean, or raw sum over the band divided by the base image's pixel count (SPEC §3.2).
+    Normalize {
+        /// Per-band mean (views filled by the context).
+        Mean = "mean",
+        /// Raw sums over the base image's pixel count (isolated objects).
+        Sum = "sum",
+    } default Mean);
+string_enum!(
+    /// Optional contrast invariance: divide order-k features by rms^(k+1) (SPEC §3.2).
+    Intensity {
+        /// As computed.
+        None = "none",
+        /// Divided by the band's rms to the power k + 1.
+        Rms = "rms",
+    } default None);
+string_enum!(
+    /// Sum the band vectors (Kreutz) or concatenate them finest first (Otsu) (SPEC §3.3).
+    Combine {
+        /// The band vectors added.
+        Add = "add",
+        /// The band vectors concatenated, finest first.
+        Concat = "concat",
+    } default Add);
+string_enum!(
+    /// How a left/right pair becomes samples (SPEC §1).
+    Stereo {
+        /// The left image only.
+        Mono = "mono",
+        /// The two vectors added.
+        Add = "add",
+        /// The two vectors concatenated, left first.
+        Concat = "concat",
+        /// Two samples, left and right.
+        Pair = "pair",
+    } default Mono);
+string_enum!(
+    /// Distance used by the classifier (SPEC §4.3).
+    Mode {
+        /// Euclidean in the discriminant (Fisher LDA) space.
+        Transformed = "transformed",
+        /// Mahalanobis under the pooled covariance (whitened space).
+        Complete = "complete",
+        /// Euclidean in the raw feature space (the thesis's comparison).
+        Euclidean = "euclidean",
+    } default Transformed);
+string_enum!(
+    /// Class priors of the posterior (SPEC §4.3).
+    Priors {
+        /// N_k / N.
+        Empirical = "empirical",
+        /// 1 / M.
+        Uniform = "uniform",
+    } default Empirical);
+string_enum!(
+    /// Border of the nearest class in on-line clustering (SPEC §5).
+    ClusterBorder {
+        /// No border: always the nearest class.
+        None = "none",
+        /// The mean distance from the nearest prototype to the others.
+        Between = "between",
+        /// The nearest class's spread plus `within_sigmas` standard deviations.
+        Within = "within",
+        /// The calibrated novelty test, for a persistent run of frames (SPEC §5.1).
+        Novelty = "novelty",
+    } default Between);
+string_enum!(
+    /// Which classes clustering trains (SPEC §5).
+    Update {
+        /// Every assigned sample is trained.
+        All = "all",
+        /// Only samples assigned to classes that clustering created.
+        New = "new",
+    } default All);
+
+impl Grid {
+    /// Window radius r.
+    pub fn radius(self) -> usize {
+        match self {
+            Grid::G3x3 => 1,
+            Grid::G5x5 => 2,
+        }
+    }
+}
+
+/// What a feature vector is: SPEC §1-§3. Plain data; [`crate::FeatureSpec`] validates it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureConfig {
+    /// acf or acv (SPEC §3.2).
+    pub features: FeatureKind,
+    /// 3x3 or 5x5 displacements (SPEC §3.1).
+    pub grid: Grid,
+    /// Number of bands, 1 to 12 (SPEC §2).
+    pub scales: u32,
+    /// Octave or half-octave spacing (SPEC §2).
+    pub scale_dist: ScaleDist,
+    /// Band-pass or low-pass bands (SPEC §2).
+    pub filter: Filter,
+    /// Mask orders summed (SPEC §3.1).
+    pub orders: Vec<u32>,
+    /// Reference points of the sums (SPEC §3.2).
+    pub border: Border,
+    /// Per-band normalisation (SPEC §3.2).
+    pub normalize: Normalize,
+    /// Contrast normalisation (SPEC §3.2).
+    pub intensity: Intensity,
+    /// How bands combine (SPEC §3.3).
+    pub combine: Combine,
+    /// Pixels removed from the left, right, top and bottom, before subsampling.
+    pub crop: [u32; 4],
+    /// Number of `pyr_down` halvings applied after cropping.
+    pub subsample: u32,
+    /// How a stereo pair becomes samples (SPEC §1).
+    pub stereo: Stereo,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        FeatureConfig {
+            features: FeatureKind::Acf,
+            grid: Grid::G3x3,
+            scales: 6,
+            scale_dist: ScaleDist::HalfOctave,
+            filter: Filter::Laplace,
+            orders: vec![0, 1, 2],
+            border: Border::Valid,
+            normalize: Normalize::Mean,
+            intensity: Intensity::None,
+            combine: Combine::Add,
+            crop: [0; 4],
+            subsample: 0,
+            stereo: Stereo::Mono,
+        }
+    }
+}
+
+/// Largest number of scales accepted (with band shifts: scales + shifts).
+pub const MAX_SCALES: u32 = 12;
+/// Largest mask order supported.
+pub const MAX_ORDER: u32 = 2;
+
+impl FeatureConfig {
+    /// Checks every value's range; the error names the key and what is accepted.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_SCALES).contains(&self.scales) {
+            return Err(Error::invalid(
+                "features.scales",
+                self.scales,
+                format!("an integer from 1 to {MAX_SCALES}"),
+            ));
+        }
+        let orders_ok = !self.orders.is_empty()
+            && self.orders.iter().all(|&o| o <= MAX_ORDER)
+            && self.orders.windows(2).all(|w| w[0] < w[1]);
+        if !orders_ok {
+            return Err(Error::invalid(
+                "features.orders",
+                format!("{:?}", self.orders),
+                "a non-empty ascending list of distinct orders from {0, 1, 2}",
+            ));
+        }
+        if self.subsample > 16 {
+            return Err(Error::invalid(
+                "features.subsample",
+                self.subsample,
+                "0 to 16 halvings",
+            ));
+        }
+        Ok(())
+    }
+
+    /// One line naming the settings that decide the pyramid's size, for error messages.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} {} scales, {}, {} border, crop {:?}, subsample {}",
+            self.scales, self.scale_dist, self.grid, self.border, self.crop, self.subsample
+        )
+    }
+
+    /// The configuration with `extra` more bands (band-shift training, SPEC §9.1).
+    pub fn with_extra_bands(&self, extra: u32) -> Result<FeatureConfig> {
+        let total = self.scales + extra;
+        if total > MAX_SCALES {
+            return Err(Error::invalid(
+                "classifier.scale_shifts",
+                extra,
+                format!(
+                    "at most {} with {} scales (scales + scale_shifts <= {MAX_SCALES})",
+                    MAX_SCALES - self.scales.min(MAX_SCALES),
+                    self.scales
+                ),
+            ));
+        }
+        Ok(FeatureConfig {
+            scales: total,
+            ..self.clone()
+        })
+    }
+}
+
+/// Shrinkage of the pooled covariance (SPEC §4.2): a fixed α, or estimated from the training
+/// statistics (`"auto"`: the Oracle Approximating Shrinkage of the correlation matrix).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shrinkage {
+    /// W ← (1 − α) W + α (tr W / D) I, 0 ≤ α < 1 (SPEC §4.2, scikit-learn's float shrinkage).
+    Fixed(f64),
+    /// α estimated by OAS from the statistics alone, applied to the correlation matrix
+    /// (C ← (1 − α) C + α I), as scikit-learn's `shrinkage="auto"` standardises first.
+    Auto,
+}
+
+impl Default for Shrinkage {
+    fn default() -> Self {
+        Shrinkage::Fixed(0.0)
+    }
+}
+
+impl Serialize for Shrinkage {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            Shrinkage::Fixed(a) => s.serialize_f64(*a),
+            Shrinkage::Auto => s.serialize_str("auto"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Shrinkage {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Number(f64),
+            Text(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Number(a) => Ok(Shrinkage::Fixed(a)),
+            Raw::Text(t) if t == "auto" => Ok(Shrinkage::Auto),
+            Raw::Text(t) => Err(serde::de::Error::custom(format!(
+                "invalid shrinkage {t:?}: accepted a number 0 <= alpha < 1 or \"auto\""
+            ))),
+        }
+    }
+}
+
+impl std::str::FromStr for Shrinkage {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || Error::invalid("shrinkage", s, "a number 0 <= alpha < 1, or auto");
+        match s {
+            "auto" => Ok(Shrinkage::Auto),
+            _ => {
+                let a: f64 = s.parse().map_err(|_| bad())?;
+                if (0.0..1.0).contains(&a) {
+                    Ok(Shrinkage::Fixed(a))
+                } else {
+                    Err(bad())
+                }
+            }
+        }
+    }
+}
+
+/// numpy's `matrix_rank` tolerance unit: eigenvalues up to D · 2⁻⁵² of the largest cannot be
+/// told from zero by rounding.
+pub const RANK_EPSILON: f64 = f64::EPSILON;
+
+/// Classifier settings (SPEC §4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClassifierConfig {
+    /// The distance classification uses (SPEC §4.3).
+    pub mode: Mode,
+    /// Class priors of the posterior (SPEC §4.3).
+    pub priors: Priors,
+    /// Shrinkage of the pooled covariance: a fixed α ∈ [0, 1) or `"auto"`.
+    pub shrinkage: Shrinkage,
+    /// Rank tolerance of the whitening, as a multiple of numpy's: eigenvalues of the
+    /// correlation matrix at or below `epsilon` · D · 2⁻⁵² · λ_max are dropped (SPEC §4.2).
+    pub epsilon: f64,
+    /// Most classes a model may hold (legacy `Classes`).
+    pub max_classes: u32,
+    /// Band-shift training (SPEC §9.1): each training image also gives the samples of its bands
+    /// shifted by 1 ..= k half-octave steps (0 = off).
+    pub scale_shifts: u32,
+    /// Signed power p applied to each feature before the classifier, sign(x)·|x|^p (1 = off).
+    pub power: f64,
+}
+
+impl Default for ClassifierConfig {
+    fn default() -> Self {
+        ClassifierConfig {
+            mode: Mode::Transformed,
+            priors: Priors::Empirical,
+            shrinkage: Shrinkage::Fixed(0.0),
+            epsilon: 1.0,
+            max_classes: 42,
+            scale_shifts: 0,
+            power: 1.0,
+        }
+    }
+}
+
+impl ClassifierConfig {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<()> {
+        if let Shrinkage::Fixed(a) = self.shrinkage {
+            if !(0.0..1.0).contains(&a) {
+                return Err(Error::invalid(
+                    "classifier.shrinkage",
+                    a,
+                    "a number 0 <= alpha < 1, or \"auto\"",
+                ));
+            }
+        }
+        if !(self.epsilon.is_finite() && self.epsilon >= 0.0) {
+            return Err(Error::invalid(
+                "classifier.epsilon",
+                self.epsilon,
+                "a finite multiple >= 0 of the rank tolerance D * 2^-52 (1 = numpy's)",
+            ));
+        }
+        if !(2..=200).contains(&self.max_classes) {
+            return Err(Error::invalid(
+                "classifier.max_classes",
+                self.max_classes,
+                "an integer from 2 to 200",
+            ));
+        }
+        if self.scale_shifts >= MAX_SCALES {
+            return Err(Error::invalid(
+                "classifier.scale_shifts",
+                self.scale_shifts,
+                format!("0 to {} extra half-octave shifts", MAX_SCALES - 1),
+            ));
+        }
+        if !(self.power.is_finite() && self.power > 0.0 && self.power <= 1.0) {
+            return Err(Error::invalid(
+                "classifier.power",
+                self.power,
+                "a number 0 < p <= 1 (1 = off)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// On-line clustering settings (SPEC §5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClusterConfig {
+    /// The border a sample must cross to found a class.
+    pub border: ClusterBorder,
+    /// Standard deviations of the `within` border.
+    pub within_sigmas: f64,
+    /// Which classes assigned samples are trained into.
+    pub update: Update,
+}
+
+impl Default for ClusterConfig {
+    fn default() -> Self {
+        ClusterConfig {
+            border: ClusterBorder::Between,
+            within_sigmas: 2.0,
+            update: Update::All,
+        }
+    }
+}
+
+/// The novelty test (SPEC §5.1; its contract is in `docs/NOVELTY.md`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NoveltyConfig {
+    /// The rate at which samples of a known class are called novel, 0 < rate < 1.
+    pub false_alarm: f64,
+    /// Consecutive novel frames before clustering founds a class (`border = "novelty"`).
+    pub persist: u32,
+    /// Shrinkage α of the covariance the test measures with (0 ≤ α < 1).
+    pub shrinkage: f64,
+}
+
+impl Default for NoveltyConfig {
+    fn default() -> Self {
+        NoveltyConfig {
+            false_alarm: 0.01,
+            persist: 3,
+            shrinkage: 0.05,
+        }
+    }
+}
+
+impl NoveltyConfig {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.false_alarm > 0.0 && self.false_alarm < 1.0) {
+            return Err(Error::invalid(
+                "novelty.false_alarm",
+                self.false_alarm,
+                "a rate 0 < false_alarm < 1",
+            ));
+        }
+        if !(1..=1000).contains(&self.persist) {
+            return Err(Error::invalid(
+                "novelty.persist",
+                self.persist,
+                "1 to 1000 consecutive frames",
+            ));
+        }
+        if !(0.0..1.0).contains(&self.shrinkage) {
+            return Err(Error::invalid(
+                "novelty.shrinkage",
+                self.shrinkage,
+                "a number 0 <= alpha < 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Temporal stabilisation of a frame stream (SPEC §6): `beta` directly, or `tau_filter`
+/// seconds with frames `dt` seconds apart (β = dt / tau_filter clamped to (0, 1]); neither
+/// gives β = 0.2.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StabilizeConfig {
+    /// The filter gain β directly.
+    pub beta: Option<f64>,
+    /// The filter's time constant (s), with `dt`.
+    pub tau_filter: Option<f64>,
+    /// Seconds between frames, with `tau_filter`.
+    pub dt: Option<f64>,
+}
+
+impl StabilizeConfig {
+    /// The filter these settings describe (errors name the key and what is accepted).
+    pub fn stabilizer(&self) -> Result<crate::Stabilizer> {
+        use crate::stabilize::{Stabilizer, DEFAULT_BETA};
+        let named = |e: Error, key: &str| match e {
+            Error::InvalidValue {
+                value, accepted, ..
+            } => Error::InvalidValue {
+                name: format!("stabilize.{key}"),
+                value,
+                accepted,
+            },
+            other => other,
+        };
+        match (self.beta, self.tau_filter, self.dt) {
+            (Some(b), None, None) => Stabilizer::new(b).map_err(|e| named(e, "beta")),
+            (None, Some(tau), Some(dt)) => Stabilizer::from_time(dt, tau).map_err(|e| match &e {
+                Error::InvalidValue { name, .. } if name == "dt" => named(e, "dt"),
+                _ => named(e, "tau_filter"),
+            }),
+            (None, None, None) => Stabilizer::new(DEFAULT_BETA),
+            _ => Err(Error::invalid(
+                "stabilize",
+                format!(
+                    "beta = {:?}, tau_filter = {:?}, dt = {:?}",
+                    self.beta, self.tau_filter, self.dt
+                ),
+                "either beta alone, or tau_filter together with dt",
+            )),
+        }
+    }
+}
+
+/// The recognition service's limits and file access (see `vctx serve`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Image paths in requests resolve inside this folder (after `..` and symlinks).
+    pub root: Option<PathBuf>,
+    /// Without a root, read any path a client names (off: paths are refused).
+    pub allow_any_path: bool,
+    /// Longest request line in bytes (inline base64 frames count).
+    pub max_line_bytes: u64,
+    /// Largest image file read, and largest raw frame of a `"bytes"` request.
+    pub max_image_bytes: u64,
+    /// Most pixels of a decoded image or inline frame, checked before allocation.
+    pub max_pixels: u64,
+    /// Most connections served at once (socket and TCP); more are told so and closed.
+    pub max_connections: u32,
+    /// Seconds a connection may stay silent before it is closed.
+    pub idle_timeout: f64,
+    /// Threads decoding frames and extracting features (0: one per core).
+    pub workers: u32,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig {
+            root: None,
+            allow_any_path: false,
+            max_line_bytes: 32 << 20,
+            max_image_bytes: 64 << 20,
+            max_pixels: 4096 * 4096,
+            max_connections: 64,
+            idle_timeout: 300.0,
+            workers: 0,
+        }
+    }
+}
+
+impl ServiceConfig {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<()> {
+        for (key, v) in [
+            ("service.max_line_bytes", self.max_line_bytes),
+            ("service.max_image_bytes", self.max_image_bytes),
+            ("service.max_pixels", self.max_pixels),
+        ] {
+            if v == 0 {
+                return Err(Error::invalid(key, v, "a positive number"));
+            }
+        }
+        if !(1..=100_000).contains(&self.max_connections) {
+            return Err(Error::invalid(
+                "service.max_connections",
+                self.max_connections,
+                "1 to 100000",
+            ));
+        }
+        if !(self.idle_timeout.is_finite() && self.idle_timeout > 0.0) {
+            return Err(Error::invalid(
+                "service.idle_timeout",
+                self.idle_timeout,
+                "a number of seconds > 0",
+            ));
+        }
+        if self.workers > 1024 {
+            return Err(Error::invalid("service.workers", self.workers, "0 to 1024"));
+        }
+        Ok(())
+    }
+}
+
+/// The legacy file keys: model to load / save, append-only logs. Taken only from a
+/// configuration the operator passes (`--config`), never from a model file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FilesConfig {
+    /// The model to load.
+    pub use_classifier: Option<PathBuf>,
+    /// Where the model is saved (default: where it was loaded from).
+    pub save_classifier: Option<PathBuf>,
+    /// Decision log (`unix_time,mode,image,class,new,distance`).
+    pub logfile: Option<PathBuf>,
+    /// Distance-vector log.
+    pub save_distances: Option<PathBuf>,
+    /// Feature-vector log.
+    pub save_features: Option<PathBuf>,
+}
+
+/// A whole configuration file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// What a feature vector is.
+    pub features: FeatureConfig,
+    /// The classifier.
+    pub classifier: ClassifierConfig,
+    /// On-line clustering.
+    pub cluster: ClusterConfig,
+    /// The novelty test.
+    pub novelty: NoveltyConfig,
+    /// Stream stabilisation.
+    pub stabilize: StabilizeConfig,
+    /// The recognition service.
+    pub service: ServiceConfig,
+    /// Files of the legacy keys.
+    pub files: FilesConfig,
+}
+
+impl Config {
+    /// Reads a `.toml` (modern) or `.cfg` (legacy `recog.cfg`) file, told apart by extension.
+    pub fn from_file(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let name = path.display().to_string();
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("toml") => Config::from_toml(&text, &name),
+            Some("cfg") => Config::from_legacy(&text, &name),
+            _ => Err(Error::Config {
+                file: name,
+                line: None,
+                message:
+                    "unknown configuration format: accepted a .toml file or a legacy .cfg file"
+                        .into(),
+            }),
+        }
+    }
+
+    /// Parses the TOML form; `name` is used in errors.
+    pub fn from_toml(text: &str, name: &str) -> Result<Config> {
+        let cfg: Config = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            Error::Config {
+                file: name.to_string(),
+                line,
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        cfg.validate().map_err(|e| Error::Config {
+            file: name.to_string(),
+            line: None,
+            message: e.to_string(),
+        })?;
+        Ok(cfg)
+    }
+
+    /// Checks all sections.
+    pub fn validate(&self) -> Result<()> {
+        self.features.validate()?;
+        self.classifier.validate()?;
+        if self.classifier.scale_shifts > 0 {
+            self.features
+                .with_extra_bands(self.classifier.scale_shifts)?;
+        }
+        if !(self.cluster.within_sigmas.is_finite() && self.cluster.within_sigmas >= 0.0) {
+            return Err(Error::invalid(
+                "cluster.within_sigmas",
+                self.cluster.within_sigmas,
+                "a finite number >= 0",
+            ));
+        }
+        self.novelty.validate()?;
+        self.stabilize.stabilizer()?;
+        self.service.validate()?;
+        Ok(())
+    }
+
+    /// Serialises to the TOML form (the inverse of [`Config::from_toml`]).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a Config always serialises")
+    }
+}

@@ -1,0 +1,461 @@
+//! The sums of one band fed a row at a time ([`RowSums`]): each row is put into a ring of
+//! 2r + 1 rows in the interleaved layout once, and every reference row is summed by the
+//! kernels of its [`MaskPlan`] as soon as its window is complete.
+
+use super::dispatch::Window5;
+use super::kernels::{pair_sums, sum0, sums};
+use super::plan::{Group, MaskPlan};
+use super::window3::window3;
+use crate::cpu::simd::{align64, hsum, Portable, Simd, LANES};
+use crate::masks::Disp;
+
+/// Vectors per interleaved ring row: the m + 2r the kernels read, rounded up to whole 8x8
+/// blocks so that every row is transposed by blocks (the vectors past m + 2r are never read).
+pub(super) fn ring_cols(m: usize, r: usize) -> usize {
+    (m + 2 * r).next_multiple_of(LANES)
+}
+
+/// Copies columns of band row `row` into the interleaved layout: lane l of vector j holds
+/// x = x0 + l·m + j − r, so every displacement dx is the aligned vector j + dx. Columns past
+/// x0 + nx + r (only reachable from reference points that do not exist) are zero. `dst` holds
+/// [`ring_cols`] vectors; `pad` (2 · 8 · ring_cols values) takes zero-padded copies of the
+/// lanes that reach past x0 + nx + r, so every block is a whole 8x8 transpose.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn interleave<S: Simd>(
+    row: &[f64],
+    minus: Option<&[f64]>,
+    x0: usize,
+    nx: usize,
+    r: usize,
+    m: usize,
+    dst: &mut [f64],
+    pad: &mut [f64],
+) {
+    let cols = ring_cols(m, r);
+    assert!(dst.len() >= cols * LANES && pad.len() >= 2 * LANES * cols);
+    assert!(minus.is_none_or(|b| b.len() == row.len()));
+    let end = x0 + nx + r;
+    assert!(end <= row.len() && x0 >= r);
+    let (pad_row, pad_minus) = pad.split_at_mut(LANES * cols);
+    let mut src = [row.as_ptr(); LANES];
+    let mut sub = [row.as_ptr(); LANES];
+    for l in 0..LANES {
+        let s = x0 + l * m - r;
+        if s + cols <= end {
+            src[l] = row.as_ptr().add(s);
+            if let Some(b) = minus {
+                sub[l] = b.as_ptr().add(s);
+            }
+            continue;
+        }
+        let a = end.saturating_sub(s);
+        let dr = &mut pad_row[l * cols..(l + 1) * cols];
+        if a > 0 {
+            dr[..a].copy_from_slice(&row[s..end]);
+        }
+        dr[a..].fill(0.0);
+        src[l] = dr.as_ptr();
+        if let Some(b) = minus {
+            let dm = &mut pad_minus[l * cols..(l + 1) * cols];
+            if a > 0 {
+                dm[..a].copy_from_slice(&b[s..end]);
+            }
+            dm[a..].fill(0.0);
+            sub[l] = dm.as_ptr();
+        }
+    }
+    for j0 in (0..cols).step_by(LANES) {
+        let minus = minus.map(|_| sub.map(|p| p.add(j0)));
+        S::transpose8(
+            src.map(|p| p.add(j0)),
+            minus,
+            dst.as_mut_ptr().add(j0 * LANES),
+        );
+    }
+}
+
+/// The sums of one reference row into the lane accumulators `acc` (`plan.len()` vectors, then
+/// one for Σ b² when `squares`). `ring` holds the interleaved rows; `slot[dy + r]` is the
+/// offset of the row dy below the reference row. Lane l of vector j is the reference point
+/// p = l·m + j of the row's lanes, and the points `valid` are summed (the others are zeroed
+/// in `uref`, scratch for m vectors).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn reference_row<S: Window5>(
+    plan: &MaskPlan,
+    ring: &[f64],
+    slot: &[usize],
+    m: usize,
+    valid: std::ops::Range<usize>,
+    uref: &mut [f64],
+    acc: &mut [f64],
+    squares: bool,
+) {
+    let r = plan.radius;
+    let cols = m + 2 * r;
+    assert!(slot.len() == 2 * r + 1 && slot.iter().all(|&s| s + cols * LANES <= ring.len()));
+    assert!(uref.len() >= m * LANES && acc.len() >= (plan.len + squares as usize) * LANES);
+    // Lane l's valid vectors: lo(l) .. hi(l).
+    let lo = |l: usize| valid.start.saturating_sub(l * m).min(m);
+    let hi = |l: usize| valid.end.saturating_sub(l * m).min(m);
+    // The reference row, zero at the points not summed (only lane 0 has some before its
+    // valid ones, and the last lanes after). The window kernel reads u from the ring where
+    // every lane is valid, so only the vectors outside that are copied for it.
+    let (head, tail) = match (&plan.window3, squares) {
+        (Some(_), false) => (lo(0), hi(LANES - 1).max(lo(0))),
+        _ => (0, 0),
+    };
+    let s = slot[r] + r * LANES;
+    uref[..head * LANES].copy_from_slice(&ring[s..s + head * LANES]);
+    uref[tail * LANES..m * LANES].copy_from_slice(&ring[s + tail * LANES..s + m * LANES]);
+    for l in 0..LANES {
+        for j in (0..lo(l)).chain(hi(l).max(lo(l))..m) {
+            uref[j * LANES + l] = 0.0;
+        }
+    }
+    let ring = ring.as_ptr();
+    let up = uref.as_ptr();
+    let accp = acc.as_mut_ptr();
+    let at = |d: Disp| {
+        let row = slot[(r as isize + d.0 as isize) as usize];
+        ring.add(row + (r as isize + d.1 as isize) as usize * LANES)
+    };
+    if squares {
+        sums::<S, 1>(up, None, [up], m, [accp.add(plan.len * LANES)]);
+    }
+    if let Some(out) = &plan.window3 {
+        let rows = [at((-1, -1)), at((0, -1)), at((1, -1))];
+        window3::<S>(rows, up, head..tail, m, out, accp);
+        return;
+    }
+    if let Some(out) = &plan.window5 {
+        let rows = [-2, -1, 0, 1, 2].map(|dy| at((dy, -2)));
+        S::window5(rows, up, m, out, accp);
+        return;
+    }
+    for g in &plan.groups {
+        macro_rules! sizes {
+            ($len:expr, $run:ident) => {
+                match $len {
+                    1 => $run!(1),
+                    2 => $run!(2),
+                    3 => $run!(3),
+                    4 => $run!(4),
+                    5 => $run!(5),
+                    6 => $run!(6),
+                    7 => $run!(7),
+                    8 => $run!(8),
+                    9 => $run!(9),
+                    10 => $run!(10),
+                    11 => $run!(11),
+                    12 => $run!(12),
+                    13 => $run!(13),
+                    14 => $run!(14),
+                    15 => $run!(15),
+                    16 => $run!(16),
+                    n => unreachable!("group of {n} masks"),
+                }
+            };
+        }
+        match g {
+            Group::Order0(i) => sum0::<S>(up, m, accp.add(i * LANES)),
+            Group::Shared { first, seconds } => {
+                let v = first.map(at);
+                macro_rules! run {
+                    ($n:literal) => {{
+                        let q: [*const f64; $n] = std::array::from_fn(|k| at(seconds[k].1));
+                        let o: [*mut f64; $n] =
+                            std::array::from_fn(|k| accp.add(seconds[k].0 * LANES));
+                        sums::<S, $n>(up, v, q, m, o)
+                    }};
+                }
+                sizes!(seconds.len(), run)
+            }
+            Group::Pairs(pairs) => {
+                macro_rules! run {
+                    ($n:literal) => {{
+                        let v: [*const f64; $n] = std::array::from_fn(|k| at(pairs[k].1));
+                        let q: [*const f64; $n] = std::array::from_fn(|k| at(pairs[k].2));
+                        let o: [*mut f64; $n] =
+                            std::array::from_fn(|k| accp.add(pairs[k].0 * LANES));
+                        pair_sums::<S, $n>(up, v, q, m, o)
+                    }};
+                }
+                sizes!(pairs.len(), run)
+            }
+        }
+    }
+}
+
+/// The sums of one band fed a row at a time (the streamed engine): rows arrive top to bottom,
+/// each is interleaved into a ring of 2r + 1 rows once, and every valid reference row
+/// [r, h − r) x [r, w − r) is summed as soon as its window is complete. Rows come row-major
+/// ([`RowSums::push`]) or already in the streamed engine's lanes ([`RowSums::push_lanes`]).
+#[derive(Clone, Debug)]
+pub struct RowSums {
+    width: usize,
+    /// The window radius and mask count of the plan the buffer is laid out for.
+    radius: usize,
+    masks: usize,
+    m: usize,
+    /// The ring's layout: lane l of vector j (after the r margin vectors) is the reference
+    /// point p = l·m + j, column r + p of a row-major row (m = ceil((w − 2r) / 8)) or column p
+    /// of a row in `lanes`; the points `valid` are summed.
+    lanes: Option<crate::cpu::lanes::Lanes>,
+    valid: std::ops::Range<usize>,
+    /// Rows in lanes are zero-padded (`border = "zero"`), not reflected, past their ends.
+    zero: bool,
+    /// Subtracted from the row being pushed (see [`Self::push_lanes`]).
+    mean: f64,
+    /// Rows received so far, the band row of the first, and the reference rows to sum.
+    rows: usize,
+    first: usize,
+    refs: std::ops::Range<usize>,
+    squares: bool,
+    /// Ring, reference row and accumulators, 64-byte aligned from `base`; the accumulators
+    /// start at `acc_at`.
+    buf: Vec<f64>,
+    base: usize,
+    acc_at: usize,
+}
+
+impl RowSums {
+    /// Sums for rows `width` wide (at least 2r + 1), with Σ b² when `squares`.
+    pub fn new(plan: &MaskPlan, width: usize, squares: bool) -> RowSums {
+        let mut sums = RowSums {
+            width: 0,
+            radius: 0,
+            masks: 0,
+            m: 0,
+            lanes: None,
+            valid: 0..0,
+            zero: false,
+            mean: 0.0,
+            rows: 0,
+            first: 0,
+            refs: 0..usize::MAX,
+            squares,
+            buf: Vec::new(),
+            base: 0,
+            acc_at: 0,
+        };
+        sums.shape(plan, width, squares);
+        sums
+    }
+
+    /// Lays the buffer out afresh for `plan` and rows `width` wide, as `new` would, growing it
+    /// but never shrinking it (so one `RowSums` can serve bands of every size in turn).
+    pub fn shape(&mut self, plan: &MaskPlan, width: usize, squares: bool) {
+        let r = plan.radius;
+        assert!(width > 2 * r, "band narrower than the window");
+        self.lay_out(plan, width, (width - 2 * r).div_ceil(LANES), squares);
+        (self.lanes, self.valid) = (None, 0..width - 2 * r);
+    }
+
+    /// Sums for rows in `lanes` (the streamed engine's layout, see [`crate::lanes`]). With
+    /// `zero` (`border = "zero"`) every column is a reference point and the columns beyond
+    /// the row are zero; the caller pushes the r zero rows above and below the band.
+    pub(crate) fn for_lanes(
+        plan: &MaskPlan,
+        lanes: crate::cpu::lanes::Lanes,
+        squares: bool,
+        zero: bool,
+    ) -> RowSums {
+        let r = plan.radius;
+        assert!(
+            lanes.w > 2 * r && lanes.m >= r,
+            "band narrower than the window"
+        );
+        let mut sums = RowSums::new(plan, lanes.w, squares);
+        sums.lay_out(plan, lanes.w, lanes.m, squares);
+        sums.lanes = Some(lanes);
+        sums.zero = zero;
+        sums.valid = if zero { 0..lanes.w } else { r..lanes.w - r };
+        sums
+    }
+
+    /// The buffer for m vectors per lane.
+    fn lay_out(&mut self, plan: &MaskPlan, width: usize, m: usize, squares: bool) {
+        let r = plan.radius;
+        // Ring rows, the reference row, the lanes' padding, then the accumulators.
+        let acc = (2 * r + 1) * ring_cols(m, r) * LANES + m * LANES + 2 * LANES * ring_cols(m, r);
+        let need = acc + (plan.len + 1) * LANES + LANES;
+        if self.buf.len() < need {
+            self.buf.resize(need, 0.0);
+        }
+        self.base = align64(&self.buf);
+        self.acc_at = self.base + acc;
+        (self.width, self.radius, self.masks, self.m) = (width, r, plan.len, m);
+        self.squares = squares;
+    }
+
+    /// Whether Σ b² is kept.
+    pub fn squares(&self) -> bool {
+        self.squares
+    }
+
+    /// Starts a new band (the accumulators are zeroed) that sums the reference rows `refs`
+    /// (band row indices; rows outside the band's valid rows are never summed).
+    pub fn reset(&mut self, refs: std::ops::Range<usize>) {
+        self.rows = 0;
+        self.refs = refs;
+        // Only the accumulators: ring rows are written before they are read.
+        self.buf[self.acc_at..self.acc_at + (self.masks + 1) * LANES].fill(0.0);
+    }
+
+    /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
+    /// first row. The difference is formed while the row is interleaved (no extra pass).
+    pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64], minus: Option<&[f64]>) {
+        assert!(self.lanes.is_none(), "rows in lanes go to push_lanes");
+        self.push_any(plan, y, row, minus, self.width)
+    }
+
+    /// [`Self::push`] for a row in the streamed engine's lanes (this `RowSums`'s, see
+    /// [`Self::for_lanes`]), which are the ring's: the row is copied in (or the difference
+    /// formed) and its margins filled, with no transposition.
+    /// `mean` is subtracted from every value of the row (acv's centring: (row − minus) −
+    /// mean, as the planar engine centres its band planes; 0 leaves the row as it is).
+    pub(crate) fn push_lanes(
+        &mut self,
+        plan: &MaskPlan,
+        y: usize,
+        row: &[f64],
+        minus: Option<&[f64]>,
+        mean: f64,
+    ) {
+        let lanes = self.lanes.expect("a RowSums made for lanes");
+        self.mean = mean;
+        self.push_any(plan, y, row, minus, lanes.len())
+    }
+
+    fn push_any(
+        &mut self,
+        plan: &MaskPlan,
+        y: usize,
+        row: &[f64],
+        minus: Option<&[f64]>,
+        len: usize,
+    ) {
+        assert_eq!(row.len(), len);
+        assert!(minus.is_none_or(|b| b.len() == len));
+        assert_eq!(
+            (plan.radius, plan.len),
+            (self.radius, self.masks),
+            "another mask plan"
+        );
+        if self.rows == 0 {
+            self.first = y;
+        }
+        assert_eq!(y, self.first + self.rows, "band rows must arrive in order");
+        // SAFETY: isa() only reports features this CPU has; every access is bounds-checked
+        // or asserted in `push_impl`.
+        unsafe {
+            match plan.isa {
+                #[cfg(target_arch = "x86_64")]
+                crate::cpu::isa::Isa::Avx512 => self.push_avx512(plan, row, minus),
+                #[cfg(target_arch = "x86_64")]
+                crate::cpu::isa::Isa::Avx2 => self.push_avx2(plan, row, minus),
+                _ => self.push_impl::<Portable>(plan, row, minus),
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn push_avx512(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
+        self.push_impl::<crate::cpu::simd::x86::Avx512>(plan, row, minus)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn push_avx2(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
+        self.push_impl::<crate::cpu::simd::x86::Avx2>(plan, row, minus)
+    }
+
+    #[inline(always)]
+    unsafe fn push_impl<S: Window5>(
+        &mut self,
+        plan: &MaskPlan,
+        row: &[f64],
+        minus: Option<&[f64]>,
+    ) {
+        let r = plan.radius;
+        let (m, slots) = (self.m, 2 * r + 1);
+        let cols = ring_cols(m, r);
+        let ring_len = slots * cols * LANES;
+        let valid = self.valid.clone();
+        let (ring, rest) = self.buf[self.base..].split_at_mut(ring_len);
+        let (uref, rest) = rest.split_at_mut(m * LANES);
+        let (pad, acc) = rest.split_at_mut(2 * LANES * cols);
+        let y = self.rows;
+        let s = (y % slots) * cols * LANES;
+        let dst = &mut ring[s..s + cols * LANES];
+        match self.lanes {
+            None => interleave::<S>(row, minus, r, self.width - 2 * r, r, m, dst, pad),
+            Some(lanes) => {
+                let body = &mut dst[r * LANES..(r + m) * LANES];
+                let mean = self.mean;
+                match (minus, mean != 0.0) {
+                    (Some(b), false) => {
+                        for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
+                            *d = a - b;
+                        }
+                    }
+                    (Some(b), true) => {
+                        for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
+                            *d = (a - b) - mean;
+                        }
+                    }
+                    (None, false) => body.copy_from_slice(row),
+                    (None, true) => {
+                        for (d, a) in body.iter_mut().zip(row) {
+                            *d = a - mean;
+                        }
+                    }
+                }
+                // SAFETY: the slot holds the r margin vectors either side of the m (cols ≥ m + 2r).
+                let p = dst.as_mut_ptr().add(r * LANES);
+                if self.zero {
+                    lanes.fill_zero_margins::<S>(p, r);
+                } else {
+                    lanes.fill_margins::<S>(p, r);
+                }
+            }
+        }
+        self.rows += 1;
+        if y >= 2 * r && self.refs.contains(&(self.first + y - r)) {
+            // Reference row y − r: its window is rows y − 2r ..= y.
+            let mut offs = [0usize; 5];
+            for (d, o) in offs[..slots].iter_mut().enumerate() {
+                *o = ((y - 2 * r + d) % slots) * cols * LANES;
+            }
+            reference_row::<S>(
+                plan,
+                ring,
+                &offs[..slots],
+                m,
+                valid,
+                uref,
+                acc,
+                self.squares,
+            );
+        }
+    }
+
+    /// Adds the band's raw sums (and Σ b², when kept) to `out` (`plan.len()` values, one more
+    /// with squares).
+    pub fn finish(&self, plan: &MaskPlan, out: &mut [f64]) {
+        assert_eq!(
+            (plan.radius, plan.len),
+            (self.radius, self.masks),
+            "another mask plan"
+        );
+        let n = plan.len + self.squares as usize;
+        assert_eq!(out.len(), n);
+        let acc = &self.buf[self.acc_at..self.acc_at + n * LANES];
+        for (o, a) in out.iter_mut().zip(acc.chunks_exact(LANES)) {
+            *o += hsum(a.try_into().expect("LANES values"));
+        }
+    }
+}

@@ -1,0 +1,170 @@
+//! The AVX2 + FMA and AVX-512 implementations of [`Simd`]: the same 8 lanes as two 256-bit
+//! registers or one 512-bit register.
+
+use super::{Simd, LANES};
+use core::arch::x86_64::*;
+
+pub struct Avx512;
+pub struct Avx2;
+
+impl Simd for Avx512 {
+    type V = __m512d;
+    const REGS: usize = 1;
+    const FILE: usize = 32;
+    #[inline(always)]
+    unsafe fn zero() -> __m512d {
+        _mm512_setzero_pd()
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f64) -> __m512d {
+        _mm512_loadu_pd(p)
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f64, v: __m512d) {
+        _mm512_storeu_pd(p, v)
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_add_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_mul_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn fma(a: __m512d, b: __m512d, c: __m512d) -> __m512d {
+        _mm512_fmadd_pd(a, b, c)
+    }
+    #[inline(always)]
+    unsafe fn up(v: __m512d, fill: f64) -> __m512d {
+        let (v, f) = (
+            _mm512_castpd_si512(v),
+            _mm512_castpd_si512(_mm512_set1_pd(fill)),
+        );
+        _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(v, f))
+    }
+    #[inline(always)]
+    unsafe fn down(v: __m512d, fill: f64) -> __m512d {
+        let (v, f) = (
+            _mm512_castpd_si512(v),
+            _mm512_castpd_si512(_mm512_set1_pd(fill)),
+        );
+        _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(f, v))
+    }
+    /// Three shuffle stages (24 shuffles) instead of 64 scalar moves.
+    #[inline(always)]
+    unsafe fn transpose8(
+        src: [*const f64; LANES],
+        minus: Option<[*const f64; LANES]>,
+        dst: *mut f64,
+    ) {
+        let mut r = [_mm512_setzero_pd(); 8];
+        for l in 0..8 {
+            r[l] = match minus {
+                Some(b) => _mm512_sub_pd(_mm512_loadu_pd(src[l]), _mm512_loadu_pd(b[l])),
+                None => _mm512_loadu_pd(src[l]),
+            };
+        }
+        // t[2i] = (r[2i]_0, r[2i+1]_0, r[2i]_2, r[2i+1]_2, ..), t[2i+1] the odd columns.
+        let mut t = [_mm512_setzero_pd(); 8];
+        for i in 0..4 {
+            t[2 * i] = _mm512_unpacklo_pd(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm512_unpackhi_pd(r[2 * i], r[2 * i + 1]);
+        }
+        let lo2 = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+        let hi2 = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+        // u[0] = rows 0-3 of columns 0 and 4, u[1] columns 2 and 6, u[2] 1 and 5, u[3] 3 and 7;
+        // u[4..8] the same for rows 4-7.
+        let mut u = [_mm512_setzero_pd(); 8];
+        for h in 0..2 {
+            let (a, b, c, d) = (t[4 * h], t[4 * h + 1], t[4 * h + 2], t[4 * h + 3]);
+            u[4 * h] = _mm512_permutex2var_pd(a, lo2, c);
+            u[4 * h + 1] = _mm512_permutex2var_pd(a, hi2, c);
+            u[4 * h + 2] = _mm512_permutex2var_pd(b, lo2, d);
+            u[4 * h + 3] = _mm512_permutex2var_pd(b, hi2, d);
+        }
+        let lo4 = _mm512_set_epi64(11, 10, 9, 8, 3, 2, 1, 0);
+        let hi4 = _mm512_set_epi64(15, 14, 13, 12, 7, 6, 5, 4);
+        // Column j comes from u[k] (k = 0, 2, 1, 3 for j = 0, 1, 2, 3) and u[k + 4].
+        for (j, k) in [(0, 0), (1, 2), (2, 1), (3, 3)] {
+            let c0 = _mm512_permutex2var_pd(u[k], lo4, u[k + 4]);
+            let c4 = _mm512_permutex2var_pd(u[k], hi4, u[k + 4]);
+            _mm512_storeu_pd(dst.add(j * LANES), c0);
+            _mm512_storeu_pd(dst.add((j + 4) * LANES), c4);
+        }
+    }
+}
+
+/// Two 4-lane registers per 8-lane value.
+impl Simd for Avx2 {
+    type V = (__m256d, __m256d);
+    const REGS: usize = 2;
+    const FILE: usize = 16;
+    #[inline(always)]
+    unsafe fn zero() -> Self::V {
+        (_mm256_setzero_pd(), _mm256_setzero_pd())
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f64) -> Self::V {
+        (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(LANES / 2)))
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f64, v: Self::V) {
+        _mm256_storeu_pd(p, v.0);
+        _mm256_storeu_pd(p.add(LANES / 2), v.1)
+    }
+    #[inline(always)]
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+        (_mm256_add_pd(a.0, b.0), _mm256_add_pd(a.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+        (_mm256_mul_pd(a.0, b.0), _mm256_mul_pd(a.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        (
+            _mm256_fmadd_pd(a.0, b.0, c.0),
+            _mm256_fmadd_pd(a.1, b.1, c.1),
+        )
+    }
+    /// Four 4x4 transposes (unpack, then 128-bit permutes).
+    #[inline(always)]
+    unsafe fn transpose8(
+        src: [*const f64; LANES],
+        minus: Option<[*const f64; LANES]>,
+        dst: *mut f64,
+    ) {
+        // Macros, not closures: a closure does not inherit the caller's target features.
+        macro_rules! load {
+            ($l:expr, $c:expr) => {
+                match minus {
+                    Some(b) => _mm256_sub_pd(
+                        _mm256_loadu_pd(src[$l].add($c)),
+                        _mm256_loadu_pd(b[$l].add($c)),
+                    ),
+                    None => _mm256_loadu_pd(src[$l].add($c)),
+                }
+            };
+        }
+        // Block (rows 4·rb .. 4·rb + 4, columns 4·cb ..): output vectors j = 4·cb + i,
+        // lanes 4·rb .. 4·rb + 4.
+        for rb in 0..2 {
+            for cb in 0..2 {
+                let (a, b) = (load!(4 * rb, 4 * cb), load!(4 * rb + 1, 4 * cb));
+                let (c, d) = (load!(4 * rb + 2, 4 * cb), load!(4 * rb + 3, 4 * cb));
+                let (t0, t1) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
+                let (t2, t3) = (_mm256_unpacklo_pd(c, d), _mm256_unpackhi_pd(c, d));
+                let cols = [
+                    _mm256_permute2f128_pd(t0, t2, 0x20),
+                    _mm256_permute2f128_pd(t1, t3, 0x20),
+                    _mm256_permute2f128_pd(t0, t2, 0x31),
+                    _mm256_permute2f128_pd(t1, t3, 0x31),
+                ];
+                for (i, v) in cols.into_iter().enumerate() {
+                    _mm256_storeu_pd(dst.add((4 * cb + i) * LANES + 4 * rb), v);
+                }
+            }
+        }
+    }
+}

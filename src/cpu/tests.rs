@@ -1,0 +1,241 @@
+//! Tests of the CPU engine's internals: the streamed engine against the planar pyramid and
+//! block sums, and the register-window kernels' mask mapping. (The public behaviour is tested
+//! in `tests/`.)
+
+use super::autocorr::{block_sum_squares, block_sums, MaskPlan, RowBlock};
+use super::isa;
+use super::pyramid::Pyramid;
+use super::stream::{stripe_count, Image, Streamed};
+use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Grid, Intensity, ScaleDist};
+use crate::masks::mask_table;
+use crate::{Frame, Plane};
+
+/// A seeded pseudo-random plane in [0, 1) (splitmix64).
+fn random_plane(width: usize, height: usize, seed: u64) -> Plane {
+    let mut s = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let data = (0..width * height)
+        .map(|_| {
+            s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 11) as f64 / (1u64 << 53) as f64
+        })
+        .collect();
+    Plane {
+        width,
+        height,
+        data,
+    }
+}
+
+/// Largest |a − b| / (|b| + floor), with its index.
+fn max_rel_err(a: &[f64], b: &[f64], floor: f64) -> (f64, usize) {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    a.iter()
+        .zip(b)
+        .enumerate()
+        .map(|(i, (x, y))| ((x - y).abs() / (y.abs() + floor), i))
+        .fold((0.0, 0), |m, v| if v.0 > m.0 { v } else { m })
+}
+
+/// The streamed engine (half-octave) against the planar pyramid + block sums it replaces: acf
+/// and acv (centred by each band's mean, taken in a first pass), both borders, both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size,
+/// odd sizes and frames tall enough to be cut into 2 and 4 stripes (whose halos and shares of
+/// each band's reference rows, and with the zero border the zero rows above and below, must
+/// add up to exactly the whole band).
+#[test]
+fn streamed_engine_equals_planar_pyramid_and_block_sums() {
+    let mut seed = 500;
+    let mut stripes_seen = std::collections::BTreeSet::new();
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        let r = grid.radius();
+        let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), r);
+        let stride = plan.len() + 1;
+        for filter in [Filter::Laplace, Filter::Gauss] {
+            for scales in [1u32, 2, 3, 4, 5, 7] {
+                let cfg = FeatureConfig {
+                    grid,
+                    filter,
+                    scales,
+                    ..FeatureConfig::default()
+                };
+                let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
+                // 64 and 160 wide: rows that fill their lanes exactly at every octave (8m = w),
+                // 65 and 161: one column past them (the reflected columns in the margins).
+                let sizes = [
+                    (mw, mh),
+                    (mw + 5, mh + 3),
+                    (mw.max(37), 493),
+                    (mw, 977),
+                    (mw.max(64), mh.max(40)),
+                    (mw.max(65), mh.max(41)),
+                    (mw.max(160), mh.max(120)),
+                    (mw.max(161), mh.max(121)),
+                ];
+                let kinds = [FeatureKind::Acf, FeatureKind::Acv];
+                let borders = [Border::Valid, Border::Zero];
+                let runs = sizes.into_iter().flat_map(|s| {
+                    kinds
+                        .into_iter()
+                        .flat_map(move |k| borders.into_iter().map(move |b| (s, k, b)))
+                });
+                for ((w, h), features, border) in runs {
+                    seed += 1;
+                    let img = random_plane(w, h, seed);
+                    let cfg = FeatureConfig {
+                        features,
+                        border,
+                        intensity: Intensity::Rms,
+                        ..cfg.clone()
+                    };
+                    let mut st = Streamed::new(&cfg, w, h, &plan);
+                    assert_eq!(st.stripes(), stripe_count(h));
+                    stripes_seen.insert(st.stripes());
+                    let mut got = vec![0.0; scales as usize * stride];
+                    st.run(
+                        Image {
+                            frame: Frame::from(&img),
+                            x0: 0,
+                            y0: 0,
+                        },
+                        &plan,
+                        &mut got,
+                        None,
+                    );
+                    let mut pyr =
+                        Pyramid::new(ScaleDist::HalfOctave, filter, scales as usize, w, h);
+                    pyr.build(&img);
+                    assert_eq!(pyr.bands.len(), st.band_sizes().len());
+                    for (b, band) in pyr.bands.iter().enumerate() {
+                        assert_eq!(st.band_sizes()[b], (band.width, band.height));
+                        let (bw, bh) = (band.width, band.height);
+                        // The planar engine's planes: the band (centred for acv), or a
+                        // zero-padded copy whose every band pixel is a reference point.
+                        let mut band = band.clone();
+                        // The uncentred band's largest value: acv's sums are compared against
+                        // (reference points) x max³, the size of the products they cancel from.
+                        let top = band.data.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        if features == FeatureKind::Acv {
+                            let mean = band.data.iter().sum::<f64>() / band.data.len() as f64;
+                            band.data.iter_mut().for_each(|v| *v -= mean);
+                        }
+                        let (plane, blk) = match border {
+                            Border::Valid => (
+                                band.clone(),
+                                RowBlock {
+                                    y0: r,
+                                    y1: bh - r,
+                                    x0: r,
+                                    nx: bw - 2 * r,
+                                },
+                            ),
+                            Border::Zero => {
+                                let mut p = Plane::zeros(bw + 2 * r, bh + 2 * r);
+                                for y in 0..bh {
+                                    p.data[(y + r) * (bw + 2 * r) + r..][..bw]
+                                        .copy_from_slice(band.row(y));
+                                }
+                                (
+                                    p,
+                                    RowBlock {
+                                        y0: r,
+                                        y1: bh + r,
+                                        x0: r,
+                                        nx: bw,
+                                    },
+                                )
+                            }
+                        };
+                        let mut want = vec![0.0; stride];
+                        block_sums(
+                            &plan,
+                            &plane.data,
+                            plane.width,
+                            blk,
+                            &mut want[..stride - 1],
+                        );
+                        want[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
+                        // Floor: the sums' scale, so cancelling sums are compared absolutely.
+                        let mut scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        // acv: the two means are summed in different orders and a centred band's
+                        // sums cancel, so the means' last bits show in them; against the
+                        // products' size they are ~1e-15 (a missing or extra row: ~1e-3).
+                        let tol = match features {
+                            FeatureKind::Acf => 1e-13,
+                            FeatureKind::Acv => {
+                                let points = (blk.y1 - blk.y0) * blk.nx;
+                                scale = scale.max(points as f64 * top.powi(3));
+                                1e-12
+                            }
+                        };
+                        let (e, i) = max_rel_err(&got[b * stride..(b + 1) * stride], &want, scale);
+                        assert!(
+                            e < tol,
+                            "{grid} {filter:?} {features:?} {border:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
+                            got[b * stride + i],
+                            want[i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
+}
+
+/// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask
+/// wherever the table lists it: a reversed table gives the reversed sums, bit for bit (to 1e-13
+/// where the mask groups sum it). A table one mask short is summed by the mask groups instead,
+/// and agrees with the window kernel to 1e-13.
+#[test]
+fn the_window_kernels_map_masks_by_their_displacements() {
+    let avx512 = isa::isa() == isa::Isa::Avx512;
+    for (grid, r) in [(Grid::G3x3, 1), (Grid::G5x5, 2)] {
+        let uses = |p: &MaskPlan| match grid {
+            Grid::G3x3 => p.uses_window3(),
+            Grid::G5x5 => p.uses_window5(),
+        };
+        let table = mask_table(grid, &[0, 1, 2]);
+        let plan = MaskPlan::new(&table, r);
+        assert_eq!(uses(&plan), avx512, "{grid}");
+        assert!(!plan.uses_window3() || !plan.uses_window5());
+        let reversed: Vec<_> = table.iter().rev().cloned().collect();
+        let rplan = MaskPlan::new(&reversed, r);
+        assert_eq!(uses(&rplan), avx512);
+        let short = MaskPlan::new(&table[..table.len() - 1], r);
+        assert!(!uses(&short));
+        // 63 + 2r columns: 63 reference columns, so the last lanes hold positions past the row.
+        let (w, h) = (63 + 2 * r, 9);
+        let band = random_plane(w, h, 77);
+        let blk = RowBlock {
+            y0: r,
+            y1: h - r,
+            x0: r,
+            nx: w - 2 * r,
+        };
+        let mut a = vec![0.0; table.len()];
+        block_sums(&plan, &band.data, w, blk, &mut a);
+        let mut b = vec![0.0; table.len()];
+        block_sums(&rplan, &band.data, w, blk, &mut b);
+        b.reverse();
+        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if avx512 {
+            assert_eq!(a, b, "{grid}");
+        } else {
+            // The groups follow the table's order, so their summation order changes with it.
+            let (e, i) = max_rel_err(&a, &b, scale);
+            assert!(e < 1e-13, "{grid} mask {i}: {} reversed {}", a[i], b[i]);
+        }
+        let mut c = vec![0.0; table.len() - 1];
+        block_sums(&short, &band.data, w, blk, &mut c);
+        let (e, i) = max_rel_err(&a[..c.len()], &c, scale);
+        assert!(
+            e < 1e-13,
+            "{grid} mask {i}: window {} groups {}",
+            a[i],
+            c[i]
+        );
+    }
+}

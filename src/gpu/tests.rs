@@ -1,0 +1,81 @@
+//! Shader validation with naga (no GPU needed): every WGSL file and every specialised sums
+//! kernel parses and validates, and the uniform structs match their Rust twins byte for byte.
+
+use super::{shaders, uniforms};
+use crate::config::{FeatureConfig, Grid, Intensity};
+
+#[test]
+fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
+    let mut seen = Vec::new();
+    for (name, src, entries) in shaders::SHADERS {
+        let module = shaders::validate(name, src).unwrap_or_else(|e| panic!("{e}"));
+        for e in *entries {
+            let ep = module
+                .entry_points
+                .iter()
+                .find(|p| p.name == *e)
+                .unwrap_or_else(|| panic!("{name}: no entry point {e}"));
+            assert_eq!(ep.stage, naga::ShaderStage::Compute, "{name}: {e}");
+        }
+        assert_eq!(
+            module.entry_points.len(),
+            entries.len(),
+            "{name}: entry points"
+        );
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        for (handle, ty) in module.types.iter() {
+            let Some(tname) = ty.name.as_deref() else {
+                continue;
+            };
+            if let Some((_, size)) = uniforms::TWINS.iter().find(|(n, _)| *n == tname) {
+                assert_eq!(
+                    layouter[handle].size as usize, *size,
+                    "{name}: struct {tname} is {} bytes in WGSL, {size} in Rust",
+                    layouter[handle].size
+                );
+                seen.push(tname.to_string());
+            }
+        }
+    }
+    seen.sort();
+    assert_eq!(seen, ["Band", "Params", "PlaneOp", "Tile"]);
+    // The constants the host relies on.
+    for (c, v) in [("CHUNK", uniforms::CHUNK), ("WG", uniforms::WG)] {
+        assert!(
+            shaders::AUTOCORR.contains(&format!("const {c}: u32 = {v}u;")),
+            "autocorr.wgsl {c} != {v}"
+        );
+    }
+    // The sums kernel specialised for every mask table a configuration can give.
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        for orders in [
+            vec![0, 1, 2],
+            vec![0],
+            vec![1],
+            vec![2],
+            vec![0, 2],
+            vec![1, 2],
+        ] {
+            for intensity in [Intensity::None, Intensity::Rms] {
+                let cfg = FeatureConfig {
+                    grid,
+                    orders: orders.clone(),
+                    intensity,
+                    ..FeatureConfig::default()
+                };
+                let rows = super::plan::mask_rows(&cfg);
+                let src = shaders::autocorr_for(&rows, grid.radius());
+                let name = format!("autocorr.wgsl for {grid:?} {orders:?} {intensity:?}");
+                let module = shaders::validate(&name, &src).unwrap_or_else(|e| panic!("{e}"));
+                assert!(module.entry_points.iter().any(|e| e.name == "tile_sums"));
+                // Straight-line code: one accumulation per mask, no table reads.
+                assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
+                assert!(!src.contains("masks[m0 + m]"), "{name}");
+            }
+        }
+    }
+    // A broken shader is an error naming its file.
+    let e = shaders::validate("broken.wgsl", "fn f() -> u32 { return 1.5; }").unwrap_err();
+    assert!(e.contains("broken.wgsl"), "{e}");
+}
