@@ -131,6 +131,25 @@ impl Extractor {
         each!(self, e => e.extract_into(image, out))
     }
 
+    /// Band-shift training samples of one mono image (SPEC §9.1; see
+    /// [`CpuExtractor::extract_shifts`]): the CPU engine computes them.
+    pub fn extract_shifts<F: AsFrame + Sync>(
+        &mut self,
+        image: &F,
+        shifts: usize,
+    ) -> Result<Vec<Vec<f64>>> {
+        match self {
+            Extractor::Cpu(e) => e.extract_shifts(image, shifts),
+            #[cfg(feature = "gpu")]
+            Extractor::Gpu(e) if shifts == 0 => Ok(vec![e.extract(image)?]),
+            #[cfg(feature = "gpu")]
+            Extractor::Gpu(_) => Err(Error::Unsupported {
+                what: "band-shift training on the GPU engine".into(),
+                why: "train with --backend cpu (training is not the time-critical path)".into(),
+            }),
+        }
+    }
+
     /// The samples of a stereo pair under the configured stereo mode.
     pub fn extract_pair<F: AsFrame + Sync>(
         &mut self,

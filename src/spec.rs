@@ -88,6 +88,19 @@ impl FeatureSpec {
     /// Σ b² over the reference points (used by `intensity = "rms"`); `orders` gives each mask's
     /// order; `out` has [`Self::image_len`] values.
     pub fn finish(&self, band_sums: &[f64], orders: &[usize], out: &mut [f64]) -> Result<()> {
+        self.finish_bands(band_sums, orders, 0..self.bands.len(), out)
+    }
+
+    /// [`Self::finish`] over the bands `bands` only: the sample of band-shift training
+    /// (SPEC §9.1) whose first band is `bands.start`. `out` has the masks' count (add) or that
+    /// times `bands.len()` (concat) values.
+    pub fn finish_bands(
+        &self,
+        band_sums: &[f64],
+        orders: &[usize],
+        bands: std::ops::Range<usize>,
+        out: &mut [f64],
+    ) -> Result<()> {
         let cfg = &self.config;
         let r = cfg.grid.radius();
         let nm = orders.len();
@@ -95,7 +108,8 @@ impl FeatureSpec {
         let rms = cfg.intensity == Intensity::Rms;
         let base_pixels = (self.base.0 * self.base.1) as f64;
         out.fill(0.0);
-        for (b, &(w, h)) in self.bands.iter().enumerate() {
+        let first = bands.start;
+        for (b, &(w, h)) in self.bands.iter().enumerate().take(bands.end).skip(first) {
             let n = match cfg.border {
                 Border::Valid => ((w - 2 * r) * (h - 2 * r)) as f64,
                 Border::Zero => (w * h) as f64,
@@ -116,7 +130,7 @@ impl FeatureSpec {
             }
             let dst = match cfg.combine {
                 Combine::Add => &mut out[..nm],
-                Combine::Concat => &mut out[b * nm..(b + 1) * nm],
+                Combine::Concat => &mut out[(b - first) * nm..(b - first + 1) * nm],
             };
             for (i, (d, &s)) in dst.iter_mut().zip(&sums[..nm]).enumerate() {
                 let mut v = s / denom;

@@ -10,8 +10,8 @@
 //!   says. While no covariance exists at all (every class holds a single sample, or all samples
 //!   of the classes are identical) distances and borders are taken in the raw feature space;
 //!   a one-sample class has zero spread, so its `within` border is 0.
-//! - Reaching `max_classes` when a new class is needed is an error: the sample is not trained
-//!   anywhere and the model is unchanged.
+//! - Reaching `max_classes` does not fail (SPEC §5.1): a sample beyond its nearest class's
+//!   border is then assigned to that class, not trained, and flagged `capped`.
 
 use super::lda::{argmin, Lda, Space};
 use super::model::Model;
@@ -38,6 +38,9 @@ pub struct Clustered {
     pub trained: bool,
     /// The space distances were measured in.
     pub space: Space,
+    /// The sample lay beyond the border but the model already has `max_classes` classes: it
+    /// was assigned to the nearest class, not trained.
+    pub capped: bool,
 }
 
 impl Model {
@@ -58,8 +61,9 @@ impl Model {
                 self.stats.classes.len()
             )));
         }
-        self.stats.train(class, x, source)?;
-        self.lda = None;
+        let x = self.prepared(x);
+        self.stats.train(class, &x, source)?;
+        self.changed();
         Ok(())
     }
 
@@ -132,6 +136,7 @@ impl Model {
                 border: 0.0,
                 trained: true,
                 space: Space::Raw,
+                capped: false,
             });
         }
         let (lda, space) = self.cluster_space()?;
@@ -152,13 +157,27 @@ impl Model {
             ClusterBorder::Between => lda.between_border(nearest, space),
             ClusterBorder::None => f64::INFINITY,
             ClusterBorder::Novelty => {
-                return Err(Error::Unsupported {
-                    what: "border novelty in Model::cluster".into(),
-                    why: "use the novelty clusterer".into(),
-                })
+                return Err(Error::invalid(
+                    "cluster.border",
+                    "novelty",
+                    "none | between | within for one sample at a time (border novelty needs a stream: classify::online::Clusterer)",
+                ))
             }
         };
         let distance = local[nearest];
+        let full = self.stats.classes.len() >= self.config.classifier.max_classes as usize;
+        if distance > border && full {
+            return Ok(Clustered {
+                class: k,
+                new: false,
+                distances,
+                distance,
+                border,
+                trained: false,
+                space,
+                capped: true,
+            });
+        }
         if distance > border {
             let class = self.train_new(None, x, source)?;
             return Ok(Clustered {
@@ -169,6 +188,7 @@ impl Model {
                 border,
                 trained: true,
                 space,
+                capped: false,
             });
         }
         let trained = match cfg.update {
@@ -186,6 +206,7 @@ impl Model {
             border,
             trained,
             space,
+            capped: false,
         })
     }
 }

@@ -2,8 +2,9 @@
 //! rank-truncated whitening of the pooled within-class covariance and an eigendecomposition of
 //! the between-class scatter in the whitened space, both with faer's symmetric solver.
 
+use super::scatter::{zero_within, Correlation, Scatter};
 use super::stats::{check_sample, packed_index, Stats};
-use crate::config::{ClassifierConfig, Mode, Priors, Shrinkage, RANK_EPSILON};
+use crate::config::{ClassifierConfig, Mode, Priors, Shrinkage};
 use crate::error::{Error, Result};
 use faer::{Mat, Side};
 
@@ -41,13 +42,18 @@ pub struct Lda {
     pub rank: usize,
     /// The shrinkage α applied on the correlation scale (`shrinkage = "auto"`; 0 otherwise).
     pub shrinkage: f64,
+    /// The signed power applied to queries (`classifier.power`).
+    power: f64,
 }
 
-fn sym_from_packed(d: usize, packed: &[f64]) -> Mat<f64> {
-    Mat::from_fn(d, d, |i, j| {
-        let (a, b) = if i <= j { (i, j) } else { (j, i) };
-        packed[packed_index(d, a, b)]
-    })
+/// sign(x)·|x|^p (x itself for p = 1): the feature scaling of `classifier.power`.
+#[inline]
+pub fn signed_power(x: f64, p: f64) -> f64 {
+    if p == 1.0 {
+        x
+    } else {
+        x.signum() * x.abs().powf(p)
+    }
 }
 
 impl Lda {
@@ -87,6 +93,7 @@ impl Lda {
             discriminant_values: Vec::new(),
             rank: 0,
             shrinkage: 0.0,
+            power: cfg.power,
         }
     }
 
@@ -110,30 +117,8 @@ impl Lda {
             }
             return Ok(lda);
         }
-        // R = Σ_k R_k (packed, element-wise), then with A = [s_k / √N_k] (D x M):
-        // S_w = R − A Aᵀ and S_b = A Aᵀ − s sᵀ / N, one matrix product for all classes.
-        let mut r_total = vec![0.0; d * (d + 1) / 2];
-        for &k in &classes {
-            for (t, v) in r_total.iter_mut().zip(&stats.classes[k].scatter) {
-                *t += v;
-            }
-        }
-        let a = Mat::from_fn(d, m, |i, j| {
-            let c = &stats.classes[classes[j]];
-            c.sum[i] / (c.count as f64).sqrt()
-        });
-        let total = Mat::from_fn(d, 1, |i, _| {
-            classes
-                .iter()
-                .map(|&k| stats.classes[k].sum[i])
-                .sum::<f64>()
-                / n.sqrt()
-        });
-        let aat = &a * a.transpose();
-        let sw = sym_from_packed(d, &r_total) - &aat;
-        let sb = aat - &total * total.transpose();
-        let dof = if m >= 2 { n - m as f64 } else { n - 1.0 };
-        let mut w = sw * faer::Scale(1.0 / dof);
+        let sc = Scatter::new(stats, &classes);
+        let mut w = &sc.sw * faer::Scale(1.0 / sc.dof);
         if let Shrinkage::Fixed(a) = cfg.shrinkage {
             let alpha = a.max(min_shrinkage);
             if alpha > 0.0 {
@@ -144,68 +129,17 @@ impl Lda {
                 }
             }
         }
-        // The rank is decided on the correlation scale (SPEC §4.2): C = Σ⁻¹ W Σ⁻¹ over the
-        // features with within-class spread. A feature's variance at the rounding level of its
-        // second moment (about the shift) is no spread: such a feature is constant within each
-        // class.
-        let r_diag = |i: usize| {
-            classes
-                .iter()
-                .map(|&k| stats.classes[k].scatter[packed_index(d, i, i)])
-                .sum::<f64>()
-                / dof
-        };
-        let spread: Vec<usize> = (0..d)
-            .filter(|&i| w[(i, i)] > 4.0 * d as f64 * RANK_EPSILON * r_diag(i))
-            .collect();
-        if spread.is_empty() {
-            return Err(Error::NonFinite {
-                source_name: "classifier".into(),
-                message: "the within-class covariance is zero: every class's samples are identical (add samples or shrinkage)".into(),
-            });
-        }
-        let sigma: Vec<f64> = spread.iter().map(|&i| w[(i, i)].sqrt()).collect();
-        let ds = spread.len();
-        let mut c = Mat::from_fn(ds, ds, |a, b| {
-            w[(spread[a], spread[b])] / (sigma[a] * sigma[b])
-        });
+        // The rank is decided on the correlation scale (SPEC §4.2).
+        let mut corr = Correlation::new(&w, &sc.moment).ok_or_else(zero_within)?;
         let alpha = match cfg.shrinkage {
-            Shrinkage::Auto => super::shrinkage::oas(&c, n).max(min_shrinkage),
+            Shrinkage::Auto => super::shrinkage::oas(&corr.c, n).max(min_shrinkage),
             Shrinkage::Fixed(_) => 0.0,
         };
-        if alpha > 0.0 {
-            // (1 − α) C + α I: toward the diagonal of W, with OAS's α on the correlations.
-            c *= faer::Scale(1.0 - alpha);
-            for i in 0..ds {
-                c[(i, i)] += alpha;
-            }
-        }
+        corr.shrink(alpha);
         lda.shrinkage = alpha;
-        let evd = c
-            .self_adjoint_eigen(Side::Lower)
-            .map_err(|e| Error::NonFinite {
-                source_name: "classifier".into(),
-                message: format!("eigendecomposition of the within correlations failed: {e:?}"),
-            })?;
-        let (lam, gam) = (evd.S(), evd.U());
-        let lmax = (0..ds).map(|i| lam[i]).fold(0.0, f64::max);
-        if lmax.is_nan() || lmax <= 0.0 {
-            return Err(Error::NonFinite {
-                source_name: "classifier".into(),
-                message: "the within-class covariance is zero: every class's samples are identical (add samples or shrinkage)".into(),
-            });
-        }
-        // numpy's matrix_rank tolerance, times `epsilon`.
-        let tol = cfg.epsilon * ds as f64 * RANK_EPSILON * lmax;
-        let keep: Vec<usize> = (0..ds).rev().filter(|&i| lam[i] > tol).collect();
-        let r = keep.len();
-        // P = Σ⁻¹ Γ_r Λ_r^(−1/2), zero rows for the features without spread.
-        let mut p = Mat::zeros(d, r);
-        for (a, &i) in spread.iter().enumerate() {
-            for (j, &k) in keep.iter().enumerate() {
-                p[(i, j)] = gam[(a, k)] / (lam[k].sqrt() * sigma[a]);
-            }
-        }
+        let p = corr.whitening(d, cfg.epsilon)?;
+        let r = p.ncols();
+        let sb = sc.sb;
         lda.rank = r;
         lda.whitened_means = lda.means.iter().map(|mu| project(&p, mu)).collect();
         if m >= 2 {
@@ -267,8 +201,13 @@ impl Lda {
         &self.prototypes
     }
 
+    /// The query in the statistics' space: the configured signed power, minus the shift.
     fn shifted(&self, x: &[f64]) -> Vec<f64> {
-        x.iter().zip(&self.shift).map(|(a, c)| a - c).collect()
+        let p = self.power;
+        x.iter()
+            .zip(&self.shift)
+            .map(|(&a, c)| signed_power(a, p) - c)
+            .collect()
     }
 
     /// Distances d_k(x) to every known class under `mode` (SPEC §4.3).

@@ -4,10 +4,15 @@
 pub mod cluster;
 pub mod lda;
 pub mod model;
+pub mod novelty;
+pub mod online;
+mod scatter;
 pub mod shrinkage;
 pub mod stats;
 
 pub use cluster::Clustered;
 pub use lda::{Decision, Lda, Space};
 pub use model::Model;
+pub use novelty::{Novelty, NoveltyTest};
+pub use online::{Clusterer, Decided, Status};
 pub use stats::Stats;

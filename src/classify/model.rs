@@ -6,8 +6,9 @@
 //! shift, then each class's sum and packed scatter), u64 FNV-1a checksum of everything before.
 
 use super::lda::{Decision, Lda};
+use super::novelty::{Novelty, NoveltyTest};
 use super::stats::{ClassStats, Stats};
-use crate::config::{Config, Mode};
+use crate::config::{Config, Mode, NoveltyConfig};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -42,6 +43,8 @@ pub struct Model {
     pub(super) stats: Stats,
     /// Recomputed only after training changed the statistics (the thesis's MODIFIED flag).
     pub(super) lda: Option<Lda>,
+    /// The novelty test, and the settings it was derived with (recomputed likewise).
+    pub(super) novelty: Option<(NoveltyConfig, NoveltyTest)>,
 }
 
 impl Model {
@@ -52,6 +55,7 @@ impl Model {
             config,
             stats: Stats::new(dim),
             lda: None,
+            novelty: None,
         }
     }
 
@@ -91,13 +95,47 @@ impl Model {
             )));
         }
         let k = self.stats.class_or_new(name, clustered);
-        self.stats.train(k, x, source)?;
-        self.lda = None;
+        self.stats.train(k, &self.prepared(x), source)?;
+        self.changed();
+        Ok(k)
+    }
+
+    /// A sample as the statistics hold it: the configured signed power of each feature.
+    pub(super) fn prepared<'a>(&self, x: &'a [f64]) -> std::borrow::Cow<'a, [f64]> {
+        let p = self.config.classifier.power;
+        match p == 1.0 {
+            true => std::borrow::Cow::Borrowed(x),
+            false => x.iter().map(|&v| super::lda::signed_power(v, p)).collect(),
+        }
+    }
+
+    /// Trains the samples of one image into class `name` (created if new): one sample, or the
+    /// k + 1 of band-shift training (SPEC §9.1). Returns the class index.
+    pub fn train_samples(
+        &mut self,
+        name: &str,
+        samples: &[Vec<f64>],
+        source: &str,
+    ) -> Result<usize> {
+        let mut k = 0;
+        for (i, x) in samples.iter().enumerate() {
+            let src = match i {
+                0 => source.to_string(),
+                _ => format!("{source} (band shift {i})"),
+            };
+            k = self.train(name, x, &src)?;
+        }
         Ok(k)
     }
 
     /// Adds another model's statistics; their feature configurations must be equal.
     pub fn merge(&mut self, other: &Model) -> Result<()> {
+        if other.config.classifier.power != self.config.classifier.power {
+            return Err(Error::Classifier(format!(
+                "cannot merge models trained with different classifier.power ({} vs {}): their statistics are of different features",
+                self.config.classifier.power, other.config.classifier.power
+            )));
+        }
         if other.config.features != self.config.features {
             return Err(Error::Classifier(format!(
                 "cannot merge models with different feature configurations ({} vs {})",
@@ -106,8 +144,37 @@ impl Model {
             )));
         }
         self.stats.merge(&other.stats)?;
-        self.lda = None;
+        self.changed();
         Ok(())
+    }
+
+    /// Forgets what was derived from the statistics (they changed).
+    pub(super) fn changed(&mut self) {
+        self.lda = None;
+        self.novelty = None;
+    }
+
+    /// The novelty test under `cfg` (derived now if training changed the statistics or the
+    /// settings differ from the last call's).
+    pub fn novelty_test(&mut self, cfg: &NoveltyConfig) -> Result<&NoveltyTest> {
+        if self.novelty.as_ref().is_none_or(|(c, _)| c != cfg) {
+            let t = NoveltyTest::fit(&self.stats, &self.config.classifier, cfg)?;
+            self.novelty = Some((cfg.clone(), t));
+        }
+        Ok(&self.novelty.as_ref().expect("just derived").1)
+    }
+
+    /// The novelty test's verdict on a sample (SPEC §5.1) under the model's `[novelty]`
+    /// settings, or `cfg` when given. `nearest` indexes `class_names()`.
+    pub fn novelty(
+        &mut self,
+        x: &[f64],
+        cfg: Option<&NoveltyConfig>,
+        source: &str,
+    ) -> Result<Novelty> {
+        super::stats::check_sample(x, self.stats.dim(), source)?;
+        let cfg = cfg.cloned().unwrap_or_else(|| self.config.novelty.clone());
+        Ok(self.novelty_test(&cfg)?.test(x))
     }
 
     /// The derived transform (computed now if training changed the statistics).
@@ -240,6 +307,7 @@ impl Model {
             config: header.config,
             stats,
             lda: None,
+            novelty: None,
         })
     }
 

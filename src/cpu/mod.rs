@@ -161,6 +161,8 @@ pub struct CpuExtractor {
     threads: usize,
     /// Plans for the current input size: one per batch worker (the first also serves `extract`).
     plans: Vec<FramePlan>,
+    /// The plan of band-shift training (more bands), made on first use.
+    shifted: Option<Box<FramePlan>>,
 }
 
 impl CpuExtractor {
@@ -204,6 +206,7 @@ impl CpuExtractor {
             workers,
             threads,
             plans: Vec::new(),
+            shifted: None,
         })
     }
 
@@ -317,6 +320,86 @@ impl CpuExtractor {
     /// The feature vector of one camera frame (the same as [`Self::extract`]).
     pub fn extract_frame(&mut self, frame: &Frame) -> Result<Vec<f64>> {
         self.extract(frame)
+    }
+
+    /// Band-shift training samples of one mono image (SPEC §9.1): the image's bands 0 ..
+    /// S − 1 + `shifts`, and for each shift s = 0 ..= `shifts` the vector of bands s .. s + S − 1
+    /// (added or concatenated as configured). The first is [`Self::extract`]'s vector. An image
+    /// too small for S + `shifts` bands is an error that says so.
+    pub fn extract_shifts<F: AsFrame + Sync>(
+        &mut self,
+        image: &F,
+        shifts: usize,
+    ) -> Result<Vec<Vec<f64>>> {
+        if shifts == 0 {
+            return Ok(vec![self.extract(image)?]);
+        }
+        crate::spec::check_mono_output(
+            &self.config,
+            "band-shift training",
+            1,
+            self.descriptor_len(),
+        )?;
+        let wide = self.config.with_extra_bands(shifts as u32)?;
+        let frame = image.as_frame();
+        frame.check_len()?;
+        if !frame.all_finite() {
+            return Err(Error::NonFinite {
+                source_name: "image".into(),
+                message: "pixel values must be finite".into(),
+            });
+        }
+        let (w, h) = (frame.width(), frame.height());
+        let fits = self
+            .shifted
+            .as_ref()
+            .is_some_and(|p| p.spec.input == (w, h) && p.spec.bands.len() == wide.scales as usize);
+        if !fits {
+            let spec = FeatureSpec::new(&wide, w, h).map_err(|e| match e {
+                Error::ImageTooSmall {
+                    source_name,
+                    width,
+                    height,
+                    min_width,
+                    min_height,
+                    what,
+                } => Error::ImageTooSmall {
+                    source_name,
+                    width,
+                    height,
+                    min_width,
+                    min_height,
+                    what: format!(
+                        "{what}: {} scales + scale_shifts = {shifts}",
+                        self.config.scales
+                    ),
+                },
+                other => other,
+            })?;
+            let masks = MaskPlan::new(&spec.masks, wide.grid.radius());
+            self.shifted = Some(Box::new(FramePlan::new(spec, &masks)));
+        }
+        let plan = self.shifted.as_mut().expect("made above");
+        plan.sums(
+            &frame,
+            image.as_plane(),
+            &self.masks,
+            self.workers.as_deref(),
+        );
+        let scales = self.config.scales as usize;
+        let n = crate::spec::image_len(&self.config);
+        (0..=shifts)
+            .map(|s| {
+                let mut v = vec![0.0; n];
+                plan.spec.finish_bands(
+                    &plan.band_sums,
+                    self.masks.orders(),
+                    s..s + scales,
+                    &mut v,
+                )?;
+                Ok(v)
+            })
+            .collect()
     }
 
     /// The samples of a stereo pair under the configured `stereo` mode: one vector for `mono`

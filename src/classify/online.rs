@@ -1,0 +1,300 @@
+//! On-line clustering of a frame stream (SPEC §5, §5.1): [`Clusterer`] takes the frames in
+//! order and decides, for each, the class it joins or founds.
+//!
+//! With the borders of SPEC §5 (`none`, `between`, `within`) each frame is decided at once
+//! ([`Model::cluster`]). With `border = "novelty"` a class is founded only by a *persistent*
+//! run: `novelty.persist` consecutive frames that fail the novelty test (SPEC §5.1,
+//! [`super::novelty`]) found a class together, and are its first samples. A frame that passes
+//! the test ends the run; the run's frames then stay unassigned novel frames (reported with
+//! their nearest class, not trained). While a run is open its frames are [`Status::Pending`]:
+//! a caller that answers each frame at once (the service) reports them pending and later
+//! reports how they were resolved; the CLI writes every frame's final status.
+//!
+//! `extra` frames after each founding are trained into the new class (the thesis trained 5
+//! views per new class). Reaching `max_classes` never fails: a run that would found a class
+//! is assigned to the nearest class instead, not trained, flagged [`Status::Capped`].
+//!
+//! While the test is undefined (no class has two samples yet, e.g. an empty model) every frame
+//! is novel, and the first run needs at least two frames, so the class it founds has spread.
+
+use super::model::Model;
+use crate::config::{ClusterBorder, ClusterConfig, NoveltyConfig, Update};
+use crate::error::{Error, Result};
+
+/// How a frame was decided.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Within the border (or passing the novelty test): assigned to its nearest class.
+    Known,
+    /// Founded a class (SPEC §5 borders), or was one of the run that founded it (novelty).
+    Founded,
+    /// Trained into the class just founded (`extra`).
+    Extra,
+    /// Novel, in a run not yet long enough (only until the run is resolved).
+    Pending,
+    /// Novel, in a run that ended before it was long enough: reported with its nearest class,
+    /// not trained.
+    Novel,
+    /// Would have founded a class but the model has `max_classes`: assigned to the nearest
+    /// class, not trained.
+    Capped,
+}
+
+impl Status {
+    /// The name the CSV and JSON write.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Known => "known",
+            Status::Founded => "founded",
+            Status::Extra => "extra",
+            Status::Pending => "pending",
+            Status::Novel => "novel",
+            Status::Capped => "capped",
+        }
+    }
+}
+
+/// The decision on one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decided<Id> {
+    /// The caller's id of the frame.
+    pub id: Id,
+    /// The class it joined or founded, or (pending, novel, capped) its nearest class; None
+    /// for a pending frame of a model without classes.
+    pub class: Option<usize>,
+    /// How it was decided.
+    pub status: Status,
+    /// Whether this frame is the first of a class it founded.
+    pub new: bool,
+    /// Whether it was trained into its class.
+    pub trained: bool,
+    /// Distances to the classes that existed when it came, in the configured space
+    /// (inf for classes without samples).
+    pub distances: Vec<f64>,
+    /// Distance to the nearest class (inf without classes).
+    pub distance: f64,
+    /// The border the distance was compared with (SPEC §5 borders).
+    pub border: Option<f64>,
+    /// The novelty statistic T² and its threshold (novelty border, while the test is defined).
+    pub novelty: Option<(f64, f64)>,
+}
+
+/// Clusters a stream of frames into a model (module docs).
+#[derive(Clone, Debug)]
+pub struct Clusterer<Id> {
+    cluster: ClusterConfig,
+    novelty: NoveltyConfig,
+    extra: usize,
+    /// The open run of novel frames: their decisions so far and samples.
+    run: Vec<(Decided<Id>, Vec<f64>, String)>,
+    /// The class just founded and the frames still to train into it.
+    extra_left: Option<(usize, usize)>,
+    /// Frames flagged capped so far.
+    pub capped: usize,
+}
+
+impl<Id: Clone> Clusterer<Id> {
+    /// A clusterer under `cluster` (border, update) and `novelty` (the test and `persist`),
+    /// training `extra` frames after each founding into the new class.
+    pub fn new(cluster: ClusterConfig, novelty: NoveltyConfig, extra: usize) -> Result<Self> {
+        novelty.validate()?;
+        Ok(Clusterer {
+            cluster,
+            novelty,
+            extra,
+            run: Vec::new(),
+            extra_left: None,
+            capped: 0,
+        })
+    }
+
+    /// Frames in the open run of novel frames.
+    pub fn pending(&self) -> usize {
+        self.run.len()
+    }
+
+    /// Decides one frame: returns its decision and those of earlier frames it resolved (a
+    /// novelty run founding a class or ending), in stream order, this frame's last.
+    pub fn push(
+        &mut self,
+        model: &mut Model,
+        id: Id,
+        x: Vec<f64>,
+        source: &str,
+    ) -> Result<Vec<Decided<Id>>> {
+        super::stats::check_sample(&x, model.dim(), source)?;
+        if let Some((k, left)) = self.extra_left.filter(|&(_, left)| left > 0) {
+            let distances = model.cluster_distances(&x, source)?;
+            model.train_index(k, &x, source)?;
+            self.extra_left = Some((k, left - 1));
+            return Ok(vec![Decided {
+                id,
+                class: Some(k),
+                status: Status::Extra,
+                new: false,
+                trained: true,
+                distance: distances[k],
+                distances,
+                border: None,
+                novelty: None,
+            }]);
+        }
+        if self.cluster.border != ClusterBorder::Novelty {
+            return self.classic(model, id, &x, source).map(|d| vec![d]);
+        }
+        self.novel_run(model, id, x, source)
+    }
+
+    /// The SPEC §5 borders: one frame at a time.
+    fn classic(
+        &mut self,
+        model: &mut Model,
+        id: Id,
+        x: &[f64],
+        source: &str,
+    ) -> Result<Decided<Id>> {
+        let c = model.cluster(x, &self.cluster, source)?;
+        if c.new {
+            self.extra_left = Some((c.class, self.extra));
+        }
+        if c.capped {
+            self.capped += 1;
+        }
+        Ok(Decided {
+            id,
+            class: Some(c.class),
+            status: match (c.new, c.capped) {
+                (true, _) => Status::Founded,
+                (_, true) => Status::Capped,
+                _ => Status::Known,
+            },
+            new: c.new,
+            trained: c.trained,
+            distances: c.distances,
+            distance: c.distance,
+            border: Some(c.border),
+            novelty: None,
+        })
+    }
+
+    /// The novelty border: runs of novel frames found classes.
+    fn novel_run(
+        &mut self,
+        model: &mut Model,
+        id: Id,
+        x: Vec<f64>,
+        source: &str,
+    ) -> Result<Vec<Decided<Id>>> {
+        let distances = model.cluster_distances(&x, source)?;
+        let nearest = nearest(&distances);
+        let verdict = match model.novelty_test(&self.novelty) {
+            Ok(t) => Some(t.test(&x)),
+            // No class with spread yet: every frame is novel.
+            Err(Error::Classifier(_)) | Err(Error::NonFinite { .. }) => None,
+            Err(e) => return Err(e),
+        };
+        let distance = nearest.map_or(f64::INFINITY, |k| distances[k]);
+        let novelty = verdict.map(|v| (v.statistic, v.threshold));
+        let decided = |class, status| Decided {
+            id: id.clone(),
+            class,
+            status,
+            new: false,
+            trained: false,
+            distances: distances.clone(),
+            distance,
+            border: None,
+            novelty,
+        };
+        if let Some(v) = verdict.filter(|v| !v.novel) {
+            // Known: the open run ends, its frames stay novel.
+            let mut out = self.end_run();
+            // The configured mode's nearest class; the test's when that space is undefined.
+            let k = nearest.unwrap_or(v.nearest);
+            let trained = match self.cluster.update {
+                Update::All => true,
+                Update::New => model.stats().classes[k].clustered,
+            };
+            if trained {
+                model.train_index(k, &x, source)?;
+            }
+            let mut d = decided(Some(k), Status::Known);
+            d.trained = trained;
+            out.push(d);
+            return Ok(out);
+        }
+        self.run
+            .push((decided(nearest, Status::Pending), x, source.to_string()));
+        let need = match verdict {
+            Some(_) => self.novelty.persist as usize,
+            None => (self.novelty.persist as usize).max(2),
+        };
+        if self.run.len() < need {
+            let last = self.run.last().expect("just pushed");
+            return Ok(vec![last.0.clone()]);
+        }
+        Ok(self.found(model)?)
+    }
+
+    /// The open run founds a class (or, at `max_classes`, is capped).
+    fn found(&mut self, model: &mut Model) -> Result<Vec<Decided<Id>>> {
+        let run = std::mem::take(&mut self.run);
+        let full = model.stats().classes.len() >= model.config.classifier.max_classes as usize;
+        let mut out = Vec::with_capacity(run.len());
+        if full {
+            for (mut d, _, _) in run {
+                d.status = Status::Capped;
+                self.capped += 1;
+                out.push(d);
+            }
+            return Ok(out);
+        }
+        let mut class = None;
+        for (i, (mut d, x, source)) in run.into_iter().enumerate() {
+            let k = match class {
+                None => model.train_new(None, &x, &source)?,
+                Some(k) => {
+                    model.train_index(k, &x, &source)?;
+                    k
+                }
+            };
+            class = Some(k);
+            d.class = Some(k);
+            d.status = Status::Founded;
+            d.new = i == 0;
+            d.trained = true;
+            out.push(d);
+        }
+        if let Some(k) = class {
+            self.extra_left = Some((k, self.extra));
+        }
+        Ok(out)
+    }
+
+    /// Ends the open run: its frames are novel, not trained.
+    fn end_run(&mut self) -> Vec<Decided<Id>> {
+        std::mem::take(&mut self.run)
+            .into_iter()
+            .map(|(mut d, _, _)| {
+                d.status = Status::Novel;
+                d
+            })
+            .collect()
+    }
+
+    /// The end of the stream: an open run's frames are novel.
+    pub fn finish(&mut self) -> Vec<Decided<Id>> {
+        self.end_run()
+    }
+}
+
+/// The nearest class with a finite distance.
+fn nearest(d: &[f64]) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for (i, &v) in d.iter().enumerate() {
+        if v.is_finite() && best.is_none_or(|b| v < d[b]) {
+            best = Some(i);
+        }
+    }
+    best
+}

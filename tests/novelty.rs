@@ -1,0 +1,217 @@
+//! The novelty test (SPEC §5.1, docs/NOVELTY.md): its stated false-alarm rate holds on
+//! Gaussian classes (many classes, a class with few samples, one class, fewer samples than
+//! dimensions, with and without shrinkage), it rejects what lies far from every class, and its
+//! F calibration equals scipy's.
+
+mod common;
+use common::Rng;
+use vctx::config::{Config, FeatureConfig, NoveltyConfig};
+use vctx::Model;
+
+/// A model over `dim` features (3x3 masks of orders `orders`, so the descriptor has `dim`
+/// values).
+fn model(dim: usize) -> Model {
+    let orders: Vec<u32> = match dim {
+        1 => vec![0],
+        6 => vec![0, 1],
+        35 => vec![0, 1, 2],
+        _ => panic!("no configuration of {dim} features"),
+    };
+    let mut cfg = Config::default();
+    cfg.features = FeatureConfig {
+        orders,
+        ..FeatureConfig::default()
+    };
+    let m = Model::new(cfg);
+    assert_eq!(m.dim(), dim);
+    m
+}
+
+/// A Gaussian class: mean and a mixing matrix (covariance L Lᵀ), correlated features whose
+/// spreads differ by four decades.
+struct Class {
+    mean: Vec<f64>,
+}
+
+fn mixing(d: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
+    (0..d)
+        .map(|i| {
+            let scale = 10f64.powf(2.0 * i as f64 / d as f64);
+            (0..d).map(|_| rng.normal() * scale).collect()
+        })
+        .collect()
+}
+
+fn draw(c: &Class, l: &[Vec<f64>], rng: &mut Rng) -> Vec<f64> {
+    let z: Vec<f64> = (0..l.len()).map(|_| rng.normal()).collect();
+    c.mean
+        .iter()
+        .enumerate()
+        .map(|(i, m)| m + l.iter().zip(&z).map(|(row, zj)| row[i] * zj).sum::<f64>())
+        .collect()
+}
+
+/// The false-alarm rate over `trials` fresh training sets: classes of `counts` samples, each
+/// trial testing `per` new samples of class 0 (its count is `counts[0]`).
+fn false_alarms(d: usize, counts: &[usize], cfg: &NoveltyConfig, trials: usize, seed: u64) -> f64 {
+    let mut rng = Rng(seed);
+    let (mut alarms, mut tested) = (0usize, 0usize);
+    let per = 40;
+    for _ in 0..trials {
+        let l = mixing(d, &mut rng);
+        let classes: Vec<Class> = counts
+            .iter()
+            .map(|_| Class {
+                mean: (0..d).map(|_| 30.0 * rng.normal()).collect(),
+            })
+            .collect();
+        let mut m = model(d);
+        for (k, (c, &n)) in classes.iter().zip(counts).enumerate() {
+            for _ in 0..n {
+                m.train(&format!("c{k}"), &draw(c, &l, &mut rng), "s")
+                    .unwrap();
+            }
+        }
+        for _ in 0..per {
+            let x = draw(&classes[0], &l, &mut rng);
+            let v = m.novelty(&x, Some(cfg), "t").unwrap();
+            alarms += v.novel as usize;
+            tested += 1;
+        }
+    }
+    alarms as f64 / tested as f64
+}
+
+/// Samples within a trial share one estimate, so the rate varies more than a binomial's of all
+/// samples: allow 7 of its standard errors (a design effect of about 3). Without the
+/// 1 + 1/N_k factor, the class of 4 samples measures twice the stated rate.
+fn assert_rate(rate: f64, fa: f64, trials: usize, what: &str) {
+    let se = (fa * (1.0 - fa) / (trials * 40) as f64).sqrt();
+    assert!(
+        (rate - fa).abs() < 7.0 * se,
+        "{what}: false-alarm rate {rate}, stated {fa} (binomial se {se})"
+    );
+}
+
+fn exact(fa: f64) -> NoveltyConfig {
+    NoveltyConfig {
+        false_alarm: fa,
+        shrinkage: 0.0,
+        ..NoveltyConfig::default()
+    }
+}
+
+#[test]
+fn the_stated_false_alarm_rate_holds_on_gaussian_classes() {
+    // Three classes, 6 features, well-sampled: Hotelling's calibration is exact.
+    let rate = false_alarms(6, &[40, 30, 50], &exact(0.05), 300, 11);
+    assert_rate(rate, 0.05, 300, "three classes");
+    // The class tested has 4 samples (its mean is uncertain: the 1 + 1/N_k factor).
+    let rate = false_alarms(6, &[4, 60, 60], &exact(0.05), 300, 12);
+    assert_rate(rate, 0.05, 300, "a class of 4 samples");
+    // One class only.
+    let rate = false_alarms(6, &[60], &exact(0.05), 300, 13);
+    assert_rate(rate, 0.05, 300, "one class");
+    // Another rate.
+    let rate = false_alarms(6, &[40, 30], &exact(0.2), 200, 14);
+    assert_rate(rate, 0.2, 200, "rate 0.2");
+}
+
+#[test]
+fn shrinkage_and_few_samples_keep_the_rate_at_most_the_stated_one() {
+    // The default shrinkage (0.05 of the diagonal).
+    let cfg = NoveltyConfig {
+        false_alarm: 0.05,
+        ..NoveltyConfig::default()
+    };
+    let rate = false_alarms(6, &[40, 30, 50], &cfg, 300, 21);
+    assert!(rate <= 0.05 + 0.02, "shrunk: {rate}");
+    // Fewer samples than dimensions (N − M = 9 < D = 35): the prior's weight rises so the
+    // predictive distribution stays proper, and the test stays conservative.
+    let rate = false_alarms(35, &[4, 4, 4], &exact(0.05), 100, 22);
+    assert!(rate <= 0.05 + 0.02, "N − M < D: {rate}");
+}
+
+#[test]
+fn far_samples_are_novel_and_the_statistics_are_reported() {
+    let mut rng = Rng(31);
+    let d = 6;
+    let l = mixing(d, &mut rng);
+    let a = Class { mean: vec![0.0; d] };
+    let b = Class {
+        mean: vec![200.0; d],
+    };
+    let mut m = model(d);
+    for _ in 0..40 {
+        m.train("a", &draw(&a, &l, &mut rng), "s").unwrap();
+        m.train("b", &draw(&b, &l, &mut rng), "s").unwrap();
+    }
+    let cfg = NoveltyConfig::default();
+    let t = m.novelty_test(&cfg).unwrap();
+    assert_eq!((t.dims, t.dof), (6, 78.0));
+    // ν₀ = α₀ ν / (1 − α₀) for α₀ = 0.05, ν = 78.
+    assert!(
+        (t.prior_dof - 0.05 * 78.0 / 0.95).abs() < 1e-12,
+        "{}",
+        t.prior_dof
+    );
+    let near = draw(&b, &l, &mut rng);
+    let v = m.novelty(&near, None, "near").unwrap();
+    assert!(!v.novel && v.nearest == 1, "{v:?}");
+    let far = vec![-300.0; d];
+    let v = m.novelty(&far, None, "far").unwrap();
+    assert!(v.novel && v.statistic > v.threshold, "{v:?}");
+    // A stricter rate gives a higher threshold.
+    let strict = m
+        .novelty(
+            &far,
+            Some(&NoveltyConfig {
+                false_alarm: 0.001,
+                ..cfg.clone()
+            }),
+            "far",
+        )
+        .unwrap();
+    assert!(strict.threshold > v.threshold);
+    // Undefined without spread, with an error saying why.
+    let mut one = model(d);
+    one.train("a", &vec![1.0; d], "s").unwrap();
+    let e = one.novelty(&vec![1.0; d], None, "x").unwrap_err();
+    assert!(e.to_string().contains("two or more samples"), "{e}");
+}
+
+#[test]
+fn the_threshold_is_the_f_quantile_scipy_gives() {
+    // With α₀ = 0 and ν ≥ p + 2, τ = p ν / (ν − p + 1) · F⁻¹(1 − fa; p, ν − p + 1): Hotelling.
+    // Goldens from scipy.stats.f.ppf(q, p, nu).
+    let mut rng = Rng(41);
+    let d = 6;
+    let l = mixing(d, &mut rng);
+    let a = Class { mean: vec![0.0; d] };
+    let mut m = model(d);
+    // One class of 36 samples: ν = 35, p = 6, ν − p + 1 = 30.
+    for _ in 0..36 {
+        m.train("a", &draw(&a, &l, &mut rng), "s").unwrap();
+    }
+    let t = m.novelty_test(&exact(0.01)).unwrap();
+    let want = 6.0 * 35.0 / 30.0 * 3.473476608667128;
+    assert!(
+        (t.threshold - want).abs() < 1e-8 * want,
+        "{} vs {want}",
+        t.threshold
+    );
+    // With the default shrinkage: ν₀ = 0.05 · 35 / 0.95, non-integer degrees of freedom:
+    // p (ν + ν₀) / ν' · F⁻¹(0.99; 6, ν') with ν' = ν + ν₀ − p + 1, from scipy.
+    let t = m
+        .novelty_test(&NoveltyConfig {
+            false_alarm: 0.01,
+            ..NoveltyConfig::default()
+        })
+        .unwrap();
+    let want = 23.81378906013525;
+    assert!(
+        (t.threshold - want).abs() < 1e-8 * want,
+        "{} vs {want}",
+        t.threshold
+    );
+}
