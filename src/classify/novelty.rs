@@ -151,7 +151,9 @@ impl NoveltyTest {
             statistic,
             threshold: self.threshold,
             nearest,
-            novel: !(statistic <= self.threshold),
+            // NaN (a non-finite sample) counts as novel.
+            novel: statistic.partial_cmp(&self.threshold) != Some(std::cmp::Ordering::Less)
+                && statistic != self.threshold,
         }
     }
 }

@@ -233,7 +233,7 @@ impl<Id: Clone> Clusterer<Id> {
             let last = self.run.last().expect("just pushed");
             return Ok(vec![last.0.clone()]);
         }
-        Ok(self.found(model)?)
+        self.found(model)
     }
 
     /// The open run founds a class (or, at `max_classes`, is capped).
