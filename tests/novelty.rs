@@ -17,10 +17,12 @@ fn model(dim: usize) -> Model {
         35 => vec![0, 1, 2],
         _ => panic!("no configuration of {dim} features"),
     };
-    let mut cfg = Config::default();
-    cfg.features = FeatureConfig {
-        orders,
-        ..FeatureConfig::default()
+    let cfg = Config {
+        features: FeatureConfig {
+            orders,
+            ..FeatureConfig::default()
+        },
+        ..Config::default()
     };
     let m = Model::new(cfg);
     assert_eq!(m.dim(), dim);

@@ -152,8 +152,10 @@ impl NoveltyTest {
             threshold: self.threshold,
             nearest,
             // NaN (a non-finite sample) counts as novel.
-            novel: statistic.partial_cmp(&self.threshold) != Some(std::cmp::Ordering::Less)
-                && statistic != self.threshold,
+            novel: !matches!(
+                statistic.partial_cmp(&self.threshold),
+                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+            ),
         }
     }
 }
