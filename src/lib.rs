@@ -53,7 +53,7 @@ pub mod service;
 pub mod spec;
 mod stabilize;
 
-pub use classify::{Decision, Lda, Model, Space};
+pub use classify::{Clusterer, Decided, Decision, Lda, Model, Novelty, Space, Status};
 pub use config::{Config, FeatureConfig};
 pub use cpu::pyramid;
 pub use cpu::CpuExtractor;

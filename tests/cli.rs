@@ -33,8 +33,12 @@ fn masks_prints_the_table() {
     let (ok, out, _) = vctx(&["masks", "--grid", "5x5"]);
     assert!(ok);
     assert_eq!(out.lines().count(), 219);
-    let (ok, _, err) = vctx(&["masks", "--grid", "4x4"]);
-    assert!(!ok && err.contains("3x3 | 5x5"), "{err}");
+    // A bad enumerated value is clap's usage error (status 2) listing the values.
+    let (code, _, err) = common::vctx_status(&["masks", "--grid", "4x4"]);
+    assert!(
+        code == Some(2) && err.contains("possible values: 3x3, 5x5"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -182,8 +186,11 @@ fn errors_are_one_clear_line_naming_the_file() {
         "{err}"
     );
 
-    let (ok, _, err) = vctx(&["features", "--backend", "tpu", &sample()]);
-    assert!(!ok && err.contains("cpu | gpu | auto"), "{err}");
+    let (code, _, err) = common::vctx_status(&["features", "--backend", "tpu", &sample()]);
+    assert!(
+        code == Some(2) && err.contains("possible values: cpu, gpu, auto"),
+        "{err}"
+    );
     let (ok, _, err) = vctx(&["features"]);
     assert!(!ok && err.contains("image"), "{err}");
 }

@@ -288,20 +288,54 @@ fn within_border_is_the_chi_approximation_of_the_class_spread() {
 }
 
 #[test]
-fn max_classes_stops_clustering_with_an_error_and_no_change() {
+fn max_classes_caps_clustering_without_failing() {
     let mut m = pretrained(1);
     m.config.classifier.max_classes = 3;
     let s = stream(&[3], 1, 2);
     let before = m.stats().clone();
-    let e = m
+    // A sample beyond the border, with no room for a class: assigned to its nearest class,
+    // flagged capped, not trained.
+    let c = m
         .cluster(
             &s[0].1,
             &cfg(ClusterBorder::Between, 2.0, Update::All),
             "far.png",
         )
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("max_classes = 3"), "{e}");
+        .unwrap();
+    assert!(c.capped && !c.new && !c.trained, "{c:?}");
+    assert!(c.distance > c.border);
+    assert_eq!(c.class, vctx::classify::lda::argmin(&c.distances));
+    assert_eq!(m.stats(), &before);
+    // The streaming clusterer counts them, with the novelty border too.
+    let mut cl = vctx::Clusterer::new(
+        cfg(ClusterBorder::Novelty, 2.0, Update::All),
+        vctx::config::NoveltyConfig {
+            persist: 2,
+            ..Default::default()
+        },
+        0,
+    )
+    .unwrap();
+    let far = stream(&[3], 4, 3);
+    let mut statuses = Vec::new();
+    for (i, (_, x)) in far.iter().enumerate() {
+        for d in cl.push(&mut m, i, x.clone(), "far").unwrap() {
+            statuses.push((d.id, d.status));
+        }
+    }
+    use vctx::Status::{Capped, Pending};
+    assert_eq!(
+        statuses,
+        [
+            (0, Pending),
+            (0, Capped),
+            (1, Capped),
+            (2, Pending),
+            (2, Capped),
+            (3, Capped)
+        ]
+    );
+    assert_eq!(cl.capped, 4);
     assert_eq!(m.stats(), &before);
 }
 
@@ -356,4 +390,55 @@ fn stabiliser_classes_appearing_mid_stream_and_bad_beta() {
     }
     assert!(Stabilizer::from_time(0.0, 1.0).is_err());
     assert_eq!(Stabilizer::new(0.3).unwrap().stable(), None);
+}
+
+#[test]
+fn novelty_border_founds_one_class_per_persistent_run() {
+    let mut m = pretrained(1);
+    let mut s = stream(&[0, 1, 3, 2], 12, 7);
+    // One odd frame inside context 0's block: novel alone, never a class.
+    let odd: Vec<f64> = s[4].1.iter().map(|v| v + 40.0).collect();
+    s[4].1 = odd;
+    let c = cfg(ClusterBorder::Novelty, 2.0, Update::All);
+    let mut cl = vctx::Clusterer::new(c, vctx::config::NoveltyConfig::default(), 0).unwrap();
+    let mut out = vec![None; s.len()];
+    for (i, (_, x)) in s.iter().enumerate() {
+        for d in cl.push(&mut m, i, x.clone(), "s").unwrap() {
+            let id = d.id;
+            out[id] = Some(d);
+        }
+    }
+    for d in cl.finish() {
+        let id = d.id;
+        out[id] = Some(d);
+    }
+    let out: Vec<_> = out.into_iter().map(Option::unwrap).collect();
+    use vctx::Status::*;
+    assert_eq!(m.class_names().len(), 4, "one class founded");
+    assert_eq!(out[4].status, Novel);
+    assert!(!out[4].trained);
+    // Context 3 (frames 24..36): its first `persist` frames found class 3 together.
+    assert_eq!(
+        out[24..27]
+            .iter()
+            .map(|d| (d.status, d.new, d.class))
+            .collect::<Vec<_>>(),
+        [
+            (Founded, true, Some(3)),
+            (Founded, false, Some(3)),
+            (Founded, false, Some(3))
+        ]
+    );
+    for (i, d) in out.iter().enumerate() {
+        let want = match s[i].0 {
+            3 => 3,
+            k => k,
+        };
+        if i != 4 {
+            assert_eq!(d.class, Some(want), "frame {i}: {d:?}");
+            assert!(matches!(d.status, Known | Founded), "frame {i}: {d:?}");
+        }
+    }
+    // Every frame but the odd one was trained.
+    assert_eq!(m.stats().total(), 60 + 48 - 1);
 }

@@ -31,14 +31,14 @@ fn cluster_command_founds_classes_and_saves_the_model() {
     let (ok, out, err) = vctx(&args);
     assert!(ok, "{err}");
     let (header, rows) = csv(&out);
-    assert_eq!(&header[..4], ["path", "class", "new", "distance"]);
+    assert_eq!(&header[..5], ["path", "class", "new", "status", "distance"]);
     assert_eq!(rows.len(), 18);
     // The first image founds class 0 with nothing to compare; the next two are its extras.
-    assert_eq!(&rows[0][1..4], ["0", "true", ""]);
-    assert_eq!(&rows[1][1..3], ["0", "false"]);
-    assert_eq!(&rows[2][1..3], ["0", "false"]);
+    assert_eq!(&rows[0][1..5], ["0", "true", "founded", ""]);
+    assert_eq!(&rows[1][1..4], ["0", "false", "extra"]);
+    assert_eq!(&rows[2][1..4], ["0", "false", "extra"]);
     let new_rows = rows.iter().filter(|r| r[2] == "true").count();
-    let classes = header.len() - 4;
+    let classes = header.len() - 5;
     assert_eq!(new_rows, classes, "one d_ column per founded class");
     assert!(classes >= 2);
     // Every row's distance is its class's d_ cell (extras: the distance before training).
@@ -48,7 +48,7 @@ fn cluster_command_founds_classes_and_saves_the_model() {
             .position(|h| *h == format!("d_{}", r[1]))
             .unwrap();
         if r[2] == "false" {
-            assert_eq!(r[3], r[k], "{r:?}");
+            assert_eq!(r[4], r[k], "{r:?}");
         }
     }
     // The saved model holds every image.
@@ -70,9 +70,12 @@ fn cluster_command_founds_classes_and_saves_the_model() {
 
     // Bad values are errors naming the option, and the model is not touched.
     let before = std::fs::read(&model).unwrap();
-    let (ok, _, err) = vctx(&["cluster", "--model", m, "--border", "wide", &test[0]]);
+    let (code, _, err) =
+        common::vctx_status(&["cluster", "--model", m, "--border", "wide", &test[0]]);
     assert!(
-        !ok && err.contains("--border") && err.contains("none | between | within"),
+        code == Some(2)
+            && err.contains("--border")
+            && err.contains("none, between, within, novelty"),
         "{err}"
     );
     let (ok, _, err) = vctx(&["cluster", "--model", m, &test[0], "/no/such.png"]);
@@ -175,12 +178,17 @@ fn serve_answers_every_request_and_keeps_going() {
         ),
     )
     .unwrap();
-    let (b0, b1) = (texture("test", "brick", 0), texture("test", "brick", 1));
-    let (g0, v0) = (texture("test", "grass", 0), texture("test", "gravel", 0));
+    // Paths relative to the service's root.
+    let root = common::data("textures").display().to_string();
+    let (b0, b1) = (
+        "test/brick/00.png".to_string(),
+        "test/brick/01.png".to_string(),
+    );
+    let (g0, v0) = ("test/grass/00.png", "test/gravel/00.png");
     let requests = [
         json!({"id": 1, "mode": "classify", "image": b0}).to_string(),
         r#"{"id": 2, "mode": "classify", "image": "#.to_string(),
-        json!({"id": 3, "mode": "classify", "image": "/no/such/frame.png"}).to_string(),
+        json!({"id": 3, "mode": "classify", "image": "test/no/such.png"}).to_string(),
         json!({"id": 4, "mode": "fly", "image": b0}).to_string(),
         json!({"id": 5, "mode": "stats"}).to_string(),
         json!({"id": 6, "mode": "train", "image": g0, "class": "grass"}).to_string(),
@@ -196,6 +204,8 @@ fn serve_answers_every_request_and_keeps_going() {
         model.to_str().unwrap(),
         "--config",
         cfg.to_str().unwrap(),
+        "--root",
+        &root,
     ]);
     {
         let mut stdin = child.stdin.take().unwrap();
@@ -221,8 +231,8 @@ fn serve_answers_every_request_and_keeps_going() {
         [true, false, false, false, true, true, true, true, true, true, false, false]
     );
     let err = |i: usize| resp[i]["error"].as_str().unwrap().to_string();
-    assert!(err(1).contains("malformed request"), "{}", err(1));
-    assert!(err(2).contains("/no/such/frame.png"), "{}", err(2));
+    assert!(err(1).contains("malformed"), "{}", err(1));
+    assert!(err(2).contains("test/no/such.png"), "{}", err(2));
     assert!(
         err(3).contains("fly") && err(3).contains("classify | cluster"),
         "{}",
@@ -248,7 +258,8 @@ fn serve_answers_every_request_and_keeps_going() {
     assert!(resp[7]["new"].is_boolean() && resp[7]["distances"].is_object());
     assert_eq!(resp[9]["saved"], model.display().to_string());
     // The saved model classifies as the service did just before saving.
-    let (okc, csv_out, e) = vctx(&["classify", "--model", model.to_str().unwrap(), &b1]);
+    let b1_path = texture("test", "brick", 1);
+    let (okc, csv_out, e) = vctx(&["classify", "--model", model.to_str().unwrap(), &b1_path]);
     assert!(okc, "{e}");
     let (header, rows) = csv(&csv_out);
     for (h, v) in header[4..].iter().zip(&rows[0][4..]) {
@@ -270,6 +281,12 @@ fn serve_answers_every_request_and_keeps_going() {
         (f[1], f[2], f[3], f[4]),
         ("classify", b0.as_str(), "brick", "false")
     );
+    // A stats request reports the root and the limits.
+    assert_eq!(
+        resp[4]["root"],
+        json!(std::fs::canonicalize(&root).unwrap().display().to_string())
+    );
+    assert_eq!(resp[4]["limits"]["max_pixels"], json!(4096 * 4096));
 }
 
 #[test]
@@ -278,7 +295,7 @@ fn serve_saves_on_sigterm_and_answers_over_tcp() {
     let model = d.join("m.vctx");
     common::train_textures(&model);
     let g0 = texture("test", "grass", 0);
-    let mut child = spawn_serve(&["--model", model.to_str().unwrap()]);
+    let mut child = spawn_serve(&["--model", model.to_str().unwrap(), "--allow-any-path"]);
     let mut stdin = child.stdin.take().unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
     writeln!(
@@ -308,7 +325,10 @@ fn serve_saves_on_sigterm_and_answers_over_tcp() {
     ]);
     let mut stderr = BufReader::new(child.stderr.take().unwrap());
     let mut line = String::new();
-    stderr.read_line(&mut line).unwrap();
+    while !line.contains("listening on") {
+        line.clear();
+        assert!(stderr.read_line(&mut line).unwrap() > 0, "serve ended");
+    }
     let addr = line.trim().rsplit(' ').next().unwrap().to_string();
     let conn = std::net::TcpStream::connect(&addr).unwrap();
     let mut w = conn.try_clone().unwrap();

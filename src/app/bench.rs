@@ -34,6 +34,26 @@ pub fn synthetic_frame(width: usize, height: usize, seed: u64) -> Plane {
     }
 }
 
+/// The pixel type of the benchmark's frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Pixel {
+    /// 8-bit gray, as a camera gives it ([`crate::Frame::mono8`]).
+    U8,
+    /// An f64 plane (a decoded image).
+    F64,
+}
+
+/// The synthetic frame quantised to 8 bits (what a camera would give).
+pub fn synthetic_u8(width: usize, height: usize, seed: u64) -> Vec<u8> {
+    synthetic_frame(width, height, seed)
+        .data
+        .iter()
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect()
+}
+
 /// What a benchmark run measured.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchReport {
@@ -65,6 +85,33 @@ pub struct BenchReport {
     pub ms_median: f64,
     /// 90th percentile per-frame time of the timed calls (ms).
     pub ms_p90: f64,
+    /// The frames' pixel type.
+    pub pixels: Pixel,
+    /// The CPU kernels in use (avx512, avx2, baseline; null on the GPU).
+    pub kernels: Option<String>,
+}
+
+impl BenchReport {
+    /// One line of the figures, as `vctx bench` prints it.
+    pub fn summary(&self) -> String {
+        format!(
+            "{}x{} {} features, backend {}{}, {} threads, batch {}, {:?} pixels: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
+            self.width,
+            self.height,
+            self.features,
+            self.backend,
+            self.kernels.as_ref().map_or(String::new(), |k| format!(" ({k})")),
+            self.threads,
+            self.batch,
+            self.pixels,
+            self.fps,
+            self.ms_per_frame,
+            self.frames,
+            self.ms_min,
+            self.ms_median,
+            self.ms_p90
+        )
+    }
 }
 
 /// Runs `frames` frames (in batches of `batch`) after a short warm-up and reports the rate.
@@ -74,8 +121,10 @@ pub fn run(
     height: usize,
     frames: usize,
     batch: usize,
+    pixels: Pixel,
 ) -> Result<BenchReport> {
     let batch = batch.max(1);
+    #[cfg(feature = "gpu")]
     if let Extractor::Gpu(g) = extractor {
         // One submission per call: the whole batch.
         g.set_max_batch(batch);
@@ -83,13 +132,24 @@ pub fn run(
     let images: Vec<Plane> = (0..batch)
         .map(|i| synthetic_frame(width, height, i as u64))
         .collect();
+    let bytes: Vec<Vec<u8>> = match pixels {
+        Pixel::U8 => (0..batch)
+            .map(|i| synthetic_u8(width, height, i as u64))
+            .collect(),
+        Pixel::F64 => Vec::new(),
+    };
+    let cams: Vec<crate::Frame> = bytes
+        .iter()
+        .map(|b| crate::Frame::mono8(width, height, width, b))
+        .collect::<Result<_>>()?;
     let d = extractor.descriptor_len();
     let mut out = vec![0.0; batch * d];
     let mut step = |ex: &mut Extractor| -> Result<()> {
-        if batch == 1 {
-            ex.extract_into(&images[0], &mut out)
-        } else {
-            ex.extract_batch(&images, &mut out)
+        match (pixels, batch) {
+            (Pixel::F64, 1) => ex.extract_into(&images[0], &mut out),
+            (Pixel::F64, _) => ex.extract_batch(&images, &mut out),
+            (Pixel::U8, 1) => ex.extract_into(&cams[0], &mut out),
+            (Pixel::U8, _) => ex.extract_batch(&cams, &mut out),
         }
     };
     for _ in 0..2 {
@@ -122,5 +182,11 @@ pub fn run(
         ms_min: calls[0],
         ms_median: rank(0.5),
         ms_p90: rank(0.9),
+        pixels,
+        kernels: match extractor {
+            Extractor::Cpu(c) => Some(c.kernels().to_string()),
+            #[cfg(feature = "gpu")]
+            _ => None,
+        },
     })
 }

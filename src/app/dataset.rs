@@ -1,80 +1,156 @@
 //! Labelled image sets and batch feature extraction for the train / classify / eval commands.
 //!
-//! A label source is a manifest CSV with header `path,label` (relative paths resolved from the
-//! manifest's folder) or a directory `DIR/<label>/<images>` (labels and files sorted by name).
+//! A label source is a manifest CSV with a header naming a `path` and a `label` column (other
+//! columns are ignored; fields may be quoted; relative paths resolved from the manifest's
+//! folder, or the current folder for `-`, standard input), or a directory
+//! `DIR/<label>/<images>` (labels and files sorted by name). In a directory, hidden files and
+//! files that are not images (by extension) are skipped and counted; `strict` makes them an
+//! error instead.
 
-use crate::app::io::load_many;
 use crate::config::Stereo;
 use crate::engine::Extractor;
 use crate::error::{Error, Result};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
-/// (image path, label) pairs from a manifest CSV or a label directory.
-pub fn load_labels(source: &Path) -> Result<Vec<(PathBuf, String)>> {
+/// File extensions read as images.
+pub const IMAGE_EXTENSIONS: &[&str] = &[
+    "png", "jpg", "jpeg", "pgm", "ppm", "pnm", "pbm", "bmp", "tif", "tiff", "webp",
+];
+
+/// Whether a path names an image by its extension.
+pub fn is_image(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+/// A labelled set: (image path, label) pairs, and the files skipped in a directory.
+#[derive(Clone, Debug, Default)]
+pub struct Labelled {
+    /// The samples, in order.
+    pub items: Vec<(PathBuf, String)>,
+    /// Files skipped (hidden or not images), with the reason.
+    pub skipped: Vec<(PathBuf, &'static str)>,
+}
+
+impl Labelled {
+    /// The image paths.
+    pub fn paths(&self) -> Vec<PathBuf> {
+        self.items.iter().map(|(p, _)| p.clone()).collect()
+    }
+}
+
+/// Reads a manifest CSV or a label directory (module docs). `-` reads a manifest from stdin.
+pub fn load_labels(source: &Path, strict: bool) -> Result<Labelled> {
+    if source.as_os_str() == "-" {
+        let mut text = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::stdin(), &mut text)
+            .map_err(|e| Error::io("<stdin>", e))?;
+        return manifest(&text, source, Path::new("."));
+    }
     if source.is_dir() {
-        let mut out = Vec::new();
-        let mut dirs: Vec<PathBuf> = read_dir_sorted(source)?
-            .into_iter()
-            .filter(|p| p.is_dir())
-            .collect();
-        dirs.sort();
-        for d in dirs {
-            let label = d
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            for f in read_dir_sorted(&d)? {
-                if f.is_file() {
-                    out.push((f, label.clone()));
-                }
+        return directory(source, strict);
+    }
+    let bytes = std::fs::read(source).map_err(|e| Error::io(source, e))?;
+    manifest(&bytes, source, source.parent().unwrap_or(Path::new(".")))
+}
+
+fn directory(source: &Path, strict: bool) -> Result<Labelled> {
+    let mut set = Labelled::default();
+    let hidden = |p: &Path| {
+        p.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with('.'))
+    };
+    for d in read_dir_sorted(source)? {
+        if hidden(&d) {
+            continue;
+        }
+        if !d.is_dir() {
+            set.skipped.push((d, "not a class folder"));
+            continue;
+        }
+        let label = d
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        for f in read_dir_sorted(&d)? {
+            if hidden(&f) {
+                set.skipped.push((f, "hidden"));
+            } else if !f.is_file() || !is_image(&f) {
+                set.skipped.push((f, "not an image"));
+            } else {
+                set.items.push((f, label.clone()));
             }
         }
-        if out.is_empty() {
+    }
+    if strict {
+        if let Some((p, why)) = set.skipped.first() {
             return Err(Error::invalid(
-                "label directory",
-                source.display(),
-                "DIR/<label>/<images> with at least one image",
+                "label directory entry",
+                p.display(),
+                format!("only class folders of images with --strict ({why})"),
             ));
         }
-        return Ok(out);
     }
-    let text = std::fs::read_to_string(source).map_err(|e| Error::io(source, e))?;
-    let base = source.parent().unwrap_or(Path::new("."));
-    let bad = |line: usize, message: String| Error::Config {
-        file: source.display().to_string(),
-        line: Some(line),
+    if set.items.is_empty() {
+        return Err(Error::invalid(
+            "label directory",
+            source.display(),
+            "DIR/<label>/<images> with at least one image",
+        ));
+    }
+    Ok(set)
+}
+
+fn manifest(bytes: &[u8], source: &Path, base: &Path) -> Result<Labelled> {
+    let file = source.display().to_string();
+    let bad = |line: Option<u64>, message: String| Error::Config {
+        file: file.clone(),
+        line: line.map(|l| l as usize),
         message,
     };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    match lines.next() {
-        Some((_, h)) if h.trim() == "path,label" => {}
-        Some((i, h)) => return Err(bad(i + 1, format!("header {h:?}: expected \"path,label\""))),
-        None => {
-            return Err(bad(
-                1,
-                "empty manifest: expected a header \"path,label\"".into(),
-            ))
-        }
+    let not_manifest = || {
+        bad(
+            None,
+            "not a manifest: expected a CSV file with a header naming path and label columns, or a folder of class folders".into(),
+        )
+    };
+    if std::str::from_utf8(bytes).is_err() {
+        return Err(not_manifest());
     }
-    let mut out = Vec::new();
-    for (i, l) in lines {
-        let (p, label) = l
-            .rsplit_once(',')
-            .ok_or_else(|| bad(i + 1, format!("{l:?}: expected path,label")))?;
-        let (p, label) = (p.trim().trim_matches('"'), label.trim());
+    let mut rdr = csv::ReaderBuilder::new()
+        .flexible(false)
+        .trim(csv::Trim::All)
+        .from_reader(bytes);
+    let headers = rdr.headers().map_err(|_| not_manifest())?.clone();
+    let col = |name: &str| headers.iter().position(|h| h == name);
+    let (Some(pc), Some(lc)) = (col("path"), col("label")) else {
+        return Err(bad(
+            Some(1),
+            format!(
+                "header {:?}: expected columns named path and label",
+                headers.iter().collect::<Vec<_>>().join(",")
+            ),
+        ));
+    };
+    let mut set = Labelled::default();
+    for rec in rdr.records() {
+        let rec = rec.map_err(|e| {
+            let line = e.position().map(|p| p.line());
+            bad(line, format!("not a CSV row: {e}"))
+        })?;
+        let line = rec.position().map(|p| p.line());
+        let (p, label) = (rec.get(pc).unwrap_or(""), rec.get(lc).unwrap_or(""));
         if p.is_empty() || label.is_empty() {
-            return Err(bad(i + 1, format!("{l:?}: empty path or label")));
+            return Err(bad(line, "empty path or label".into()));
         }
-        out.push((base.join(p), label.to_string()));
+        set.items.push((base.join(p), label.to_string()));
     }
-    if out.is_empty() {
-        return Err(bad(2, "no samples after the header".into()));
+    if set.items.is_empty() {
+        return Err(bad(Some(2), "no samples after the header".into()));
     }
-    Ok(out)
+    Ok(set)
 }
 
 fn read_dir_sorted(d: &Path) -> Result<Vec<PathBuf>> {
@@ -86,52 +162,31 @@ fn read_dir_sorted(d: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// A progress line on stderr, shown only when stderr is a terminal.
-pub struct Progress {
-    what: &'static str,
-    total: usize,
-    done: usize,
-    show: bool,
+/// A progress bar on stderr with rate and ETA, drawn only when stderr is a terminal.
+pub fn progress(what: &str, total: usize) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() || total < 2 {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total as u64);
+    let style =
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {per_sec} ETA {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("#>-");
+    bar.set_style(style);
+    bar.set_message(what.to_string());
+    bar
 }
 
-impl Progress {
-    /// A progress display for `total` items of `what`.
-    pub fn new(what: &'static str, total: usize) -> Progress {
-        Progress {
-            what,
-            total,
-            done: 0,
-            show: std::io::stderr().is_terminal() && total > 16,
-        }
-    }
-
-    /// Counts `n` more items done.
-    pub fn step(&mut self, n: usize) {
-        self.done += n;
-        if self.show {
-            let w = 30 * self.done / self.total.max(1);
-            eprint!(
-                "\r{} [{}{}] {}/{}",
-                self.what,
-                "#".repeat(w),
-                " ".repeat(30 - w),
-                self.done,
-                self.total
-            );
-            if self.done >= self.total {
-                eprintln!();
-            }
-        }
-    }
-}
-
-/// Feature vectors of image files, in order, decoding a chunk of files in parallel while the
-/// extractor runs. Only mono samples (stereo = "mono") are taken here.
+/// Feature vectors of image files, in order: a chunk of files decoded in parallel while the
+/// extractor runs, `shifts` band shifts per image (SPEC §9.1; 0: one sample each). Only mono
+/// samples (stereo = "mono") are taken here.
 pub fn extract_files(
     ex: &mut Extractor,
     paths: &[PathBuf],
-    what: &'static str,
-) -> Result<Vec<Vec<f64>>> {
+    what: &str,
+    shifts: usize,
+) -> Result<Vec<Vec<Vec<f64>>>> {
     if ex.config().stereo != Stereo::Mono {
         return Err(Error::invalid(
             "features.stereo",
@@ -140,17 +195,30 @@ pub fn extract_files(
         ));
     }
     let mut out = Vec::with_capacity(paths.len());
-    let mut progress = Progress::new(what, paths.len());
+    let bar = progress(what, paths.len());
     for chunk in paths.chunks(32) {
         let refs: Vec<&Path> = chunk.iter().map(PathBuf::as_path).collect();
-        for (p, img) in chunk.iter().zip(load_many(&refs)) {
+        for (p, img) in chunk.iter().zip(super::io::load_many(&refs)) {
             let img = img?;
             let v = ex
-                .extract(&img)
+                .extract_shifts(&img, shifts)
                 .map_err(|e| e.for_source(&p.display().to_string()))?;
             out.push(v);
         }
-        progress.step(chunk.len());
+        bar.inc(chunk.len() as u64);
     }
+    bar.finish_and_clear();
     Ok(out)
+}
+
+/// [`extract_files`] with one sample per image.
+pub fn extract_one_each(
+    ex: &mut Extractor,
+    paths: &[PathBuf],
+    what: &str,
+) -> Result<Vec<Vec<f64>>> {
+    Ok(extract_files(ex, paths, what, 0)?
+        .into_iter()
+        .map(|mut v| v.remove(0))
+        .collect())
 }

@@ -1,7 +1,9 @@
 //! `vctx demo`: the scale-invariance experiment on the bundled CC0 textures (brick, grass,
 //! gravel). Train on 128x128 windows of the upper half of each texture at one zoom; classify
 //! windows of the lower half seen from 1x, √2x and 2x the distance (a window √2 or 2 times
-//! larger, resampled to 128x128); compare 1 scale with 6 half-octave scales (SPEC §9).
+//! larger, resampled to 128x128); compare 1 scale, 6 half-octave scales, and 6 scales trained
+//! with band shifts (SPEC §9.1: each training window also gives the samples of its bands
+//! shifted by one and two half-octaves, the views from √2x and 2x farther).
 
 use crate::app::eval::evaluate;
 use crate::classify::Model;
@@ -94,16 +96,21 @@ pub fn run(out_dir: &Path) -> Result<String> {
         report.push_str(&format!("{zn:>9}"));
     }
     report.push('\n');
-    let configs = [("1 scale", 1u32), ("6 half-octave scales", 6)];
+    let configs = [
+        ("1 scale", 1u32, 0u32),
+        ("6 half-octave scales", 6, 0),
+        ("6 scales + 2 band shifts", 6, 2),
+    ];
     let mut plot_model = None;
-    for (label, scales) in configs {
+    for (label, scales, shifts) in configs {
         let mut cfg = Config::default();
         cfg.features.scales = scales;
+        cfg.classifier.scale_shifts = shifts;
         let mut ex = CpuExtractor::new(&cfg.features)?;
         let mut model = Model::new(cfg);
         for (i, (name, img)) in train.iter().enumerate() {
-            let v = ex.extract(img)?;
-            model.train(name, &v, &format!("train window {i}"))?;
+            let samples = ex.extract_shifts(img, shifts as usize)?;
+            model.train_samples(name, &samples, &format!("train window {i}"))?;
         }
         report.push_str(&format!("{label:<28}"));
         let mut test_feats = Vec::new();
@@ -119,7 +126,7 @@ pub fn run(out_dir: &Path) -> Result<String> {
             test_feats.push((samples, labels, zi));
         }
         report.push('\n');
-        if scales == 6 {
+        if shifts > 0 {
             let train_feats: Vec<(String, Vec<f64>)> = train
                 .iter()
                 .map(|(n, img)| Ok((n.clone(), ex.extract(img)?)))
@@ -147,13 +154,13 @@ pub fn run(out_dir: &Path) -> Result<String> {
         let path = out_dir.join("demo_lda.png");
         crate::app::plot::lda_scatter_png(
             &path,
-            "vctx demo: 6 half-octave scales on the first two discriminant axes",
+            "vctx demo: 6 scales with band shifts, test windows from 2x the distance",
             lda,
             &names,
             &samples,
         )?;
         report.push_str(&format!(
-            "\nplot: {} (6 scales; first two discriminant axes; filled: training windows, hollow: test windows at 2x; crosses: prototypes; blue brick, orange grass, green gravel)\n",
+            "\nplot: {} (6 scales with band shifts; first two discriminant axes; filled: training windows, hollow: test windows at 2x)\n",
             path.display()
         ));
     }

@@ -97,3 +97,70 @@ impl EvalReport {
         s
     }
 }
+
+/// How the novelty test (SPEC §5.1) fares on a labelled test set: samples whose label the
+/// model has should be accepted, samples of labels it lacks rejected.
+#[derive(Clone, Debug, Serialize)]
+pub struct RejectionReport {
+    /// The false-alarm rate the test was calibrated for.
+    pub false_alarm: f64,
+    /// Fraction of the samples of known labels accepted.
+    pub accepted_known: f64,
+    /// Fraction of the samples of unknown labels rejected (null when there are none).
+    pub rejected_unknown: Option<f64>,
+    /// Samples of known and of unknown labels.
+    pub known: usize,
+    /// See [`RejectionReport::known`].
+    pub unknown: usize,
+    /// Accuracy over all samples when rejected ones count as `unknown` (correct for samples
+    /// of unknown labels).
+    pub open_set_accuracy: f64,
+}
+
+/// Runs the novelty test under `cfg` on every sample (module docs of [`RejectionReport`]).
+pub fn rejection(
+    model: &mut Model,
+    samples: &[(String, Vec<f64>)],
+    labels: &[String],
+    cfg: &crate::config::NoveltyConfig,
+) -> Result<RejectionReport> {
+    let names = model.class_names();
+    let (mut known, mut unknown, mut acc_known, mut rej_unknown, mut correct) = (0, 0, 0, 0, 0);
+    for ((name, x), label) in samples.iter().zip(labels) {
+        let v = model.novelty(x, Some(cfg), name)?;
+        let d = model.classify(x, model.config.classifier.mode, name)?;
+        if names.contains(label) {
+            known += 1;
+            acc_known += (!v.novel) as usize;
+            correct += (!v.novel && names[d.class] == *label) as usize;
+        } else {
+            unknown += 1;
+            rej_unknown += v.novel as usize;
+            correct += v.novel as usize;
+        }
+    }
+    Ok(RejectionReport {
+        false_alarm: cfg.false_alarm,
+        accepted_known: acc_known as f64 / known.max(1) as f64,
+        rejected_unknown: (unknown > 0).then(|| rej_unknown as f64 / unknown as f64),
+        known,
+        unknown,
+        open_set_accuracy: correct as f64 / samples.len().max(1) as f64,
+    })
+}
+
+impl RejectionReport {
+    /// A plain-text summary.
+    pub fn table(&self) -> String {
+        format!(
+            "novelty test (false_alarm {}): known labels accepted {:.1}% of {}, unknown labels rejected {} of {}, open-set accuracy {:.2}%\n",
+            self.false_alarm,
+            100.0 * self.accepted_known,
+            self.known,
+            self.rejected_unknown
+                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r)),
+            self.unknown,
+            100.0 * self.open_set_accuracy
+        )
+    }
+}

@@ -1,16 +1,36 @@
-//! File-level helpers shared by the commands: path lists, CSV output, parallel decoding.
+//! File-level helpers shared by the commands: path lists, CSV output written atomically or to
+//! stdout, parallel decoding. A path of `-` is standard input (lists, images) or standard
+//! output (outputs).
 
 use crate::error::{Error, Result};
-use crate::image::load_gray;
+use crate::image::{decode_gray, load_gray};
 use crate::plane::Plane;
 use rayon::prelude::*;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Reads a list file: one path per line; blank lines and `#` comments skipped; relative paths
-/// are taken as written (relative to the current folder, like paths on the command line).
+pub use crate::service::logs::{csv_field, fmt_f64};
+
+/// Whether a path is `-` (standard input or output).
+pub fn is_dash(p: &Path) -> bool {
+    p.as_os_str() == "-"
+}
+
+/// Reads a list file (`-`: stdin): one path per line; blank lines and `#` comments skipped;
+/// relative paths are taken as written (relative to the current folder, like paths on the
+/// command line).
 pub fn read_list(path: &Path) -> Result<Vec<PathBuf>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = if is_dash(path) {
+        std::io::read_to_string(std::io::stdin()).map_err(|e| Error::io("<stdin>", e))?
+    } else {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        String::from_utf8(bytes).map_err(|_| {
+            Error::invalid(
+                "list",
+                path.display(),
+                "a text file with one image path per line",
+            )
+        })?
+    };
     Ok(text
         .lines()
         .map(str::trim)
@@ -19,30 +39,83 @@ pub fn read_list(path: &Path) -> Result<Vec<PathBuf>> {
         .collect())
 }
 
-pub use crate::service::logs::{csv_field, fmt_f64};
-
-/// Writes one CSV row: a name then values.
-pub fn write_row(out: &mut dyn Write, name: &str, values: &[f64]) -> std::io::Result<()> {
+/// One CSV row: a name then values.
+pub fn row(name: &str, values: &[f64]) -> String {
     let mut line = csv_field(name);
     for v in values {
         line.push(',');
         line.push_str(&fmt_f64(*v));
     }
     line.push('\n');
-    out.write_all(line.as_bytes())
+    line
+}
+
+/// Decodes an image file (`-`: the bytes of standard input).
+pub fn load(path: &Path) -> Result<Plane> {
+    if is_dash(path) {
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::stdin(), &mut bytes)
+            .map_err(|e| Error::io("<stdin>", e))?;
+        return decode_gray(&bytes).map_err(|e| e.for_source("<stdin>"));
+    }
+    load_gray(path)
 }
 
 /// Decodes images in parallel (decoding is the slow part of a file-based run), keeping order.
 pub fn load_many(paths: &[&Path]) -> Vec<Result<Plane>> {
-    paths.par_iter().map(|p| load_gray(p)).collect()
+    paths.par_iter().map(|p| load(p)).collect()
 }
 
-/// Opens the output: a file (created or truncated) or stdout.
-pub fn open_output(path: Option<&Path>) -> Result<Box<dyn Write>> {
-    Ok(match path {
-        Some(p) => Box::new(std::io::BufWriter::new(
-            std::fs::File::create(p).map_err(|e| Error::io(p, e))?,
-        )),
-        None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
-    })
+/// Where a command's text output goes: a file, written atomically once complete (so a failure
+/// never leaves a partial file), or standard output (`None` or `-`), written as it comes.
+pub struct Output {
+    path: Option<PathBuf>,
+    text: String,
+    written: usize,
+}
+
+impl Output {
+    /// The output for `--output` (None or `-`: stdout).
+    pub fn new(path: Option<&Path>) -> Output {
+        Output {
+            path: path.filter(|p| !is_dash(p)).map(Path::to_path_buf),
+            text: String::new(),
+            written: 0,
+        }
+    }
+
+    /// Appends text (sent on to stdout at once when that is the output).
+    pub fn push(&mut self, s: &str) -> Result<()> {
+        self.text.push_str(s);
+        if self.path.is_none() && self.text.len() > 1 << 16 {
+            self.flush_stdout()?;
+        }
+        Ok(())
+    }
+
+    fn flush_stdout(&mut self) -> Result<()> {
+        use std::io::Write;
+        let mut out = std::io::stdout().lock();
+        out.write_all(self.text.as_bytes())
+            .and_then(|_| out.flush())
+            .map_err(|e| Error::io("<stdout>", e))?;
+        self.written += self.text.len();
+        self.text.clear();
+        Ok(())
+    }
+
+    /// Finishes: the file is written atomically (or the rest goes to stdout). Returns the
+    /// file's path when there is one, for a confirmation line.
+    pub fn finish(mut self) -> Result<Option<PathBuf>> {
+        match self.path.take() {
+            Some(p) => {
+                crate::write_atomic(&p, self.text.as_bytes())?;
+                Ok(Some(p))
+            }
+            None => {
+                self.flush_stdout()?;
+                Ok(None)
+            }
+        }
+    }
 }

@@ -8,3 +8,4 @@ pub mod demo;
 pub mod eval;
 pub mod io;
 pub mod plot;
+pub mod walks;

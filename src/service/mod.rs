@@ -1,84 +1,48 @@
 //! The recognition service (the thesis's `recog_module`): JSON-lines requests from a robot's
-//! control software, one per frame, to classify, cluster, train and save.
+//! control software, one per frame, to classify, cluster, train and save (the protocol is in
+//! [`protocol`]; the transports in [`server`]).
 //!
-//! Request: `{"id":..,"mode":"classify"|"cluster"|"train"|"train_new"|"save"|"stats",
-//! "image":PATH,"right":PATH?,"class":NAME?}`. Response: `{"id":..,"ok":true,..}` with `class`,
-//! `new`, `distances` (class name → distance), `stable_class` for frames, or
-//! `{"id":..,"ok":false,"error":".."}`. A bad request changes nothing and the service goes on.
+//! A request's frame is read, decoded and its features extracted on a bounded pool of workers
+//! ([`pool`]), outside the model's lock; the lock covers only the model step, so one slow
+//! request delays nobody else's. A bad request changes nothing and is answered `ok: false`.
 //!
-//! Each stream (stdin, or one socket connection) has its own [`Stabilizer`]: `classify` and
-//! `cluster` feed it. A class founded by `cluster` enters the filter from the next frame on, with
-//! its distance then (SPEC §6), so one outlier frame that founds a class does not flip the stable
-//! class by itself.
+//! Each stream (stdin, or one connection) has its own [`Stabilizer`] and clusterer: `classify`
+//! and `cluster` feed the filter (a class founded by `cluster` enters it from the next frame
+//! on, with its distance then, SPEC §6), and with `border = "novelty"` each stream has its own
+//! runs of novel frames (SPEC §5.1).
 
-use crate::classify::Model;
-use crate::config::{ClusterConfig, Mode, StabilizeConfig, Stereo};
-use crate::engine::{Backend, Extractor};
-use crate::error::{Error, Result};
-use crate::image::load_gray;
+pub mod input;
 pub mod logs;
+pub mod pool;
+pub mod protocol;
+pub mod server;
 
+use crate::classify::{Clusterer, Decided, Model, Status};
+use crate::config::{ClusterConfig, Config, Mode, NoveltyConfig, ServiceConfig, Stereo};
+use crate::engine::Extractor;
+use crate::error::{Error, Result};
 use crate::stabilize::Stabilizer;
+use input::{Files, OwnedFrame};
 use logs::Logs;
-use serde::Deserialize;
+use protocol::{FrameSpec, Request};
 use serde_json::{json, Map, Value};
-use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
-/// One request line.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Request {
-    #[serde(default)]
-    id: Value,
-    mode: String,
-    image: Option<PathBuf>,
-    right: Option<PathBuf>,
-    class: Option<String>,
-}
-
-/// The modes a request may name.
-pub const MODES: &[&str] = &["classify", "cluster", "train", "train_new", "save", "stats"];
-
-/// The service state shared by all streams: the model, where it is saved, the extractor.
-pub struct Service {
+/// The model and what goes with it, behind the service's lock.
+pub struct State {
     model: Model,
     save_path: PathBuf,
-    extractor: Extractor,
     mode: Mode,
     cluster: ClusterConfig,
-    stabilize: StabilizeConfig,
+    novelty: NoveltyConfig,
     logs: Logs,
     /// Trained since the last save.
     dirty: bool,
+    requests: u64,
 }
 
-impl Service {
-    /// A service over `model`, saved to `save_path`; `cluster`, `stabilize` and `logs` come from
-    /// the service's configuration (the model's own settings when the caller has none).
-    pub fn new(
-        model: Model,
-        save_path: PathBuf,
-        cluster: ClusterConfig,
-        stabilize: StabilizeConfig,
-        logs: Logs,
-        threads: usize,
-    ) -> Result<Service> {
-        stabilize.stabilizer()?;
-        let extractor = Extractor::new(&model.config.features, Backend::Cpu, threads)?;
-        Ok(Service {
-            mode: model.config.classifier.mode,
-            model,
-            save_path,
-            extractor,
-            cluster,
-            stabilize,
-            logs,
-            dirty: false,
-        })
-    }
-
+impl State {
     /// The model.
     pub fn model(&self) -> &Model {
         &self.model
@@ -89,35 +53,138 @@ impl Service {
         self.dirty
     }
 
-    /// A fresh stabiliser for a new stream.
-    pub fn stabilizer(&self) -> Stabilizer {
-        self.stabilize
-            .stabilizer()
-            .expect("validated when the service was built")
-    }
-
     /// Saves the model atomically to its save path.
     pub fn save(&mut self) -> Result<&Path> {
         self.model.save(&self.save_path)?;
         self.dirty = false;
         Ok(&self.save_path)
     }
+}
 
-    /// Answers one request line (never fails: errors become `ok: false` responses).
-    pub fn handle_line(&mut self, line: &str, stab: &mut Stabilizer) -> Value {
-        let req: Request = match serde_json::from_str(line) {
-            Ok(r) => r,
-            Err(e) => {
-                // Echo the id when the line is JSON with an id but otherwise wrong.
-                let id = serde_json::from_str::<Value>(line)
-                    .ok()
-                    .and_then(|v| v.get("id").cloned())
-                    .unwrap_or(Value::Null);
-                return json!({"id": id, "ok": false, "error": format!("malformed request: {e}")});
+/// One stream's own state: its stabiliser and its clusterer.
+pub struct Stream {
+    stab: Stabilizer,
+    clusterer: Clusterer<Value>,
+}
+
+/// What a request's frame is, before the workers read it.
+enum Source {
+    File(String),
+    Frame(FrameSpec, Option<Vec<u8>>),
+}
+
+impl Source {
+    fn name(&self) -> String {
+        match self {
+            Source::File(p) => p.clone(),
+            Source::Frame(f, _) => format!("{}x{} {} frame", f.width, f.height, f.encoding),
+        }
+    }
+}
+
+/// The service: shared state, workers and limits. Cheap to share between connection threads
+/// (`Arc<Service>`).
+pub struct Service {
+    state: Mutex<State>,
+    pool: pool::Pool,
+    files: Files,
+    limits: ServiceConfig,
+    stabilize: crate::config::StabilizeConfig,
+    features: crate::config::FeatureConfig,
+}
+
+impl Service {
+    /// A service over `model`, saved to `save_path`, with `settings` (the operator's
+    /// configuration, or the model's own for what it has none of: see the CLI) and `logs`.
+    pub fn new(model: Model, save_path: PathBuf, settings: &Config, logs: Logs) -> Result<Service> {
+        settings.validate()?;
+        settings.stabilize.stabilizer()?;
+        let limits = settings.service.clone();
+        let features = model.config.features.clone();
+        let pool = pool::Pool::new(&features, limits.workers as usize, 0)?;
+        Ok(Service {
+            state: Mutex::new(State {
+                mode: model.config.classifier.mode,
+                model,
+                save_path,
+                cluster: settings.cluster.clone(),
+                novelty: settings.novelty.clone(),
+                logs,
+                dirty: false,
+                requests: 0,
+            }),
+            pool,
+            files: Files::new(&limits)?,
+            limits,
+            stabilize: settings.stabilize.clone(),
+            features,
+        })
+    }
+
+    /// The limits.
+    pub fn limits(&self) -> &ServiceConfig {
+        &self.limits
+    }
+
+    /// Workers and threads per worker.
+    pub fn workers(&self) -> (usize, usize) {
+        (self.pool.workers, self.pool.threads)
+    }
+
+    /// The state, locked (poisoning is ignored: every step leaves the model consistent).
+    pub fn state(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Saves the model if it changed, waiting for the lock at most `budget` (a signal's save
+    /// must end the process promptly): Ok(None) when unchanged.
+    pub fn save_if_dirty(&self, budget: std::time::Duration) -> Result<Option<PathBuf>> {
+        let t0 = std::time::Instant::now();
+        loop {
+            match self.state.try_lock() {
+                Ok(mut s) => return save_dirty(&mut s),
+                Err(std::sync::TryLockError::Poisoned(p)) => {
+                    return save_dirty(&mut p.into_inner())
+                }
+                Err(std::sync::TryLockError::WouldBlock) if t0.elapsed() < budget => {
+                    std::thread::sleep(std::time::Duration::from_millis(5))
+                }
+                Err(std::sync::TryLockError::WouldBlock) => {
+                    return Err(Error::invalid(
+                        "save",
+                        "the model is busy",
+                        format!("a model step ending within {budget:?}"),
+                    ))
+                }
             }
-        };
+        }
+    }
+
+    /// A new stream's state.
+    pub fn stream(&self) -> Stream {
+        let s = self.state();
+        Stream {
+            stab: self.stabilize.stabilizer().unwrap_or_else(|_| {
+                Stabilizer::new(crate::stabilize::DEFAULT_BETA).expect("the default beta is valid")
+            }),
+            clusterer: Clusterer::new(s.cluster.clone(), s.novelty.clone(), 0)
+                .expect("validated when the service was built"),
+        }
+    }
+
+    /// Answers one request line (never fails: errors become `ok: false` responses). `raw`
+    /// holds the raw bytes that followed the line (frame, then right frame), if any.
+    pub fn handle_line(&self, line: &[u8], raw: Option<Vec<u8>>, stream: &mut Stream) -> Value {
+        match protocol::parse(line) {
+            Ok(req) => self.handle(req, raw, stream),
+            Err((id, e)) => error_response(id, &e),
+        }
+    }
+
+    /// Answers a parsed request.
+    pub fn handle(&self, req: Request, raw: Option<Vec<u8>>, stream: &mut Stream) -> Value {
         let id = req.id.clone();
-        match self.handle(&req, stab) {
+        match self.answer(req, raw, stream) {
             Ok(Value::Object(mut m)) => {
                 let mut out = Map::new();
                 out.insert("id".into(), id);
@@ -126,76 +193,78 @@ impl Service {
                 Value::Object(out)
             }
             Ok(other) => json!({"id": id, "ok": true, "result": other}),
-            Err(e) => json!({"id": id, "ok": false, "error": e.to_string()}),
+            Err(e) => error_response(id, &e),
         }
     }
 
-    /// The feature vector(s) of a request's frame: one, or two with `stereo = "pair"`.
-    fn features(&mut self, req: &Request) -> Result<(String, Vec<Vec<f64>>)> {
-        let image = req.image.as_ref().ok_or_else(|| {
+    /// The features of a request's frame(s), computed by a worker: one sample, or two with
+    /// `stereo = "pair"`.
+    fn features(&self, req: &Request, raw: Option<Vec<u8>>) -> Result<(String, Vec<Vec<f64>>)> {
+        let (mut left_raw, mut right_raw) = (None, None);
+        if let Some(mut bytes) = raw {
+            let n = req.frame.as_ref().and_then(|f| f.bytes).unwrap_or(0) as usize;
+            right_raw = (n < bytes.len()).then(|| bytes.split_off(n));
+            left_raw = req.frame.as_ref().and_then(|f| f.bytes).map(|_| bytes);
+        }
+        let source =
+            |file: &Option<String>, frame: &Option<FrameSpec>, raw, what: &str| match (file, frame)
+            {
+                (Some(p), None) => Ok(Some(Source::File(p.clone()))),
+                (None, Some(f)) => Ok(Some(Source::Frame(f.clone(), raw))),
+                (None, None) => Ok(None),
+                (Some(_), Some(_)) => Err(Error::invalid(
+                    what,
+                    "a path and a frame",
+                    "either an image path or a frame",
+                )),
+            };
+        let left = source(&req.image, &req.frame, left_raw, "image")?.ok_or_else(|| {
             Error::invalid(
                 "image",
                 "missing",
-                format!("an image path for mode {:?}", req.mode),
+                format!("an image path or a frame for mode {:?}", req.mode),
             )
         })?;
-        let name = image.display().to_string();
-        let left = load_gray(image)?;
-        let stereo = self.model.config.features.stereo;
-        match (&req.right, stereo) {
-            (None, Stereo::Mono) => {
-                let v = self
-                    .extractor
-                    .extract(&left)
-                    .map_err(|e| e.for_source(&name))?;
-                Ok((name, vec![v]))
+        let right = source(&req.right, &req.right_frame, right_raw, "right")?;
+        let stereo = self.features.stereo;
+        match (&right, stereo) {
+            (Some(r), Stereo::Mono) => {
+                return Err(Error::invalid(
+                    "right",
+                    r.name(),
+                    "no right image: the model's features are mono (stereo = \"mono\")",
+                ))
             }
-            (Some(r), Stereo::Mono) => Err(Error::invalid(
-                "right",
-                r.display(),
-                "no right image: the model's features are mono (stereo = \"mono\")",
-            )),
-            (None, s) => Err(Error::invalid(
-                "right",
-                "missing",
-                format!("a right image path: the model's features are stereo = \"{s}\""),
-            )),
-            (Some(r), _) => {
-                let right = load_gray(r)?;
-                let v = self
-                    .extractor
-                    .extract_pair(&left, &right)
-                    .map_err(|e| e.for_source(&format!("{name} / {}", r.display())))?;
-                Ok((name, v))
+            (None, Stereo::Add | Stereo::Concat | Stereo::Pair) => {
+                return Err(Error::invalid(
+                    "right",
+                    "missing",
+                    format!("a right image: the model's features are stereo = \"{stereo}\""),
+                ))
             }
+            _ => {}
         }
+        let name = left.name();
+        let files = self.files.clone();
+        let max_pixels = self.limits.max_pixels;
+        let shown = name.clone();
+        self.pool
+            .run(move |ex: &mut Extractor| {
+                let l = load(&files, left, max_pixels)?;
+                let samples = match right {
+                    None => vec![extract(ex, &l, &shown)?],
+                    Some(r) => {
+                        let r = load(&files, r, max_pixels)?;
+                        pair(ex, &l, &r, &shown)?
+                    }
+                };
+                Ok((shown, samples))
+            })
+            .map(|(_, s)| (name, s))
     }
 
-    /// The single sample of a frame; `stereo = "pair"` gives two and only trains.
-    fn one_sample(&mut self, req: &Request) -> Result<(String, Vec<f64>)> {
-        let (name, mut v) = self.features(req)?;
-        if v.len() != 1 {
-            return Err(Error::invalid(
-                "mode",
-                &req.mode,
-                "train or train_new: with stereo = \"pair\" a frame gives two samples, which classify and cluster do not take (use stereo = \"add\" or \"concat\")",
-            ));
-        }
-        Ok((name, v.remove(0)))
-    }
-
-    fn named_distances(&self, d: &[f64]) -> Value {
-        let names = self.model.class_names();
-        let m: Map<String, Value> = names
-            .iter()
-            .zip(d)
-            .filter(|(_, v)| v.is_finite())
-            .map(|(n, v)| (n.clone(), json!(v)))
-            .collect();
-        Value::Object(m)
-    }
-
-    fn handle(&mut self, req: &Request, stab: &mut Stabilizer) -> Result<Value> {
+    fn answer(&self, req: Request, raw: Option<Vec<u8>>, stream: &mut Stream) -> Result<Value> {
+        protocol::check_mode(&req.mode)?;
         if req.class.is_some() && !matches!(req.mode.as_str(), "train" | "train_new") {
             return Err(Error::invalid(
                 "class",
@@ -206,139 +275,316 @@ impl Service {
                 ),
             ));
         }
+        if req.reject && req.mode != "classify" {
+            return Err(Error::invalid(
+                "reject",
+                true,
+                "reject with mode classify only",
+            ));
+        }
         match req.mode.as_str() {
-            "classify" => {
-                let (name, x) = self.one_sample(req)?;
-                let d = self.model.classify(&x, self.mode, &name)?;
-                let names = self.model.class_names();
-                let stable = stab.update(&d.distances).map(|k| names[k].clone());
-                self.logs.features(&name, &x)?;
-                self.logs.distances(&name, &names, &d.distances)?;
-                self.logs.decision(
-                    "classify",
-                    &name,
-                    &names[d.class],
-                    false,
-                    d.distances[d.class],
-                )?;
-                Ok(json!({
-                    "class": names[d.class],
-                    "new": false,
-                    "distance": d.distances[d.class],
-                    "posterior": d.posteriors[d.class],
-                    "distances": self.named_distances(&d.distances),
-                    "stable_class": stable,
-                }))
+            "save" | "stats" => {
+                if req.image.is_some() || req.frame.is_some() {
+                    return Err(Error::invalid(
+                        "image",
+                        "given",
+                        format!("no image for mode {:?}", req.mode),
+                    ));
+                }
+                let mut s = self.state();
+                s.requests += 1;
+                if req.mode == "save" {
+                    let path = s.save()?.display().to_string();
+                    return Ok(json!({"saved": path}));
+                }
+                Ok(self.stats(&s))
             }
-            "cluster" => {
-                let (name, x) = self.one_sample(req)?;
-                let cfg = self.cluster.clone();
-                let c = self.model.cluster(&x, &cfg, &name)?;
-                self.dirty |= c.trained;
-                let names = self.model.class_names();
-                let stable = stab.update(&c.distances).map(|k| names[k].clone());
-                self.logs.features(&name, &x)?;
-                self.logs.distances(&name, &names, &c.distances)?;
-                self.logs
-                    .decision("cluster", &name, &names[c.class], c.new, c.distance)?;
-                Ok(json!({
-                    "class": names[c.class],
-                    "new": c.new,
-                    "distance": if c.distance.is_finite() { json!(c.distance) } else { Value::Null },
-                    "border": if c.border.is_finite() { json!(c.border) } else { Value::Null },
-                    "trained": c.trained,
-                    "distances": self.named_distances(&c.distances),
-                    "stable_class": stable,
-                }))
-            }
-            "train" | "train_new" => {
-                let (name, samples) = self.features(req)?;
-                let new = req.mode == "train_new";
-                let class =
-                    match (&req.class, new) {
-                        (Some(c), _) => Some(c.clone()),
-                        (None, true) => None,
-                        (None, false) => return Err(Error::invalid(
+            _ => {
+                if req.mode == "train" {
+                    // A mistyped class is an error before any work is done.
+                    let s = self.state();
+                    match &req.class {
+                        None => return Err(Error::invalid(
                             "class",
                             "missing",
                             "a class name for mode \"train\" (train_new picks the next free id)",
                         )),
-                    };
+                        Some(c) if s.model.stats().class_index(c).is_none() => {
+                            return Err(unknown_class(c, &s.model));
+                        }
+                        Some(_) => {}
+                    }
+                }
+                let (name, samples) = self.features(&req, raw)?;
+                let mut s = self.state();
+                s.requests += 1;
+                self.step(&mut s, &req, &name, samples, stream)
+            }
+        }
+    }
+
+    fn stats(&self, s: &State) -> Value {
+        let classes: Vec<Value> = s
+            .model
+            .stats()
+            .classes
+            .iter()
+            .map(|c| json!({"name": c.name, "samples": c.count, "clustered": c.clustered}))
+            .collect();
+        let (workers, threads) = self.workers();
+        json!({
+            "classes": classes,
+            "samples": s.model.stats().total(),
+            "features": s.model.dim(),
+            "config": s.model.config.features.summary(),
+            "mode": s.mode.as_str(),
+            "border": s.cluster.border.as_str(),
+            "model": s.save_path.display().to_string(),
+            "unsaved": s.dirty,
+            "requests": s.requests,
+            "workers": workers,
+            "threads_per_worker": threads,
+            "root": self.files.root().map(|r| r.display().to_string()),
+            "limits": {
+                "max_line_bytes": self.limits.max_line_bytes,
+                "max_image_bytes": self.limits.max_image_bytes,
+                "max_pixels": self.limits.max_pixels,
+                "max_connections": self.limits.max_connections,
+                "idle_timeout": self.limits.idle_timeout,
+            },
+        })
+    }
+
+    /// The model step of a frame request, under the lock.
+    fn step(
+        &self,
+        s: &mut State,
+        req: &Request,
+        name: &str,
+        samples: Vec<Vec<f64>>,
+        stream: &mut Stream,
+    ) -> Result<Value> {
+        let one = |samples: &[Vec<f64>]| -> Result<Vec<f64>> {
+            match samples {
+                [x] => Ok(x.clone()),
+                _ => Err(Error::invalid(
+                    "mode",
+                    &req.mode,
+                    "train or train_new: with stereo = \"pair\" a frame gives two samples, which classify and cluster do not take (use stereo = \"add\" or \"concat\")",
+                )),
+            }
+        };
+        match req.mode.as_str() {
+            "classify" => {
+                let x = one(&samples)?;
+                let mode = s.mode;
+                let d = s.model.classify(&x, mode, name)?;
+                let verdict = match req.reject {
+                    true => {
+                        let cfg = s.novelty.clone();
+                        Some(s.model.novelty(&x, Some(&cfg), name)?)
+                    }
+                    false => None,
+                };
+                let names = s.model.class_names();
+                let stable = stream.stab.update(&d.distances).map(|k| names[k].clone());
+                let novel = verdict.is_some_and(|v| v.novel);
+                let class = if novel {
+                    "unknown"
+                } else {
+                    names[d.class].as_str()
+                };
+                s.logs.features(name, &x)?;
+                s.logs.distances(name, &names, &d.distances)?;
+                s.logs
+                    .decision("classify", name, class, false, d.distances[d.class])?;
+                let mut out = json!({
+                    "class": class,
+                    "new": false,
+                    "distance": d.distances[d.class],
+                    "posterior": d.posteriors[d.class],
+                    "distances": named_distances(&names, &d.distances),
+                    "stable_class": stable,
+                });
+                if let Some(v) = verdict {
+                    out["novel"] = json!(v.novel);
+                    out["novelty"] = json!(v.statistic);
+                    out["threshold"] = json!(v.threshold);
+                }
+                Ok(out)
+            }
+            "cluster" => {
+                let x = one(&samples)?;
+                let decided =
+                    stream
+                        .clusterer
+                        .push(&mut s.model, req.id.clone(), x.clone(), name)?;
+                let (this, earlier) = decided.split_last().expect("a decision per frame");
+                s.dirty |= decided.iter().any(|d| d.trained);
+                let names = s.model.class_names();
+                let stable = stream
+                    .stab
+                    .update(&this.distances)
+                    .map(|k| names[k].clone());
+                s.logs.features(name, &x)?;
+                s.logs.distances(name, &names, &this.distances)?;
+                let class = this.class.map(|k| names[k].clone());
+                s.logs.decision(
+                    "cluster",
+                    name,
+                    class.as_deref().unwrap_or(""),
+                    this.new,
+                    this.distance,
+                )?;
+                let mut out = decision_json(this, &names);
+                out["stable_class"] = json!(stable);
+                out["pending"] = json!(stream.clusterer.pending());
+                if !earlier.is_empty() {
+                    out["resolved"] = Value::Array(
+                        earlier
+                            .iter()
+                            .map(|d| {
+                                json!({
+                                    "id": d.id,
+                                    "class": d.class.map(|k| names[k].clone()),
+                                    "status": d.status.as_str(),
+                                })
+                            })
+                            .collect(),
+                    );
+                }
+                Ok(out)
+            }
+            _ => {
+                let new = req.mode == "train_new";
                 let mut k = 0;
                 for (i, x) in samples.iter().enumerate() {
-                    k = if new && i == 0 {
-                        self.model.train_new(class.as_deref(), x, &name)?
-                    } else {
-                        let cname = class
-                            .clone()
-                            .unwrap_or_else(|| self.model.class_names()[k].clone());
-                        self.model.train(&cname, x, &name)?
+                    k = match (new && i == 0, &req.class) {
+                        (true, c) => s.model.train_new(c.as_deref(), x, name)?,
+                        (false, Some(c)) => s.model.train(c, x, name)?,
+                        (false, None) => s.model.train_index(k, x, name).map(|_| k)?,
                     };
-                    self.logs.features(&name, x)?;
+                    s.logs.features(name, x)?;
                 }
-                self.dirty = true;
-                let names = self.model.class_names();
-                self.logs.decision(&req.mode, &name, &names[k], new, 0.0)?;
-                Ok(
-                    json!({"class": names[k], "new": new, "samples": self.model.stats().classes[k].count}),
-                )
-            }
-            "save" => {
-                if req.image.is_some() {
-                    return Err(Error::invalid(
-                        "image",
-                        "given",
-                        "no image for mode \"save\"",
-                    ));
-                }
-                let path = self.save()?.display().to_string();
-                Ok(json!({"saved": path}))
-            }
-            "stats" => {
-                let classes: Vec<Value> = self
-                    .model
-                    .stats()
-                    .classes
-                    .iter()
-                    .map(|c| json!({"name": c.name, "samples": c.count, "clustered": c.clustered}))
-                    .collect();
+                s.dirty = true;
+                let names = s.model.class_names();
+                s.logs.decision(&req.mode, name, &names[k], new, 0.0)?;
                 Ok(json!({
-                    "classes": classes,
-                    "samples": self.model.stats().total(),
-                    "features": self.model.dim(),
-                    "config": self.model.config.features.summary(),
-                    "mode": self.mode.as_str(),
-                    "model": self.save_path.display().to_string(),
-                    "unsaved": self.dirty,
+                    "class": names[k],
+                    "new": new,
+                    "samples": s.model.stats().classes[k].count,
                 }))
             }
-            other => Err(Error::invalid("mode", other, MODES.join(" | "))),
         }
     }
 }
 
-/// Serves one stream of request lines until EOF: one response line per request, flushed at
-/// once. Blank lines are skipped. Only I/O errors on the stream end it early.
-pub fn serve_stream<R: BufRead, W: Write>(
-    service: &Mutex<Service>,
-    input: R,
-    mut output: W,
-) -> std::io::Result<()> {
-    let mut stab = service
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .stabilizer();
-    for line in input.lines() {
-        let line = line?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let resp = {
-            let mut s = service.lock().unwrap_or_else(|e| e.into_inner());
-            s.handle_line(&line, &mut stab)
-        };
-        writeln!(output, "{resp}")?;
-        output.flush()?;
+fn save_dirty(s: &mut State) -> Result<Option<PathBuf>> {
+    if !s.dirty {
+        return Ok(None);
     }
-    Ok(())
+    s.save().map(|p| Some(p.to_path_buf()))
+}
+
+fn unknown_class(name: &str, model: &Model) -> Error {
+    let names = model.class_names();
+    Error::UnknownClass {
+        name: name.to_string(),
+        hint: match names.is_empty() {
+            true => "the model has no classes yet: train_new creates one".into(),
+            false => format!(
+                "the model's classes are {}; train_new creates a new one",
+                names.join(", ")
+            ),
+        },
+    }
+}
+
+/// The pixels of a source: a file (read under the policy, decoded with the pixel cap) or a
+/// frame (checked against the cap).
+enum Loaded {
+    Plane(crate::Plane),
+    Frame(OwnedFrame),
+}
+
+fn load(files: &Files, source: Source, max_pixels: u64) -> Result<Loaded> {
+    match source {
+        Source::File(p) => {
+            let bytes = files.read(&p)?;
+            let plane = crate::image::decode_gray_limited(&bytes, max_pixels)
+                .map_err(|e| e.for_source(&p))?;
+            Ok(Loaded::Plane(plane))
+        }
+        Source::Frame(spec, raw) => {
+            let bytes = OwnedFrame::bytes_of(&spec, raw)?;
+            Ok(Loaded::Frame(OwnedFrame::new(&spec, bytes, max_pixels)?))
+        }
+    }
+}
+
+fn extract(ex: &mut Extractor, im: &Loaded, name: &str) -> Result<Vec<f64>> {
+    match im {
+        Loaded::Plane(p) => ex.extract(p),
+        Loaded::Frame(f) => ex.extract(&f.frame()?),
+    }
+    .map_err(|e| e.for_source(name))
+}
+
+fn pair(ex: &mut Extractor, l: &Loaded, r: &Loaded, name: &str) -> Result<Vec<Vec<f64>>> {
+    let frame = |im: &Loaded| -> Result<crate::Plane> {
+        Ok(match im {
+            Loaded::Plane(p) => p.clone(),
+            Loaded::Frame(f) => f.frame()?.to_plane(),
+        })
+    };
+    let (l, r) = (frame(l)?, frame(r)?);
+    ex.extract_pair(&l, &r).map_err(|e| e.for_source(name))
+}
+
+fn error_response(id: Value, e: &Error) -> Value {
+    json!({"id": id, "ok": false, "error": e.to_string()})
+}
+
+fn named_distances(names: &[String], d: &[f64]) -> Value {
+    Value::Object(
+        names
+            .iter()
+            .zip(d)
+            .filter(|(_, v)| v.is_finite())
+            .map(|(n, v)| (n.clone(), json!(v)))
+            .collect(),
+    )
+}
+
+/// A clustering decision as the service answers it.
+fn decision_json(d: &Decided<Value>, names: &[String]) -> Value {
+    let finite = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+    let mut out = json!({
+        "class": d.class.map(|k| names[k].clone()),
+        "status": d.status.as_str(),
+        "new": d.new,
+        "distance": finite(d.distance),
+        "trained": d.trained,
+        "distances": named_distances(names, &d.distances),
+    });
+    if let Some(b) = d.border {
+        out["border"] = finite(b);
+    }
+    if let Some((t, tau)) = d.novelty {
+        out["novelty"] = finite(t);
+        out["threshold"] = finite(tau);
+    }
+    if d.status == Status::Capped {
+        out["capped"] = json!(true);
+    }
+    out
+}
+
+/// Serves one stream of request lines until its end (see [`server::serve_stream`]).
+pub fn serve_stream<R: std::io::BufRead, W: std::io::Write>(
+    service: &Arc<Service>,
+    input: R,
+    output: W,
+) -> std::io::Result<()> {
+    server::serve_stream(service, input, output)
 }

@@ -85,6 +85,19 @@ pub fn vctx(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// Runs the built `vctx` binary: (exit status, stdout, stderr).
+pub fn vctx_status(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
+        .args(args)
+        .output()
+        .expect("vctx runs");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 /// A fresh folder under the system temp folder for one test.
 pub fn tempdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vctx-test-{name}-{}", std::process::id()));

@@ -1,24 +1,18 @@
-//! `vctx cluster`: on-line unsupervised learning over images in the given order (SPEC §5).
+//! `vctx cluster`: on-line unsupervised learning over images in the given order (SPEC §5,
+//! §5.1), through [`vctx::Clusterer`]. Every image's final decision is written, so frames of a
+//! novelty run show the class the run founded (status `founded`) or `novel` when it ended
+//! too soon.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use vctx::app::dataset::extract_files;
-use vctx::app::io;
-use vctx::error::{Error, Result};
+use vctx::app::dataset::extract_one_each;
+use vctx::app::io::{self, Output};
+use vctx::classify::{Clusterer, Decided, Status};
+use vctx::error::Result;
 use vctx::service::logs::Logs;
 use vctx::{Backend, Config, Extractor, Model};
 
-/// One output row; `distances` covers the classes that existed when the image came.
-struct Row {
-    path: String,
-    class: usize,
-    new: bool,
-    distance: f64,
-    distances: Vec<f64>,
-}
-
-/// Clusters `images` into `model` under `cfg.cluster` (saved to `model_path` at the end), writing the CSV
-/// `path,class,new,distance,d_<class>...` to `output` (stdout when None).
+/// Clusters `images` into `model` under `cfg` (saved to `model_path` at the end), writing the
+/// CSV `path,class,new,status,distance,d_<class>...` to `output` (stdout when None).
 pub fn run(
     mut model: Model,
     model_path: &Path,
@@ -29,68 +23,58 @@ pub fn run(
     threads: usize,
 ) -> Result<()> {
     let mut ex = Extractor::new(&model.config.features, Backend::Cpu, threads)?;
-    let feats = extract_files(&mut ex, images, "cluster")?;
+    let feats = extract_one_each(&mut ex, images, "cluster")?;
     let mut logs = Logs::open(&cfg.files)?;
-    let mut rows = Vec::with_capacity(images.len());
-    // (class, samples still to train into it) after a new-class event.
-    let mut pending: Option<(usize, usize)> = None;
-    for (p, x) in images.iter().zip(&feats) {
+    let mut clusterer = Clusterer::new(cfg.cluster.clone(), cfg.novelty.clone(), extra)?;
+    let mut rows: Vec<Option<Decided<usize>>> = vec![None; images.len()];
+    // A frame's decision is logged once it is final (a pending frame when its run resolves).
+    let mut record = |d: Decided<usize>, model: &Model, logs: &mut Logs| -> Result<()> {
+        if d.status != Status::Pending {
+            let names = model.class_names();
+            let class = d.class.map_or("", |k| names[k].as_str());
+            let source = images[d.id].display().to_string();
+            let mode = match d.status {
+                Status::Extra => "cluster_extra",
+                Status::Novel => "cluster_novel",
+                Status::Capped => "cluster_capped",
+                _ => "cluster",
+            };
+            logs.distances(&source, &names, &d.distances)?;
+            logs.decision(mode, &source, class, d.new, d.distance)?;
+        }
+        let id = d.id;
+        rows[id] = Some(d);
+        Ok(())
+    };
+    for (i, (p, x)) in images.iter().zip(feats).enumerate() {
         let name = p.display().to_string();
-        if let Some((k, left)) = pending.filter(|&(_, left)| left > 0) {
-            let distances = model.cluster_distances(x, &name)?;
-            model.train_index(k, x, &name)?;
-            pending = Some((k, left - 1));
-            logs.decision(
-                "cluster_extra",
-                &name,
-                &model.class_names()[k],
-                false,
-                distances[k],
-            )?;
-            rows.push(Row {
-                path: name,
-                class: k,
-                new: false,
-                distance: distances[k],
-                distances,
-            });
-            continue;
+        logs.features(&name, &x)?;
+        for d in clusterer.push(&mut model, i, x, &name)? {
+            record(d, &model, &mut logs)?;
         }
-        let c = model.cluster(x, &cfg.cluster, &name)?;
-        if c.new {
-            pending = Some((c.class, extra));
-        }
-        let names = model.class_names();
-        logs.features(&name, x)?;
-        logs.distances(&name, &names, &c.distances)?;
-        logs.decision("cluster", &name, &names[c.class], c.new, c.distance)?;
-        rows.push(Row {
-            path: name,
-            class: c.class,
-            new: c.new,
-            distance: c.distance,
-            distances: c.distances,
-        });
+    }
+    for d in clusterer.finish() {
+        record(d, &model, &mut logs)?;
     }
     let names = model.class_names();
-    let mut text = String::from("path,class,new,distance");
+    let mut text = String::from("path,class,new,status,distance");
     for n in &names {
         text.push_str(&format!(",d_{}", io::csv_field(n)));
     }
     text.push('\n');
-    let cell = |v: f64| {
-        if v.is_finite() {
-            io::fmt_f64(v)
-        } else {
-            String::new()
-        }
+    let cell = |v: f64| match v.is_finite() {
+        true => io::fmt_f64(v),
+        false => String::new(),
     };
-    for r in &rows {
+    for (p, r) in images.iter().zip(&rows) {
+        let r = r.as_ref().expect("every frame is decided by the end");
+        let class = r.class.map_or("", |k| names[k].as_str());
         text.push_str(&format!(
-            "{},{},{},{}",
-            io::csv_field(&r.path),
-            io::csv_field(&names[r.class]),
+            "{},{},{},{},{}",
+            io::csv_field(&p.display().to_string()),
+            io::csv_field(class),
             r.new,
+            r.status.as_str(),
             cell(r.distance)
         ));
         for k in 0..names.len() {
@@ -100,18 +84,23 @@ pub fn run(
         text.push('\n');
     }
     model.save(model_path)?;
-    let out_name = output.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
-    let wio = |e: std::io::Error| Error::io(&out_name, e);
-    let mut out = io::open_output(output)?;
-    out.write_all(text.as_bytes()).map_err(wio)?;
-    out.flush().map_err(wio)?;
-    let new = rows.iter().filter(|r| r.new).count();
+    let mut out = Output::new(output);
+    out.push(&text)?;
+    let written = out.finish()?;
+    let new = rows.iter().flatten().filter(|r| r.new).count();
+    if clusterer.capped > 0 {
+        eprintln!(
+            "vctx: warning: {} images would have founded a class but the model has max_classes = {}: assigned to their nearest class (status capped), not trained",
+            clusterer.capped, model.config.classifier.max_classes
+        );
+    }
     eprintln!(
-        "vctx: clustered {} images, {} new classes; {} has {} classes",
+        "vctx: clustered {} images, {} new classes; {} has {} classes{}",
         rows.len(),
         new,
         model_path.display(),
-        names.len()
+        names.len(),
+        written.map_or(String::new(), |p| format!("; wrote {}", p.display()))
     );
     Ok(())
 }

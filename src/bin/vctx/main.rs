@@ -1,225 +1,47 @@
 //! The `vctx` command line: argument parsing and calls into the library.
 
+mod args;
 mod cluster;
+mod plot;
 mod scenario;
 mod serve;
 
-use clap::{Parser, Subcommand};
-use std::io::Write;
+use args::{Cli, Command};
+use clap::{CommandFactory, Parser};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use vctx::app::dataset::{extract_files, load_labels};
+use vctx::app::dataset::{extract_files, extract_one_each, load_labels, Labelled};
 use vctx::app::eval::evaluate;
-use vctx::app::io;
-use vctx::config::{ClusterBorder, Config, Grid, Mode, Stereo, Update};
+use vctx::app::io::{self, Output};
+use vctx::config::{Config, Mode, Stereo};
 use vctx::error::{Error, Result};
-use vctx::Model;
-use vctx::{Backend, Extractor};
+use vctx::{Backend, Extractor, Model};
 
-#[derive(Parser)]
-#[command(
-    name = "vctx",
-    version,
-    about = "Visual context classification from camera frames"
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
+/// Library log records on stderr, as `vctx: <level>: message`; `VCTX_LOG` sets the level
+/// (error, warn, info, debug; default warn).
+struct Logger;
 
-#[derive(Subcommand)]
-enum Command {
-    /// Print the mask table: index, order, displacements (dy,dx).
-    Masks {
-        /// Displacement window.
-        #[arg(long, default_value = "3x3")]
-        grid: String,
-    },
-    /// Write feature vectors of images as CSV.
-    Features {
-        /// Configuration: a .toml file or a legacy .cfg file.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Feature engine: cpu | gpu | auto.
-        #[arg(long, default_value = "cpu")]
-        backend: String,
-        /// Right images of stereo pairs, one per left image, in the same order.
-        #[arg(long, num_args = 1..)]
-        right: Vec<PathBuf>,
-        /// A file with one image path per line (added after IMAGES).
-        #[arg(long)]
-        list: Option<PathBuf>,
-        /// Output CSV file (default: stdout).
-        #[arg(long)]
-        output: Option<PathBuf>,
-        /// Worker threads (0: one per core).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Images (left images of stereo pairs).
-        images: Vec<PathBuf>,
-    },
-    /// Train a model on labelled images (creates it, or continues training an existing one).
-    Train {
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// A manifest CSV `path,label` or a directory DIR/<label>/<images>.
-        #[arg(long)]
-        labels: PathBuf,
-        #[arg(long)]
-        model: PathBuf,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-    },
-    /// Classify images with a model; CSV to stdout or --output.
-    Classify {
-        #[arg(long)]
-        model: PathBuf,
-        /// transformed | complete | euclidean (default: the model's configuration).
-        #[arg(long)]
-        mode: Option<String>,
-        #[arg(long)]
-        list: Option<PathBuf>,
-        #[arg(long)]
-        output: Option<PathBuf>,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Treat the images as a frame stream: add a `stable_class` column (SPEC §6).
-        #[arg(long)]
-        stream: bool,
-        /// Low-pass gain 0 < beta <= 1 of the stream filter (default: the model's
-        /// `[stabilize]` setting, 0.2 unless configured). Needs --stream.
-        #[arg(long)]
-        beta: Option<f64>,
-        images: Vec<PathBuf>,
-    },
-    /// On-line unsupervised learning: assign each image to a class or found a new one.
-    Cluster {
-        /// The model (created when missing; saved at the end).
-        #[arg(long)]
-        model: PathBuf,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// none | between | within (default: the configuration's `[cluster] border`).
-        #[arg(long)]
-        border: Option<String>,
-        /// all | new (default: the configuration's `[cluster] update`).
-        #[arg(long)]
-        update: Option<String>,
-        /// Train the N images after each new-class event into that class.
-        #[arg(long, default_value_t = 0)]
-        extra: usize,
-        #[arg(long)]
-        list: Option<PathBuf>,
-        #[arg(long)]
-        output: Option<PathBuf>,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        images: Vec<PathBuf>,
-    },
-    /// The recognition service: JSON-lines requests on stdin (or a socket), responses out.
-    Serve {
-        /// The model (created when missing; default: the configuration's `use_classifier`).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Listen on a Unix socket instead of stdin/stdout.
-        #[arg(long, conflicts_with = "listen")]
-        socket: Option<PathBuf>,
-        /// Listen on TCP, e.g. 127.0.0.1:7878.
-        #[arg(long)]
-        listen: Option<String>,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-    },
-    /// Simulate a behaviour scenario (default: the thesis's door scenario): trace.csv and
-    /// activations.png in --output.
-    Scenario {
-        /// A scenario TOML (behaviours, matrices, timeline, recognition).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Classify real frames with this model instead of the scripted classes.
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// A folder of frames (sorted by name), one per classification.
-        #[arg(long)]
-        frames: Option<PathBuf>,
-        /// A file with one frame path per line.
-        #[arg(long)]
-        list: Option<PathBuf>,
-        /// The target class (the right door); default: the scenario's.
-        #[arg(long)]
-        target: Option<String>,
-        #[arg(long)]
-        output: PathBuf,
-    },
-    /// Train on one labelled set, test on another: recognition rates and confusion matrix.
-    Eval {
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long)]
-        train: PathBuf,
-        #[arg(long)]
-        test: PathBuf,
-        /// The three modes side by side.
-        #[arg(long)]
-        compare: bool,
-        #[arg(long)]
-        json: bool,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-    },
-    /// Merge two models trained under the same feature configuration.
-    Merge {
-        a: PathBuf,
-        b: PathBuf,
-        #[arg(short = 'o', long = "output")]
-        output: PathBuf,
-    },
-    /// Plot labelled samples on the first two discriminant axes (PNG).
-    Plot {
-        #[arg(long)]
-        model: PathBuf,
-        #[arg(long)]
-        labels: PathBuf,
-        /// Held-out samples, drawn hollow.
-        #[arg(long)]
-        test: Option<PathBuf>,
-        #[arg(long)]
-        output: PathBuf,
-    },
-    /// The scale-invariance demo on the bundled CC0 textures (recognition table and a plot).
-    Demo {
-        /// Folder for the plot (default: the current folder).
-        #[arg(long, default_value = ".")]
-        output: PathBuf,
-    },
-    /// Measure the feature engine's frames per second on a synthetic frame.
-    Bench {
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long, default_value_t = 640)]
-        width: usize,
-        #[arg(long, default_value_t = 480)]
-        height: usize,
-        /// Frames to time (after a short warm-up).
-        #[arg(long, default_value_t = 200)]
-        frames: usize,
-        /// Worker threads (0: one per core).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Frames per call: 1 = one frame at a time (latency), more = whole frames per worker.
-        #[arg(long, default_value_t = 1)]
-        batch: usize,
-        #[arg(long, default_value = "cpu")]
-        backend: String,
-        /// End with one JSON line of the figures.
-        #[arg(long)]
-        json: bool,
-    },
+impl log::Log for Logger {
+    fn enabled(&self, m: &log::Metadata) -> bool {
+        m.level() <= log::max_level()
+    }
+    fn log(&self, r: &log::Record) {
+        if self.enabled(r.metadata()) && r.target().starts_with("vctx") {
+            eprintln!("vctx: {}: {}", r.level().as_str().to_lowercase(), r.args());
+        }
+    }
+    fn flush(&self) {}
 }
 
 fn main() -> ExitCode {
+    static LOGGER: Logger = Logger;
+    let level = match std::env::var("VCTX_LOG").as_deref() {
+        Ok("error") => log::LevelFilter::Error,
+        Ok("info") => log::LevelFilter::Info,
+        Ok("debug") => log::LevelFilter::Debug,
+        _ => log::LevelFilter::Warn,
+    };
+    let _ = log::set_logger(&LOGGER).map(|()| log::set_max_level(level));
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -230,17 +52,40 @@ fn main() -> ExitCode {
     }
 }
 
-fn load_config(path: Option<&Path>) -> Result<Config> {
+/// The configuration of `--config` (a file, or TOML on stdin for `-`), or the defaults.
+pub fn load_config(path: Option<&Path>) -> Result<Config> {
     match path {
+        Some(p) if io::is_dash(p) => {
+            let text =
+                std::io::read_to_string(std::io::stdin()).map_err(|e| Error::io("<stdin>", e))?;
+            Config::from_toml(&text, "<stdin>")
+        }
         Some(p) => Config::from_file(p),
         None => Ok(Config::default()),
     }
 }
 
+/// Reports the files a label directory skipped (hidden files, non-images).
+fn report_skipped(set: &Labelled, source: &Path) {
+    if let Some((first, why)) = set.skipped.first() {
+        eprintln!(
+            "vctx: skipped {} files in {} that are not class images (first: {}, {why}; --strict to fail instead)",
+            set.skipped.len(),
+            source.display(),
+            first.display()
+        );
+    }
+}
+
+fn labels(source: &Path, strict: bool) -> Result<Labelled> {
+    let set = load_labels(source, strict)?;
+    report_skipped(&set, source);
+    Ok(set)
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Masks { grid } => {
-            let grid: Grid = Grid::parse("--grid", &grid)?;
             let masks = vctx::masks::mask_table(grid, &[0, 1, 2]);
             let mut out = String::new();
             for (i, m) in masks.iter().enumerate() {
@@ -259,45 +104,50 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             images,
         } => {
-            let cfg = load_config(config.as_deref())?;
+            let cfg = load_config(config.config.as_deref())?;
             let images = gather_images(images, list.as_deref())?;
             let stereo = cfg.features.stereo;
-            if stereo != Stereo::Mono && right.len() != images.len() {
+            if (stereo != Stereo::Mono || !right.is_empty()) && right.len() != images.len() {
                 return Err(Error::invalid(
                     "--right",
                     format!("{} images for {} left images", right.len(), images.len()),
-                    format!("one right image per left image with stereo = \"{stereo}\""),
+                    format!("one --right image per left image with stereo = \"{stereo}\""),
                 ));
             }
-            if stereo == Stereo::Mono && !right.is_empty() && right.len() != images.len() {
-                return Err(Error::invalid(
-                    "--right",
-                    format!("{} images for {} left images", right.len(), images.len()),
-                    "one right image per left image (stereo = \"mono\" uses the left ones only)",
-                ));
-            }
-            let backend: Backend = backend.parse()?;
             let mut ex = Extractor::new(&cfg.features, backend, threads)?;
-            features_csv(&mut ex, &images, &right, stereo, output.as_deref())
+            let n = images.len();
+            let written = features_csv(&mut ex, &images, &right, stereo, output.as_deref())?;
+            if let Some(p) = written {
+                eprintln!("vctx: wrote the features of {n} images to {}", p.display());
+            }
+            Ok(())
         }
         Command::Train {
             config,
-            labels,
+            labels: source,
             model,
+            scale_shifts,
+            strict,
             threads,
         } => {
-            let cfg = load_config(config.as_deref())?;
-            let mut m = open_or_create(&model, config.is_some(), &cfg)?;
-            let set = load_labels(&labels)?;
+            let cfg = load_config(config.config.as_deref())?;
+            let mut m = open_or_create(&model, config.config.is_some(), &cfg)?;
+            if let Some(k) = scale_shifts {
+                m.config.classifier.scale_shifts = k;
+                m.config.validate()?;
+            }
+            let set = labels(&source, strict)?;
             let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
-            let paths: Vec<PathBuf> = set.iter().map(|(p, _)| p.clone()).collect();
-            let feats = extract_files(&mut ex, &paths, "train")?;
-            for ((p, label), v) in set.iter().zip(&feats) {
-                m.train(label, v, &p.display().to_string())?;
+            let shifts = m.config.classifier.scale_shifts as usize;
+            let feats = extract_files(&mut ex, &set.paths(), "train", shifts)?;
+            let mut samples = 0;
+            for ((p, label), v) in set.items.iter().zip(&feats) {
+                m.train_samples(label, v, &p.display().to_string())?;
+                samples += v.len();
             }
             m.save(&model)?;
             eprintln!(
-                "vctx: trained {} samples; {} has {} classes, {} samples",
+                "vctx: trained {} images ({samples} samples); {} has {} classes, {} samples",
                 feats.len(),
                 model.display(),
                 m.class_names().len(),
@@ -308,71 +158,94 @@ fn run(cli: Cli) -> Result<()> {
         Command::Classify {
             model,
             mode,
+            reject,
+            false_alarm,
+            stream,
+            beta,
             list,
             output,
             threads,
-            stream,
-            beta,
             images,
         } => {
             let mut m = Model::load(&model)?;
             let mut stab = match (stream, beta) {
-                (false, Some(b)) => {
-                    return Err(Error::invalid(
-                        "--beta",
-                        b,
-                        "--beta together with --stream only",
-                    ))
-                }
-                (false, None) => None,
+                (false, _) => None,
                 (true, Some(b)) => Some(
                     vctx::Stabilizer::new(b)
                         .map_err(|_| Error::invalid("--beta", b, "a number 0 < beta <= 1"))?,
                 ),
                 (true, None) => Some(m.config.stabilize.stabilizer()?),
             };
-            let mode = match mode {
-                Some(s) => Mode::parse("--mode", &s)?,
-                None => m.config.classifier.mode,
-            };
+            let mode = mode.unwrap_or(m.config.classifier.mode);
+            let mut novelty = m.config.novelty.clone();
+            if let Some(fa) = false_alarm {
+                novelty.false_alarm = fa;
+                novelty
+                    .validate()
+                    .map_err(|_| Error::invalid("--false-alarm", fa, "a rate 0 < RATE < 1"))?;
+            }
             let images = gather_images(images, list.as_deref())?;
             let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
-            let feats = extract_files(&mut ex, &images, "classify")?;
+            let feats = extract_one_each(&mut ex, &images, "classify")?;
             let names = m.class_names();
-            let mut out = io::open_output(output.as_deref())?;
-            let out_name = output.clone().unwrap_or_else(|| PathBuf::from("<stdout>"));
-            let wio = |e: std::io::Error| Error::io(&out_name, e);
+            let mut out = Output::new(output.as_deref());
             let mut text = String::from("path,class,distance,posterior");
             if stab.is_some() {
                 text.push_str(",stable_class");
+            }
+            if reject {
+                text.push_str(",novelty,threshold");
             }
             for n in &names {
                 text.push_str(&format!(",d_{}", io::csv_field(n)));
             }
             text.push('\n');
+            out.push(&text)?;
             for (p, v) in images.iter().zip(&feats) {
                 let name = p.display().to_string();
                 let d = m.classify(v, mode, &name)?;
-                text.push_str(&format!(
+                let verdict = match reject {
+                    true => Some(m.novelty(v, Some(&novelty), &name)?),
+                    false => None,
+                };
+                let class = match verdict {
+                    Some(v) if v.novel => "unknown",
+                    _ => names[d.class].as_str(),
+                };
+                let mut line = format!(
                     "{},{},{},{}",
                     io::csv_field(&name),
-                    io::csv_field(&names[d.class]),
+                    io::csv_field(class),
                     io::fmt_f64(d.distances[d.class]),
                     io::fmt_f64(d.posteriors[d.class])
-                ));
+                );
                 if let Some(st) = stab.as_mut() {
                     let k = st.update(&d.distances).unwrap_or(d.class);
-                    text.push(',');
-                    text.push_str(&io::csv_field(&names[k]));
+                    line.push(',');
+                    line.push_str(&io::csv_field(&names[k]));
+                }
+                if let Some(v) = verdict {
+                    line.push_str(&format!(
+                        ",{},{}",
+                        io::fmt_f64(v.statistic),
+                        io::fmt_f64(v.threshold)
+                    ));
                 }
                 for dist in &d.distances {
-                    text.push(',');
-                    text.push_str(&io::fmt_f64(*dist));
+                    line.push(',');
+                    line.push_str(&io::fmt_f64(*dist));
                 }
-                text.push('\n');
+                line.push('\n');
+                out.push(&line)?;
             }
-            out.write_all(text.as_bytes()).map_err(wio)?;
-            out.flush().map_err(wio)
+            if let Some(p) = out.finish()? {
+                eprintln!(
+                    "vctx: wrote {} classifications to {}",
+                    images.len(),
+                    p.display()
+                );
+            }
+            Ok(())
         }
         Command::Cluster {
             model,
@@ -380,26 +253,35 @@ fn run(cli: Cli) -> Result<()> {
             border,
             update,
             extra,
+            persist,
+            false_alarm,
             list,
             output,
             threads,
             images,
         } => {
-            let cfg = load_config(config.as_deref())?;
-            let m = open_or_create(&model, config.is_some(), &cfg)?;
+            let cfg = load_config(config.config.as_deref())?;
+            let m = open_or_create(&model, config.config.is_some(), &cfg)?;
             let images = gather_images(images, list.as_deref())?;
-            // The service settings come from --config when given, else from the model.
-            let mut settings = if config.is_some() {
-                cfg
-            } else {
-                m.config.clone()
+            // The settings come from --config when given, else from the model (never its
+            // file keys: those only from --config).
+            let mut settings = match config.config.is_some() {
+                true => cfg,
+                false => without_files(m.config.clone()),
             };
             if let Some(b) = border {
-                settings.cluster.border = ClusterBorder::parse("--border", &b)?;
+                settings.cluster.border = b;
             }
             if let Some(u) = update {
-                settings.cluster.update = Update::parse("--update", &u)?;
+                settings.cluster.update = u;
             }
+            if let Some(p) = persist {
+                settings.novelty.persist = p;
+            }
+            if let Some(fa) = false_alarm {
+                settings.novelty.false_alarm = fa;
+            }
+            settings.novelty.validate()?;
             cluster::run(
                 m,
                 &model,
@@ -415,42 +297,36 @@ fn run(cli: Cli) -> Result<()> {
             config,
             socket,
             listen,
-            threads,
+            root,
+            allow_any_path,
+            workers,
+            max_connections,
+            idle_timeout,
         } => {
-            let cfg = load_config(config.as_deref())?;
-            let load = model
-                .clone()
-                .or_else(|| cfg.files.use_classifier.clone())
-                .ok_or_else(|| {
-                    Error::invalid(
-                        "--model",
-                        "missing",
-                        "a model path (--model, or use_classifier in the configuration)",
-                    )
-                })?;
-            let m = open_or_create(&load, config.is_some(), &cfg)?;
-            let save = cfg.files.save_classifier.clone().unwrap_or(load);
-            let settings = if config.is_some() {
-                cfg
-            } else {
-                m.config.clone()
-            };
-            let logs = vctx::service::logs::Logs::open(&settings.files)?;
-            let service = vctx::service::Service::new(
-                m,
-                save,
-                settings.cluster.clone(),
-                settings.stabilize.clone(),
-                logs,
-                threads,
-            )?;
-            let transport = match (socket, listen) {
-                (Some(p), _) => serve::Transport::Socket(p),
-                (None, Some(a)) => serve::Transport::Listen(a),
-                (None, None) => serve::Transport::Stdio,
-            };
-            serve::run(service, transport)
+            let mut cfg = load_config(config.config.as_deref())?;
+            if root.is_some() {
+                cfg.service.root = root;
+            }
+            if allow_any_path {
+                cfg.service.allow_any_path = true;
+            }
+            if let Some(w) = workers {
+                cfg.service.workers = w;
+            }
+            if let Some(n) = max_connections {
+                cfg.service.max_connections = n;
+            }
+            if let Some(t) = idle_timeout {
+                cfg.service.idle_timeout = t;
+            }
+            cfg.validate()?;
+            serve::run(model, cfg, config.config.is_some(), socket, listen)
         }
+        Command::Request {
+            socket,
+            listen,
+            requests,
+        } => serve::request(socket, listen, requests),
         Command::Scenario {
             config,
             model,
@@ -471,37 +347,32 @@ fn run(cli: Cli) -> Result<()> {
             train,
             test,
             compare,
+            reject,
             json,
+            strict,
             threads,
         } => {
-            let cfg = load_config(config.as_deref())?;
+            let cfg = load_config(config.config.as_deref())?;
             let mut ex = Extractor::new(&cfg.features, Backend::Cpu, threads)?;
-            let tr = load_labels(&train)?;
-            let te = load_labels(&test)?;
-            let trf = extract_files(
-                &mut ex,
-                &tr.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
-                "train",
-            )?;
-            let tef = extract_files(
-                &mut ex,
-                &te.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
-                "test",
-            )?;
+            let tr = labels(&train, strict)?;
+            let te = labels(&test, strict)?;
+            let shifts = cfg.classifier.scale_shifts as usize;
+            let trf = extract_files(&mut ex, &tr.paths(), "train", shifts)?;
+            let tef = extract_one_each(&mut ex, &te.paths(), "test")?;
             let mut m = Model::new(cfg.clone());
-            for ((p, label), v) in tr.iter().zip(&trf) {
-                m.train(label, v, &p.display().to_string())?;
+            for ((p, label), v) in tr.items.iter().zip(&trf) {
+                m.train_samples(label, v, &p.display().to_string())?;
             }
             let samples: Vec<(String, Vec<f64>)> = te
+                .items
                 .iter()
                 .zip(tef)
                 .map(|((p, _), v)| (p.display().to_string(), v))
                 .collect();
-            let labels: Vec<String> = te.iter().map(|(_, l)| l.clone()).collect();
-            let modes: Vec<Mode> = if compare {
-                vec![Mode::Transformed, Mode::Complete, Mode::Euclidean]
-            } else {
-                vec![cfg.classifier.mode]
+            let labels: Vec<String> = te.items.iter().map(|(_, l)| l.clone()).collect();
+            let modes: Vec<Mode> = match compare {
+                true => vec![Mode::Transformed, Mode::Complete, Mode::Euclidean],
+                false => vec![cfg.classifier.mode],
             };
             let mut reports = Vec::new();
             for mode in modes {
@@ -509,75 +380,98 @@ fn run(cli: Cli) -> Result<()> {
                 print!("{}", r.table());
                 reports.push(r);
             }
+            let rejection = match reject {
+                true => {
+                    let r = vctx::app::eval::rejection(&mut m, &samples, &labels, &cfg.novelty)?;
+                    print!("{}", r.table());
+                    Some(r)
+                }
+                false => None,
+            };
             if json {
-                let line = if compare {
-                    let modes: serde_json::Map<String, serde_json::Value> = reports
-                        .iter()
-                        .map(|r| {
-                            (
-                                r.mode.to_string(),
-                                serde_json::to_value(r).expect("report serialises"),
-                            )
-                        })
-                        .collect();
-                    serde_json::json!({ "modes": modes })
-                } else {
-                    serde_json::to_value(&reports[0]).expect("report serialises")
+                let mut line = match compare {
+                    true => {
+                        let modes: serde_json::Map<String, serde_json::Value> = reports
+                            .iter()
+                            .map(|r| (r.mode.to_string(), serde_json::json!(r)))
+                            .collect();
+                        serde_json::json!({ "modes": modes })
+                    }
+                    false => serde_json::json!(reports[0]),
                 };
+                if let Some(r) = rejection {
+                    line["rejection"] = serde_json::json!(r);
+                }
                 println!("{line}");
             }
             Ok(())
         }
-        Command::Merge { a, b, output } => {
+        Command::Walks {
+            config,
+            seeds,
+            taught,
+            extra,
+            json,
+        } => {
+            let cfg = load_config(config.config.as_deref())?;
+            let report = vctx::app::walks::evaluate(&cfg, seeds, taught, extra)?;
+            print!("{}", report.table());
+            if json {
+                println!("{}", serde_json::json!(report));
+            }
+            Ok(())
+        }
+        Command::Merge {
+            a,
+            b,
+            output,
+            allow_duplicate,
+        } => {
+            let same_file = match (a.canonicalize(), b.canonicalize()) {
+                (Ok(x), Ok(y)) => x == y,
+                _ => false,
+            };
             let mut ma = Model::load(&a)?;
             let mb = Model::load(&b)?;
+            if !allow_duplicate && (same_file || ma.to_bytes() == mb.to_bytes()) {
+                return Err(Error::invalid(
+                    "merge",
+                    format!("{} with {}", a.display(), b.display()),
+                    "two different models (merging a model with itself counts every sample twice; --allow-duplicate to do it anyway)",
+                ));
+            }
             ma.merge(&mb).map_err(|e| Error::Model {
                 path: b.clone(),
                 message: e.to_string(),
             })?;
-            ma.save(&output)
+            ma.save(&output)?;
+            eprintln!(
+                "vctx: merged {} and {} into {}: {} classes, {} samples",
+                a.display(),
+                b.display(),
+                output.display(),
+                ma.class_names().len(),
+                ma.stats().total()
+            );
+            Ok(())
         }
         Command::Plot {
             model,
-            labels,
+            labels: source,
             test,
+            distances,
+            beta,
             output,
-        } => {
-            let mut m = Model::load(&model)?;
-            let mut ex = Extractor::new(&m.config.features, Backend::Cpu, 0)?;
-            let names = m.class_names();
-            let mut sets = vec![(load_labels(&labels)?, false)];
-            if let Some(t) = &test {
-                sets.push((load_labels(t)?, true));
-            }
-            let mut feats = Vec::new();
-            for (set, hollow) in &sets {
-                let f = extract_files(
-                    &mut ex,
-                    &set.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
-                    "plot",
-                )?;
-                feats.push((f, *hollow));
-            }
-            let lda = m.lda()?;
-            let mut samples: Vec<(&[f64], usize, bool)> = Vec::new();
-            for ((set, _), (f, hollow)) in sets.iter().zip(&feats) {
-                for ((_, label), v) in set.iter().zip(f) {
-                    let class = names.iter().position(|n| n == label).unwrap_or(names.len());
-                    samples.push((&v[..], class, *hollow));
-                }
-            }
-            vctx::app::plot::lda_scatter_png(
-                &output,
-                &format!(
-                    "{}: samples on the first two discriminant axes",
-                    model.display()
-                ),
-                lda,
-                &names,
-                &samples,
-            )
-        }
+            images,
+        } => plot::run(plot::Args {
+            model,
+            labels: source,
+            test,
+            distances,
+            beta,
+            output,
+            images,
+        }),
         Command::Demo { output } => {
             print!("{}", vctx::app::demo::run(&output)?);
             Ok(())
@@ -590,32 +484,66 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             batch,
             backend,
+            pixels,
             json,
         } => {
-            let cfg = load_config(config.as_deref())?;
-            let backend: Backend = backend.parse()?;
+            let cfg = load_config(config.config.as_deref())?;
             let mut features = cfg.features.clone();
             // The synthetic frame is mono; a stereo setting would only double the work.
             features.stereo = Stereo::Mono;
             let mut ex = Extractor::new(&features, backend, threads)?;
-            let r = vctx::app::bench::run(&mut ex, width, height, frames, batch)?;
-            println!(
-                "{}x{} {} features, backend {}, {} threads, batch {}: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
-                r.width, r.height, r.features, r.backend, r.threads, r.batch, r.fps, r.ms_per_frame, r.frames, r.ms_min, r.ms_median, r.ms_p90
-            );
+            let r = vctx::app::bench::run(&mut ex, width, height, frames, batch, pixels)?;
+            println!("{}", r.summary());
             if json {
-                println!("{}", serde_json::to_string(&r).expect("report serialises"));
+                println!(
+                    "{}",
+                    serde_json::to_string(&r).expect("a report serialises")
+                );
             }
+            Ok(())
+        }
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "vctx", &mut std::io::stdout());
+            Ok(())
+        }
+        Command::Man { output } => {
+            std::fs::create_dir_all(&output).map_err(|e| Error::io(&output, e))?;
+            let cmd = Cli::command();
+            let mut pages = vec![(PathBuf::from("vctx.1"), cmd.clone())];
+            for sub in cmd.get_subcommands() {
+                let name = format!("vctx-{}", sub.get_name());
+                pages.push((PathBuf::from(format!("{name}.1")), sub.clone().name(name)));
+            }
+            for (file, page) in &pages {
+                let mut buf = Vec::new();
+                clap_mangen::Man::new(page.clone())
+                    .render(&mut buf)
+                    .map_err(|e| Error::io(file, e))?;
+                vctx::write_atomic(&output.join(file), &buf)?;
+            }
+            eprintln!(
+                "vctx: wrote {} man pages to {}",
+                pages.len(),
+                output.display()
+            );
             Ok(())
         }
     }
 }
 
+/// A configuration without its file keys (`[files]`) and service settings: what a model file
+/// may not decide.
+pub fn without_files(mut cfg: Config) -> Config {
+    cfg.files = Default::default();
+    cfg.service = Default::default();
+    cfg
+}
+
 /// The model at `path`, or a new one under `cfg` when the file does not exist. A `--config`
 /// given for an existing model must agree with it on the features.
-fn open_or_create(path: &Path, config_given: bool, cfg: &Config) -> Result<Model> {
+pub fn open_or_create(path: &Path, config_given: bool, cfg: &Config) -> Result<Model> {
     if !path.exists() {
-        return Ok(Model::new(cfg.clone()));
+        return Ok(Model::new(without_files(cfg.clone())));
     }
     let m = Model::load(path)?;
     if config_given && m.config.features != cfg.features {
@@ -632,7 +560,7 @@ fn open_or_create(path: &Path, config_given: bool, cfg: &Config) -> Result<Model
 }
 
 /// The IMAGES arguments followed by the paths of `--list`; none at all is an error.
-fn gather_images(mut images: Vec<PathBuf>, list: Option<&Path>) -> Result<Vec<PathBuf>> {
+pub fn gather_images(mut images: Vec<PathBuf>, list: Option<&Path>) -> Result<Vec<PathBuf>> {
     if let Some(l) = list {
         images.extend(io::read_list(l)?);
     }
@@ -647,38 +575,38 @@ fn gather_images(mut images: Vec<PathBuf>, list: Option<&Path>) -> Result<Vec<Pa
 }
 
 /// Features of every image (or pair) as CSV rows, decoding a chunk of files in parallel while
-/// the extractor runs frame by frame.
+/// the extractor runs frame by frame; returns the file written (None for stdout).
 fn features_csv(
     ex: &mut Extractor,
     images: &[PathBuf],
     right: &[PathBuf],
     stereo: Stereo,
     output: Option<&Path>,
-) -> Result<()> {
+) -> Result<Option<PathBuf>> {
     let names = vctx::spec::feature_names(ex.config());
-    let mut out = io::open_output(output)?;
-    let out_name = output.map_or_else(|| PathBuf::from("<stdout>"), Path::to_path_buf);
-    let wio = |e: std::io::Error| Error::io(&out_name, e);
+    let mut out = Output::new(output);
     let mut header = String::from("path");
     for n in &names {
         header.push(',');
         header.push_str(n);
     }
     header.push('\n');
-    out.write_all(header.as_bytes()).map_err(wio)?;
+    out.push(&header)?;
     let use_right = stereo != Stereo::Mono;
+    let bar = vctx::app::dataset::progress("features", images.len());
     const CHUNK: usize = 32;
     for (ci, chunk) in images.chunks(CHUNK).enumerate() {
         let lefts: Vec<&Path> = chunk.iter().map(PathBuf::as_path).collect();
         let left_planes = io::load_many(&lefts);
-        let right_planes = if use_right {
-            let rs: Vec<&Path> = right[ci * CHUNK..ci * CHUNK + chunk.len()]
-                .iter()
-                .map(PathBuf::as_path)
-                .collect();
-            io::load_many(&rs)
-        } else {
-            Vec::new()
+        let right_planes = match use_right {
+            true => {
+                let rs: Vec<&Path> = right[ci * CHUNK..ci * CHUNK + chunk.len()]
+                    .iter()
+                    .map(PathBuf::as_path)
+                    .collect();
+                io::load_many(&rs)
+            }
+            false => Vec::new(),
         };
         let mut right_planes = right_planes.into_iter();
         for (i, (path, left)) in chunk.iter().zip(left_planes).enumerate() {
@@ -686,11 +614,10 @@ fn features_csv(
             let name = path.display().to_string();
             if !use_right {
                 let v = ex.extract(&left).map_err(|e| e.for_source(&name))?;
-                io::write_row(&mut out, &name, &v).map_err(wio)?;
+                out.push(&io::row(&name, &v))?;
                 continue;
             }
-            let rpath = &right[ci * CHUNK + i];
-            let rname = rpath.display().to_string();
+            let rname = right[ci * CHUNK + i].display().to_string();
             let rplane = right_planes.next().ok_or_else(|| Error::Length {
                 what: "decoded right images".into(),
                 expected: chunk.len(),
@@ -704,13 +631,13 @@ fn features_csv(
                 },
                 other => other.for_source(&format!("{name} / {rname}")),
             })?;
+            out.push(&io::row(&name, &samples[0]))?;
             if stereo == Stereo::Pair {
-                io::write_row(&mut out, &name, &samples[0]).map_err(wio)?;
-                io::write_row(&mut out, &rname, &samples[1]).map_err(wio)?;
-            } else {
-                io::write_row(&mut out, &name, &samples[0]).map_err(wio)?;
+                out.push(&io::row(&rname, &samples[1]))?;
             }
         }
+        bar.inc(chunk.len() as u64);
     }
-    out.flush().map_err(wio)
+    bar.finish_and_clear();
+    out.finish()
 }

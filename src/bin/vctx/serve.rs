@@ -1,49 +1,78 @@
-//! `vctx serve`: the recognition service over stdin/stdout, a Unix socket or TCP.
+//! `vctx serve`: the recognition service over stdin/stdout, a Unix socket or TCP, and
+//! `vctx request`, a client that sends request lines and prints the answers.
 //!
-//! Requests are answered one at a time (the model is shared); each connection is its own
-//! stream with its own stabiliser. The model is saved on `save` requests, at EOF of stdin, and
-//! on SIGINT/SIGTERM (after the request being answered, if any); only when it changed.
+//! The model is saved on `save` requests, at the end of stdin, and on SIGINT/SIGTERM (within
+//! a second, whatever clients do), each time only if it changed; a save that fails is an
+//! `ok: false` answer or a non-zero exit, never silent.
 
-use std::io::{BufReader, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+use std::time::Duration;
+use vctx::config::Config;
 use vctx::error::{Error, Result};
-use vctx::service::{serve_stream, Service};
+use vctx::service::logs::Logs;
+use vctx::service::{server, Service};
 
-/// Where requests come from.
-pub enum Transport {
-    Stdio,
-    Socket(PathBuf),
-    Listen(String),
-}
-
-fn save_on_exit(service: &Mutex<Service>, why: &str) {
-    let mut s = service.lock().unwrap_or_else(|e| e.into_inner());
-    if s.dirty() {
-        match s.save() {
-            Ok(p) => eprintln!("vctx serve: {why}: saved {}", p.display()),
-            Err(e) => eprintln!("vctx serve: {why}: error: {e}"),
+/// Saves on exit (if changed) and says so; the exit status tells whether it worked.
+fn save_on_exit(service: &Service, why: &str) -> bool {
+    match service.save_if_dirty(Duration::from_millis(800)) {
+        Ok(Some(p)) => {
+            eprintln!("vctx serve: {why}: saved {}", p.display());
+            true
         }
-    } else {
-        eprintln!("vctx serve: {why}: model unchanged, not saved");
+        Ok(None) => {
+            eprintln!("vctx serve: {why}: model unchanged, not saved");
+            true
+        }
+        Err(e) => {
+            eprintln!("vctx serve: {why}: error: the model was not saved: {e}");
+            false
+        }
     }
 }
 
-pub fn run(service: Service, transport: Transport) -> Result<()> {
-    let service = Arc::new(Mutex::new(service));
-    let socket = match &transport {
-        Transport::Socket(p) => Some(p.clone()),
-        _ => None,
+pub fn run(
+    model: Option<PathBuf>,
+    cfg: Config,
+    config_given: bool,
+    socket: Option<PathBuf>,
+    listen: Option<String>,
+) -> Result<()> {
+    let load = model
+        .clone()
+        .or_else(|| cfg.files.use_classifier.clone())
+        .ok_or_else(|| {
+            Error::invalid(
+                "--model",
+                "missing",
+                "a model path (--model, or use_classifier in the configuration)",
+            )
+        })?;
+    let m = crate::open_or_create(&load, config_given, &cfg)?;
+    let save = cfg.files.save_classifier.clone().unwrap_or(load);
+    // The operator's settings; without --config, the model's own classifier, clustering,
+    // novelty and stabilisation settings, but never its files or service keys.
+    let settings = match config_given {
+        true => cfg.clone(),
+        false => Config {
+            service: cfg.service.clone(),
+            ..crate::without_files(m.config.clone())
+        },
     };
+    let logs = Logs::open(&settings.files)?;
+    let service = Arc::new(Service::new(m, save, &settings, logs)?);
+    let (workers, threads) = service.workers();
+    eprintln!("vctx serve: {workers} workers x {threads} threads");
+    let socket_path = socket.clone();
     {
         let service = Arc::clone(&service);
-        let socket = socket.clone();
         ctrlc::set_handler(move || {
-            save_on_exit(&service, "signal");
-            if let Some(p) = &socket {
+            let ok = save_on_exit(&service, "signal");
+            if let Some(p) = &socket_path {
                 let _ = std::fs::remove_file(p);
             }
-            std::process::exit(0);
+            std::process::exit(if ok { 0 } else { 1 });
         })
         .map_err(|e| {
             Error::invalid(
@@ -53,42 +82,37 @@ pub fn run(service: Service, transport: Transport) -> Result<()> {
             )
         })?;
     }
-    match transport {
-        Transport::Stdio => {
+    match (socket, listen) {
+        (None, None) => {
             let stdin = std::io::stdin();
             let stdout = std::io::stdout();
-            let r = serve_stream(&service, stdin.lock(), stdout.lock());
-            save_on_exit(&service, "end of input");
-            r.map_err(|e| Error::io("<stdin>", e))
+            let r = server::serve_stream(&service, stdin.lock(), stdout.lock());
+            let saved = save_on_exit(&service, "end of input");
+            r.map_err(|e| Error::io("<stdin>", e))?;
+            if !saved {
+                return Err(Error::invalid(
+                    "final save",
+                    "failed",
+                    "a writable model path (the error is above)",
+                ));
+            }
+            Ok(())
         }
-        Transport::Listen(addr) => {
+        (None, Some(addr)) => {
             let listener = std::net::TcpListener::bind(&addr)
                 .map_err(|e| Error::io(format!("tcp {addr}"), e))?;
             let local = listener
                 .local_addr()
                 .map_err(|e| Error::io(format!("tcp {addr}"), e))?;
             eprintln!("vctx serve: listening on {local}");
-            for conn in listener.incoming() {
-                let conn = conn.map_err(|e| Error::io(format!("tcp {addr}"), e))?;
-                let service = Arc::clone(&service);
-                std::thread::spawn(move || {
-                    let reader = match conn.try_clone() {
-                        Ok(c) => BufReader::new(c),
-                        Err(e) => return eprintln!("vctx serve: connection: {e}"),
-                    };
-                    if let Err(e) = serve_stream(&service, reader, conn) {
-                        eprintln!("vctx serve: connection: {e}");
-                    }
-                });
-            }
-            Ok(())
+            server::serve_connections(service, || listener.accept().map(|(c, _)| c))
         }
-        Transport::Socket(path) => serve_unix(service, path),
+        (Some(path), _) => serve_unix(service, path),
     }
 }
 
 #[cfg(unix)]
-fn serve_unix(service: Arc<Mutex<Service>>, path: PathBuf) -> Result<()> {
+fn serve_unix(service: Arc<Service>, path: PathBuf) -> Result<()> {
     use std::os::unix::fs::FileTypeExt;
     use std::os::unix::net::UnixListener;
     // A socket file left by a killed service is replaced; any other file is not touched.
@@ -105,29 +129,74 @@ fn serve_unix(service: Arc<Mutex<Service>>, path: PathBuf) -> Result<()> {
     }
     let listener = UnixListener::bind(&path).map_err(|e| Error::io(&path, e))?;
     eprintln!("vctx serve: listening on {}", path.display());
-    for conn in listener.incoming() {
-        let conn = conn.map_err(|e| Error::io(&path, e))?;
-        let service = Arc::clone(&service);
-        std::thread::spawn(move || {
-            let reader = match conn.try_clone() {
-                Ok(c) => BufReader::new(c),
-                Err(e) => return eprintln!("vctx serve: connection: {e}"),
-            };
-            let mut writer = conn;
-            if let Err(e) = serve_stream(&service, reader, &mut writer) {
-                eprintln!("vctx serve: connection: {e}");
-            }
-            let _ = writer.flush();
-        });
-    }
-    Ok(())
+    server::serve_connections(service, || listener.accept().map(|(c, _)| c))
 }
 
 #[cfg(not(unix))]
-fn serve_unix(_: Arc<Mutex<Service>>, path: PathBuf) -> Result<()> {
+fn serve_unix(_: Arc<Service>, path: PathBuf) -> Result<()> {
     Err(Error::invalid(
         "--socket",
         path.display(),
         "Unix sockets exist on Unix only; use --listen 127.0.0.1:PORT",
     ))
+}
+
+/// Sends each request line (or stdin's lines) and prints each answer line.
+pub fn request(
+    socket: Option<PathBuf>,
+    listen: Option<String>,
+    requests: Vec<String>,
+) -> Result<()> {
+    let lines: Vec<String> = match requests.is_empty() {
+        true => std::io::stdin()
+            .lock()
+            .lines()
+            .collect::<std::io::Result<_>>()
+            .map_err(|e| Error::io("<stdin>", e))?,
+        false => requests,
+    };
+    let (reader, mut writer): (Box<dyn BufRead>, Box<dyn Write>) = match (&socket, &listen) {
+        (_, Some(addr)) => {
+            let c = std::net::TcpStream::connect(addr)
+                .map_err(|e| Error::io(format!("tcp {addr}"), e))?;
+            let _ = c.set_nodelay(true);
+            let r = c
+                .try_clone()
+                .map_err(|e| Error::io(format!("tcp {addr}"), e))?;
+            (Box::new(BufReader::new(r)), Box::new(c))
+        }
+        #[cfg(unix)]
+        (Some(p), None) => {
+            let c = std::os::unix::net::UnixStream::connect(p).map_err(|e| Error::io(p, e))?;
+            let r = c.try_clone().map_err(|e| Error::io(p, e))?;
+            (Box::new(BufReader::new(r)), Box::new(c))
+        }
+        _ => {
+            return Err(Error::invalid(
+                "request",
+                "no service",
+                "--socket PATH or --listen ADDR",
+            ))
+        }
+    };
+    let mut reader = reader;
+    let mut answer = String::new();
+    for line in lines.iter().filter(|l| !l.trim().is_empty()) {
+        writer
+            .write_all(format!("{}\n", line.trim()).as_bytes())
+            .map_err(|e| Error::io("<service>", e))?;
+        answer.clear();
+        let n = reader
+            .read_line(&mut answer)
+            .map_err(|e| Error::io("<service>", e))?;
+        if n == 0 {
+            return Err(Error::invalid(
+                "request",
+                "no answer",
+                "a service that answers (it closed the connection)",
+            ));
+        }
+        print!("{answer}");
+    }
+    Ok(())
 }

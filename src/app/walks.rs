@@ -1,0 +1,382 @@
+//! Synthetic robot walks over the bundled CC0 photos, to evaluate novelty detection (SPEC
+//! §5.1): each photo is a context; a camera of 96x72 pixels pans and zooms slowly over it
+//! (views of 1x to 1.7x the frame size, reduced with an area filter, as a lens would).
+//!
+//! One walk (one seed): `taught` contexts are taught with 48 frames each, taken along a long
+//! walk of the photo (every 4th of 192 frames, so the teaching sees most of it); then a tour
+//! visits all eight contexts in a random order, 30 consecutive frames each, from another walk
+//! (another start, so a taught context is seen again from places the teaching passed by).
+//! Each class founded gets the next `extra` frames as views (the thesis trained 5).
+//! The tour is clustered with `border = "novelty"` from the taught model; the report gives the
+//! new classes founded, the purity of the classes over the tour's frames, the detection delay
+//! (frames from entering an unseen context to the frame that founded its class), false
+//! foundings (classes founded while in a taught context) and, for three false-alarm settings,
+//! how `classify --reject` treats the tour's frames (accepted of taught contexts, rejected of
+//! unseen ones).
+
+use crate::classify::{Clusterer, Model, Status};
+use crate::config::{ClusterBorder, Config};
+use crate::cpu::CpuExtractor;
+use crate::error::Result;
+use crate::frame::Frame;
+use crate::image::decode_gray;
+use crate::plane::Plane;
+use serde::Serialize;
+
+/// The eight contexts (the photos in `data/`, see its README for their licences).
+pub const CONTEXTS: [(&str, &[u8]); 8] = [
+    ("brick", include_bytes!("../../data/brick.png")),
+    ("grass", include_bytes!("../../data/grass.png")),
+    ("gravel", include_bytes!("../../data/gravel.png")),
+    ("camera", include_bytes!("../../data/camera.png")),
+    ("coffee", include_bytes!("../../data/coffee.png")),
+    ("chelsea", include_bytes!("../../data/chelsea.png")),
+    ("astronaut", include_bytes!("../../data/astronaut.png")),
+    ("rocket", include_bytes!("../../data/rocket.png")),
+];
+
+/// Frame size of the walks' camera.
+pub const FRAME: (usize, usize) = (96, 72);
+const TEACH_WALK: usize = 192;
+const TEACH_EVERY: usize = 4;
+const VISIT: usize = 30;
+/// The false-alarm settings of the ROC points.
+pub const ROC_RATES: [f64; 3] = [0.001, 0.01, 0.05];
+
+/// splitmix64: a small seeded generator.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The weights of an area filter along one axis: output cell i covers [x0 + i·s, x0 + (i+1)·s)
+/// of the input (s ≥ 1), each input pixel weighted by its overlap.
+fn area_weights(x0: f64, s: f64, n: usize) -> Vec<Vec<(usize, f64)>> {
+    (0..n)
+        .map(|i| {
+            let (a, b) = (x0 + i as f64 * s, x0 + (i + 1) as f64 * s);
+            let mut w = Vec::new();
+            let mut j = a.floor() as usize;
+            while (j as f64) < b {
+                let overlap = (b.min(j as f64 + 1.0) - a.max(j as f64)).max(0.0);
+                if overlap > 0.0 {
+                    w.push((j, overlap / s));
+                }
+                j += 1;
+            }
+            w
+        })
+        .collect()
+}
+
+/// The view of `img` from (x0, y0) of `zoom` times the frame size, reduced to the frame size
+/// with an area filter.
+pub fn view(img: &Plane, x0: f64, y0: f64, zoom: f64) -> Plane {
+    let (w, h) = FRAME;
+    let (wx, wy) = (area_weights(x0, zoom, w), area_weights(y0, zoom, h));
+    let mut out = Plane::zeros(w, h);
+    let mut row = vec![0.0; w];
+    for (y, ry) in wy.iter().enumerate() {
+        row.iter_mut().for_each(|v| *v = 0.0);
+        for &(j, a) in ry {
+            let src = img.row(j.min(img.height - 1));
+            for (x, rx) in wx.iter().enumerate() {
+                let s: f64 = rx.iter().map(|&(k, b)| b * src[k.min(img.width - 1)]).sum();
+                row[x] += a * s;
+            }
+        }
+        out.row_mut(y).copy_from_slice(&row);
+    }
+    out
+}
+
+/// `n` frames of a slow walk over `img`: the camera sees 45% to 75% of the photo's width (a
+/// room seen from inside it), drifting a few pixels a frame in a slowly turning direction
+/// (bouncing off the photo's edges) and zooming in and out slowly.
+fn walk(img: &Plane, n: usize, rng: &mut Rng) -> Vec<Plane> {
+    let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
+    // The largest view of the frame's aspect that fits, in frame widths.
+    let full = (img.width as f64 / fw).min(img.height as f64 / fh);
+    let (zmin, zmax) = (0.45 * full, 0.75 * full);
+    let mut zoom = zmin + (zmax - zmin) * rng.uniform();
+    let mut x = rng.uniform() * (img.width as f64 - fw * zoom);
+    let mut y = rng.uniform() * (img.height as f64 - fh * zoom);
+    let mut dir = rng.uniform() * std::f64::consts::TAU;
+    let mut dz = 0.004 * full;
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        out.push(view(img, x, y, zoom));
+        dir += (rng.uniform() - 0.5) * 0.6;
+        let speed = 1.0 + 2.0 * rng.uniform();
+        x += speed * dir.cos();
+        y += speed * dir.sin();
+        zoom += dz;
+        if zoom > zmax || zoom < zmin {
+            dz = -dz;
+            zoom = zoom.clamp(zmin, zmax);
+        }
+        let (xmax, ymax) = (img.width as f64 - fw * zoom, img.height as f64 - fh * zoom);
+        if x < 0.0 || x > xmax {
+            dir = std::f64::consts::PI - dir;
+            x = x.clamp(0.0, xmax);
+        }
+        if y < 0.0 || y > ymax {
+            dir = -dir;
+            y = y.clamp(0.0, ymax);
+        }
+    }
+    out
+}
+
+/// One walk's figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct WalkReport {
+    /// The walk's seed.
+    pub seed: u64,
+    /// The contexts taught and unseen.
+    pub taught: Vec<String>,
+    /// See [`WalkReport::taught`].
+    pub unseen: Vec<String>,
+    /// Classes founded during the tour.
+    pub founded: usize,
+    /// Classes founded while the tour was in a taught context.
+    pub false_foundings: usize,
+    /// Unseen contexts whose visit founded a class.
+    pub detected: usize,
+    /// Per detected unseen context: frames from entering it to the frame that founded its class.
+    pub delays: Vec<usize>,
+    /// Purity of the classes over the tour's frames assigned to them.
+    pub purity: f64,
+    /// Per false-alarm rate of [`ROC_RATES`]: (accepted of taught contexts' frames, rejected of
+    /// unseen contexts' frames) by the taught model.
+    pub roc: Vec<(f64, f64, f64)>,
+}
+
+/// The figures over all walks.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// Each walk.
+    pub walks: Vec<WalkReport>,
+    /// Persistence and false-alarm rate of the clustering.
+    pub persist: u32,
+    /// See [`Report::persist`].
+    pub false_alarm: f64,
+    /// Frames trained into each class founded.
+    pub extra: usize,
+}
+
+fn photos() -> Result<Vec<(String, Plane)>> {
+    CONTEXTS
+        .iter()
+        .map(|(n, b)| {
+            let p = decode_gray(b).map_err(|e| e.for_source(&format!("<embedded {n}.png>")))?;
+            Ok((n.to_string(), p))
+        })
+        .collect()
+}
+
+/// Runs walk `seed` under `cfg` with `taught` contexts taught.
+pub fn one(
+    cfg: &Config,
+    photos: &[(String, Plane)],
+    seed: u64,
+    taught: usize,
+    extra: usize,
+) -> Result<WalkReport> {
+    let mut rng = Rng(seed.wrapping_mul(0xA076_1D64_78BD_642F));
+    let mut order: Vec<usize> = (0..photos.len()).collect();
+    // Fisher–Yates: which contexts are taught, then the tour's order.
+    for i in (1..order.len()).rev() {
+        order.swap(i, (rng.next() % (i as u64 + 1)) as usize);
+    }
+    let taught_set: Vec<usize> = order[..taught.min(order.len())].to_vec();
+    let mut tour = order.clone();
+    for i in (1..tour.len()).rev() {
+        tour.swap(i, (rng.next() % (i as u64 + 1)) as usize);
+    }
+    let mut ex = CpuExtractor::with_threads(&cfg.features, 1)?;
+    let mut model = Model::new(cfg.clone());
+    for &c in &taught_set {
+        let frames = walk(&photos[c].1, TEACH_WALK, &mut rng);
+        for f in frames.iter().step_by(TEACH_EVERY) {
+            let v = ex.extract(&Frame::from(f))?;
+            model.train(&photos[c].0, &v, "teach")?;
+        }
+    }
+    // The tour: (true context, features).
+    let mut stream = Vec::new();
+    for &c in &tour {
+        for f in walk(&photos[c].1, VISIT, &mut rng) {
+            stream.push((c, ex.extract(&Frame::from(&f))?));
+        }
+    }
+    // classify --reject's ROC points, with the taught model.
+    let mut roc = Vec::new();
+    for &fa in &ROC_RATES {
+        let nov = crate::config::NoveltyConfig {
+            false_alarm: fa,
+            ..cfg.novelty.clone()
+        };
+        let (mut acc, mut kn, mut rej, mut un) = (0, 0, 0, 0);
+        for (c, x) in &stream {
+            let v = model.novelty(x, Some(&nov), "tour")?;
+            if taught_set.contains(c) {
+                kn += 1;
+                acc += (!v.novel) as usize;
+            } else {
+                un += 1;
+                rej += v.novel as usize;
+            }
+        }
+        roc.push((
+            fa,
+            acc as f64 / kn.max(1) as f64,
+            rej as f64 / un.max(1) as f64,
+        ));
+    }
+    // Clustering the tour.
+    let mut cluster = cfg.cluster.clone();
+    cluster.border = ClusterBorder::Novelty;
+    let mut clusterer = Clusterer::new(cluster, cfg.novelty.clone(), extra)?;
+    let taught_classes = model.class_names().len();
+    let mut decided = vec![None; stream.len()];
+    let mut founding = Vec::new();
+    for (i, (_, x)) in stream.iter().enumerate() {
+        for d in clusterer.push(&mut model, i, x.clone(), "tour")? {
+            if d.new {
+                // Founded at frame i (the run's last), its first frame d.id.
+                founding.push((d.class.unwrap_or(0), i, d.id));
+            }
+            let id = d.id;
+            decided[id] = Some(d);
+        }
+    }
+    for d in clusterer.finish() {
+        let id = d.id;
+        decided[id] = Some(d);
+    }
+    let classes = model.class_names().len();
+    // Purity over the tour's frames assigned to a class (known or founded).
+    let mut counts = vec![vec![0usize; photos.len()]; classes];
+    for ((c, _), d) in stream.iter().zip(&decided) {
+        if let Some(d) = d {
+            if matches!(d.status, Status::Known | Status::Founded | Status::Extra) {
+                if let Some(k) = d.class {
+                    counts[k][*c] += 1;
+                }
+            }
+        }
+    }
+    let assigned: usize = counts.iter().flatten().sum();
+    let majority: usize = counts
+        .iter()
+        .map(|r| r.iter().copied().max().unwrap_or(0))
+        .sum();
+    let visit_of = |i: usize| i / VISIT;
+    let mut delays = Vec::new();
+    let mut detected_visits = std::collections::BTreeSet::new();
+    let mut false_foundings = 0;
+    for &(_, at, first) in &founding {
+        let visit = visit_of(first);
+        let context = tour[visit];
+        if taught_set.contains(&context) {
+            false_foundings += 1;
+        } else if detected_visits.insert(visit) {
+            delays.push(at - visit * VISIT + 1);
+        }
+    }
+    Ok(WalkReport {
+        seed,
+        taught: taught_set.iter().map(|&c| photos[c].0.clone()).collect(),
+        unseen: order[taught.min(order.len())..]
+            .iter()
+            .map(|&c| photos[c].0.clone())
+            .collect(),
+        founded: classes - taught_classes,
+        false_foundings,
+        detected: detected_visits.len(),
+        delays,
+        purity: majority as f64 / assigned.max(1) as f64,
+        roc,
+    })
+}
+
+/// Runs walks 1..=`seeds` with `taught` contexts taught each.
+pub fn evaluate(cfg: &Config, seeds: u64, taught: usize, extra: usize) -> Result<Report> {
+    let photos = photos()?;
+    let walks = (1..=seeds)
+        .map(|s| one(cfg, &photos, s, taught, extra))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Report {
+        walks,
+        persist: cfg.novelty.persist,
+        false_alarm: cfg.novelty.false_alarm,
+        extra,
+    })
+}
+
+impl Report {
+    /// Median of the detection delays over all walks.
+    pub fn median_delay(&self) -> Option<usize> {
+        let mut d: Vec<usize> = self.walks.iter().flat_map(|w| w.delays.clone()).collect();
+        d.sort_unstable();
+        d.get(d.len() / 2).copied()
+    }
+
+    /// A plain-text table: one line per walk, then the summary and the ROC points.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "novelty walks: border novelty, persist {}, false_alarm {}, extra {}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
+            self.persist, self.false_alarm, self.extra, "seed", "unseen", "founded", "detected", "false", "purity"
+        );
+        for w in &self.walks {
+            s.push_str(&format!(
+                "{:>5} {:>7} {:>8} {:>9} {:>8} {:>7.3}  {:?}\n",
+                w.seed,
+                w.unseen.len(),
+                w.founded,
+                w.detected,
+                w.false_foundings,
+                w.purity,
+                w.delays
+            ));
+        }
+        let exact = self
+            .walks
+            .iter()
+            .filter(|w| w.founded == w.unseen.len())
+            .count();
+        let purity = self
+            .walks
+            .iter()
+            .map(|w| w.purity)
+            .fold(f64::INFINITY, f64::min);
+        s.push_str(&format!(
+            "exactly k new classes in {exact} of {} walks; lowest purity {purity:.3}; median delay {}\n",
+            self.walks.len(),
+            self.median_delay().map_or("-".into(), |d| d.to_string())
+        ));
+        s.push_str("classify --reject on the tours (taught model):\n");
+        for (i, fa) in ROC_RATES.iter().enumerate() {
+            let n = self.walks.len().max(1) as f64;
+            let acc: f64 = self.walks.iter().map(|w| w.roc[i].1).sum::<f64>() / n;
+            let rej: f64 = self.walks.iter().map(|w| w.roc[i].2).sum::<f64>() / n;
+            s.push_str(&format!(
+                "  false_alarm {fa}: taught frames accepted {:.1}%, unseen frames rejected {:.1}%\n",
+                100.0 * acc,
+                100.0 * rej
+            ));
+        }
+        s
+    }
+}

@@ -1,0 +1,350 @@
+//! The command line's arguments (clap derive): every option has help, enumerated options are
+//! `ValueEnum`s (a bad value is clap's usage error, exit status 2, listing the values).
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use vctx::config::{ClusterBorder, Grid, Mode, Update};
+use vctx::Backend;
+
+#[derive(Parser)]
+#[command(
+    name = "vctx",
+    version,
+    about = "Visual context classification from camera frames",
+    long_about = "Visual context classification from camera frames: band-pass pyramids, \
+autocorrelation features and a linear Bayesian classifier that learns on-line. \
+`vctx demo` runs the main job on bundled images; `vctx <command> --help` explains each command.",
+    after_help = "A path of `-` reads standard input (lists, manifests, one image) or writes standard output."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options shared by commands that read a configuration.
+#[derive(clap::Args, Clone)]
+pub struct ConfigArg {
+    /// Configuration: a .toml file, a legacy .cfg file, or `-` (TOML on stdin).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Print the mask table: index, order, displacements (dy,dx).
+    Masks {
+        /// Displacement window.
+        #[arg(long, value_enum, default_value_t = Grid::G3x3)]
+        grid: Grid,
+    },
+    /// Write feature vectors of images as CSV (header path,f0,f1,...).
+    Features {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Feature engine.
+        #[arg(long, value_enum, default_value_t = Backend::Cpu)]
+        backend: Backend,
+        /// The right image of a stereo pair; once per left image, in the same order.
+        #[arg(long, value_name = "IMAGE", num_args = 1, action = clap::ArgAction::Append)]
+        right: Vec<PathBuf>,
+        /// A file with one image path per line, read after IMAGES (`-`: stdin).
+        #[arg(long, value_name = "FILE")]
+        list: Option<PathBuf>,
+        /// Output CSV file, written when complete (default or `-`: stdout).
+        #[arg(long, short = 'o', value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Images (left images of stereo pairs); `-` reads one image from stdin.
+        images: Vec<PathBuf>,
+    },
+    /// Train a model on labelled images (creates it, or continues training an existing one).
+    Train {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Labelled images: a manifest CSV (columns path,label) or a folder DIR/<label>/<images>.
+        #[arg(long, value_name = "MANIFEST|DIR")]
+        labels: PathBuf,
+        /// The model file, created if missing.
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        /// Band-shift training: k extra samples per image from bands shifted by 1..k half-octaves
+        /// (default: the configuration's classifier.scale_shifts).
+        #[arg(long, value_name = "K")]
+        scale_shifts: Option<u32>,
+        /// Fail on hidden files and non-images in class folders instead of skipping them.
+        #[arg(long)]
+        strict: bool,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Classify images with a model: CSV path,class,distance,posterior,d_<class>...
+    Classify {
+        /// The model file.
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        /// Distance (default: the model's configuration).
+        #[arg(long, value_enum)]
+        mode: Option<Mode>,
+        /// Apply the novelty test: a frame of no known class gets class `unknown`
+        /// (adds columns novelty, threshold).
+        #[arg(long)]
+        reject: bool,
+        /// The novelty test's false-alarm rate (default: the model's novelty.false_alarm).
+        #[arg(long, value_name = "RATE", requires = "reject")]
+        false_alarm: Option<f64>,
+        /// Treat the images as a frame stream: add a stable_class column (SPEC §6).
+        #[arg(long)]
+        stream: bool,
+        /// Low-pass gain 0 < beta <= 1 of the stream filter (default: the model's [stabilize]).
+        #[arg(long, requires = "stream")]
+        beta: Option<f64>,
+        /// A file with one image path per line, read after IMAGES (`-`: stdin).
+        #[arg(long, value_name = "FILE")]
+        list: Option<PathBuf>,
+        /// Output CSV file, written when complete (default or `-`: stdout).
+        #[arg(long, short = 'o', value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Images; `-` reads one image from stdin.
+        images: Vec<PathBuf>,
+    },
+    /// On-line unsupervised learning: each image joins a class or (with others) founds one.
+    Cluster {
+        /// The model file (created when missing; saved at the end).
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        #[command(flatten)]
+        config: ConfigArg,
+        /// The border that founds classes (default: the configuration's [cluster] border).
+        #[arg(long, value_enum)]
+        border: Option<ClusterBorder>,
+        /// Which classes assigned images train (default: the configuration's [cluster] update).
+        #[arg(long, value_enum)]
+        update: Option<Update>,
+        /// Train the N images after each new class into it.
+        #[arg(long, default_value_t = 0, value_name = "N")]
+        extra: usize,
+        /// With --border novelty: consecutive novel frames that found a class.
+        #[arg(long, value_name = "N")]
+        persist: Option<u32>,
+        /// With --border novelty: the novelty test's false-alarm rate.
+        #[arg(long, value_name = "RATE")]
+        false_alarm: Option<f64>,
+        /// A file with one image path per line, read after IMAGES (`-`: stdin).
+        #[arg(long, value_name = "FILE")]
+        list: Option<PathBuf>,
+        /// Output CSV file, written when complete (default or `-`: stdout).
+        #[arg(long, short = 'o', value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Images, in stream order.
+        images: Vec<PathBuf>,
+    },
+    /// The recognition service: JSON-lines requests on stdin (or a socket), one response each.
+    Serve {
+        /// The model file (created when missing; default: the configuration's use_classifier).
+        #[arg(long, value_name = "FILE")]
+        model: Option<PathBuf>,
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Listen on a Unix socket instead of stdin/stdout.
+        #[arg(long, value_name = "PATH", conflicts_with = "listen")]
+        socket: Option<PathBuf>,
+        /// Listen on TCP, e.g. 127.0.0.1:7878.
+        #[arg(long, value_name = "ADDR")]
+        listen: Option<String>,
+        /// Image paths in requests resolve inside this folder (default: [service] root).
+        #[arg(long, value_name = "DIR")]
+        root: Option<PathBuf>,
+        /// Without a root, read any path a client names (as the user running vctx).
+        #[arg(long, conflicts_with = "root")]
+        allow_any_path: bool,
+        /// Extraction workers (0: one per two cores; default: [service] workers).
+        #[arg(long, value_name = "N")]
+        workers: Option<u32>,
+        /// Most connections at once (default: [service] max_connections).
+        #[arg(long, value_name = "N")]
+        max_connections: Option<u32>,
+        /// Seconds of silence before a connection is closed (default: [service] idle_timeout).
+        #[arg(long, value_name = "SECONDS")]
+        idle_timeout: Option<f64>,
+    },
+    /// Send request lines to a running `vctx serve` and print the responses.
+    Request {
+        /// The service's Unix socket.
+        #[arg(
+            long,
+            value_name = "PATH",
+            conflicts_with = "listen",
+            required_unless_present = "listen"
+        )]
+        socket: Option<PathBuf>,
+        /// The service's TCP address.
+        #[arg(long, value_name = "ADDR")]
+        listen: Option<String>,
+        /// Request lines (JSON), e.g. '{"id":1,"mode":"stats"}'; none: read them from stdin.
+        requests: Vec<String>,
+    },
+    /// Simulate a behaviour scenario (default: the thesis's door scenario): trace.csv and
+    /// activations.png in --output.
+    Scenario {
+        /// A scenario TOML (behaviours, matrices, timeline, recognition).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Classify real frames with this model instead of the scripted classes.
+        #[arg(long, value_name = "FILE")]
+        model: Option<PathBuf>,
+        /// A folder of frames (sorted by name), one per classification.
+        #[arg(long, value_name = "DIR")]
+        frames: Option<PathBuf>,
+        /// A file with one frame path per line (`-`: stdin).
+        #[arg(long, value_name = "FILE")]
+        list: Option<PathBuf>,
+        /// The target class (the right door); default: the scenario's.
+        #[arg(long, value_name = "CLASS")]
+        target: Option<String>,
+        /// The folder for trace.csv and activations.png.
+        #[arg(long, short = 'o', value_name = "DIR")]
+        output: PathBuf,
+    },
+    /// Train on one labelled set, test on another: recognition rates and confusion matrix.
+    Eval {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// The training set: a manifest CSV or a folder DIR/<label>/<images>.
+        #[arg(long, value_name = "MANIFEST|DIR")]
+        train: PathBuf,
+        /// The test set: a manifest CSV or a folder DIR/<label>/<images>.
+        #[arg(long, value_name = "MANIFEST|DIR")]
+        test: PathBuf,
+        /// The three modes side by side.
+        #[arg(long)]
+        compare: bool,
+        /// Also report the novelty test on the test set (acceptance of known labels, rejection
+        /// of labels the training set lacks).
+        #[arg(long)]
+        reject: bool,
+        /// End with one JSON line of the figures.
+        #[arg(long)]
+        json: bool,
+        /// Fail on hidden files and non-images in class folders instead of skipping them.
+        #[arg(long)]
+        strict: bool,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Evaluate novelty detection on synthetic robot walks over the bundled photos: classes
+    /// founded, purity, detection delay, false foundings, and classify --reject's ROC points.
+    Walks {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Walks (seeds 1..=N).
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// Contexts taught (the rest are unseen), of the 8 photos.
+        #[arg(long, default_value_t = 4)]
+        taught: usize,
+        /// Frames trained into each class founded (the thesis trained 5 views per new class).
+        #[arg(long, default_value_t = 5)]
+        extra: usize,
+        /// End with one JSON line of the figures.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Merge two models trained under the same feature configuration.
+    Merge {
+        /// The first model.
+        a: PathBuf,
+        /// The second model (its classes are matched by name).
+        b: PathBuf,
+        /// The merged model file.
+        #[arg(short = 'o', long = "output", value_name = "FILE")]
+        output: PathBuf,
+        /// Merge even when both are the same model (its samples count twice).
+        #[arg(long)]
+        allow_duplicate: bool,
+    },
+    /// Plot labelled samples on the first two discriminant axes, or (--distances) a stream's
+    /// distances to each class with the stable class (PNG).
+    Plot {
+        /// The model file.
+        #[arg(long, value_name = "FILE")]
+        model: PathBuf,
+        /// Labelled samples to plot (filled): a manifest CSV or a folder DIR/<label>/<images>.
+        #[arg(
+            long,
+            value_name = "MANIFEST|DIR",
+            required_unless_present = "distances"
+        )]
+        labels: Option<PathBuf>,
+        /// Held-out labelled samples, drawn hollow.
+        #[arg(long, value_name = "MANIFEST|DIR")]
+        test: Option<PathBuf>,
+        /// Plot the distances of the frame stream IMAGES instead.
+        #[arg(long, conflicts_with_all = ["labels", "test"])]
+        distances: bool,
+        /// Low-pass gain of the stream filter with --distances (default: the model's).
+        #[arg(long, requires = "distances")]
+        beta: Option<f64>,
+        /// The figure: a .png file.
+        #[arg(long, short = 'o', value_name = "FILE.png")]
+        output: PathBuf,
+        /// The frames of --distances, in stream order.
+        images: Vec<PathBuf>,
+    },
+    /// The scale-invariance demo on the bundled CC0 textures (recognition table and a plot).
+    Demo {
+        /// Folder for demo_lda.png.
+        #[arg(long, short = 'o', value_name = "DIR", default_value = ".")]
+        output: PathBuf,
+    },
+    /// Measure the feature engine's frames per second on a synthetic frame.
+    Bench {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Frame width.
+        #[arg(long, default_value_t = 640)]
+        width: usize,
+        /// Frame height.
+        #[arg(long, default_value_t = 480)]
+        height: usize,
+        /// Frames to time (after a short warm-up).
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Frames per call: 1 = one frame at a time (latency), more = whole frames per worker.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        /// Feature engine.
+        #[arg(long, value_enum, default_value_t = Backend::Cpu)]
+        backend: Backend,
+        /// The frame's pixel type: u8 (a camera's mono8) or f64 (a decoded plane).
+        #[arg(long, value_enum, default_value_t = vctx::app::bench::Pixel::F64)]
+        pixels: vctx::app::bench::Pixel,
+        /// End with one JSON line of the figures.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a shell completion script.
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Write man pages (vctx.1 and one per command) into a folder.
+    Man {
+        /// The folder.
+        #[arg(long, short = 'o', value_name = "DIR", default_value = ".")]
+        output: PathBuf,
+    },
+}
