@@ -430,10 +430,8 @@ fn novelty_border_founds_one_class_per_persistent_run() {
         ]
     );
     for (i, d) in out.iter().enumerate() {
-        let want = match s[i].0 {
-            3 => 3,
-            k => k,
-        };
+        // Contexts 0-2 are classes p0-p2 (indices 0-2); context 3 founded class 3.
+        let want = s[i].0;
         if i != 4 {
             assert_eq!(d.class, Some(want), "frame {i}: {d:?}");
             assert!(matches!(d.status, Known | Founded), "frame {i}: {d:?}");

@@ -7,15 +7,19 @@
 
 use super::lda::{Decision, Lda};
 use super::novelty::{Novelty, NoveltyTest};
-use super::stats::{ClassStats, Stats};
+use super::stats::{packed_index, ClassStats, Stats};
 use crate::config::{Config, Mode, NoveltyConfig};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"VCTXMDL\0";
-/// Model format version.
-pub const VERSION: u32 = 1;
+/// Model format version. Version 2 decides the whitening rank on the correlation scale
+/// (`classifier.epsilon` is a multiple of numpy's tolerance); version 1 files are read with
+/// the default tolerance.
+pub const VERSION: u32 = 2;
+/// Longest class name accepted, in bytes.
+pub const MAX_NAME_BYTES: usize = 256;
 
 #[derive(Serialize, Deserialize)]
 struct Header {
@@ -89,6 +93,9 @@ impl Model {
     ) -> Result<usize> {
         super::stats::check_sample(x, self.stats.dim(), source)?;
         let max = self.config.classifier.max_classes as usize;
+        if self.stats.class_index(name).is_none() {
+            check_name(name)?;
+        }
         if self.stats.class_index(name).is_none() && self.stats.classes.len() >= max {
             return Err(Error::Classifier(format!(
                 "cannot add class {name:?}: the model already has max_classes = {max} classes"
@@ -204,8 +211,12 @@ impl Model {
 
     /// Serialises the model to bytes.
     pub fn to_bytes(&self) -> Vec<u8> {
+        let mut config = self.config.clone();
+        // File paths and service settings are never stored in a model (see `from_bytes`).
+        config.files = Default::default();
+        config.service = Default::default();
         let header = Header {
-            config: self.config.clone(),
+            config,
             dim: self.stats.dim(),
             has_shift: !self.stats.shift.is_empty(),
             classes: self.stats.classes.clone(),
@@ -242,9 +253,9 @@ impl Model {
             return Err(bad("not a vctx model file (bad magic)".into()));
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
+        if version != VERSION && version != 1 {
             return Err(bad(format!(
-                "model format version {version}; this vctx reads version {VERSION}"
+                "model format version {version}; this vctx reads versions 1 and {VERSION}"
             )));
         }
         let u64_at = |o: usize| -> Result<u64> {
@@ -274,8 +285,22 @@ impl Model {
         if fnv1a(&bytes[..end]) != stored {
             return Err(bad("checksum mismatch: the file is corrupted".into()));
         }
-        let header: Header = serde_json::from_slice(&bytes[hstart..dlen_at])
+        let mut header: Header = serde_json::from_slice(&bytes[hstart..dlen_at])
             .map_err(|e| bad(format!("corrupt header: {e}")))?;
+        if version == 1 {
+            // Version 1's epsilon was relative to the largest raw eigenvalue.
+            header.config.classifier.epsilon = crate::config::ClassifierConfig::default().epsilon;
+        }
+        // Paths and service settings are only taken from the operator, never from a model.
+        if header.config.files != Default::default() || header.config.service != Default::default()
+        {
+            log::info!(
+                "{}: ignoring the [files] / [service] settings stored in the model",
+                path.display()
+            );
+        }
+        header.config.files = Default::default();
+        header.config.service = Default::default();
         header
             .config
             .validate()
@@ -303,6 +328,7 @@ impl Model {
             c.scatter = vals.by_ref().take(d * (d + 1) / 2).collect();
             stats.classes.push(c);
         }
+        validate(&stats, header.config.classifier.max_classes).map_err(bad)?;
         Ok(Model {
             config: header.config,
             stats,
@@ -322,4 +348,94 @@ impl Model {
     pub fn save(&self, path: &Path) -> Result<()> {
         crate::persist::write_atomic(path, &self.to_bytes())
     }
+}
+
+/// A new class's name: 1 to [`MAX_NAME_BYTES`] bytes, no control characters.
+pub fn check_name(name: &str) -> Result<()> {
+    if name.is_empty() || name.len() > MAX_NAME_BYTES || name.chars().any(char::is_control) {
+        let shown: String = name.chars().take(40).collect();
+        return Err(Error::invalid(
+            "class name",
+            format!("{shown:?} ({} bytes)", name.len()),
+            format!("1 to {MAX_NAME_BYTES} bytes without control characters"),
+        ));
+    }
+    Ok(())
+}
+
+/// What a model file's statistics must satisfy beyond its checksum (a file whose checksum was
+/// recomputed after an edit is still refused): unique non-empty names of bounded length without
+/// control characters, at most `max_classes` classes, counts that add up without overflow,
+/// finite values, empty classes with zero sums, and per class a centred scatter
+/// R_k − s_k s_kᵀ / N_k that is positive semi-definite within rounding (checked on its diagonal
+/// and 2x2 minors: |S_ij| ≤ sqrt(S_ii S_jj)).
+fn validate(stats: &Stats, max_classes: u32) -> std::result::Result<(), String> {
+    let d = stats.dim();
+    if stats.classes.len() > max_classes as usize {
+        return Err(format!(
+            "{} classes, more than its max_classes = {max_classes}",
+            stats.classes.len()
+        ));
+    }
+    if let Some(i) = stats.shift.iter().position(|v| !v.is_finite()) {
+        return Err(format!("shift value {i} is {}", stats.shift[i]));
+    }
+    let mut seen = std::collections::HashSet::new();
+    let mut total: u64 = 0;
+    for (k, c) in stats.classes.iter().enumerate() {
+        let shown: String = c.name.chars().take(40).collect();
+        if c.name.is_empty() || c.name.len() > MAX_NAME_BYTES {
+            return Err(format!(
+                "class {k} has a name of {} bytes (accepted: 1 to {MAX_NAME_BYTES})",
+                c.name.len()
+            ));
+        }
+        if c.name.chars().any(char::is_control) {
+            return Err(format!(
+                "class {k} ({shown:?}) has control characters in its name"
+            ));
+        }
+        if !seen.insert(c.name.as_str()) {
+            return Err(format!("class name {shown:?} appears twice"));
+        }
+        total = total
+            .checked_add(c.count)
+            .ok_or_else(|| format!("the class counts overflow (class {shown:?})"))?;
+        if let Some(i) = c.sum.iter().chain(&c.scatter).position(|v| !v.is_finite()) {
+            return Err(format!("class {shown:?}: statistic {i} is not finite"));
+        }
+        let n = c.count as f64;
+        if c.count == 0 {
+            if c.sum.iter().chain(&c.scatter).any(|&v| v != 0.0) {
+                return Err(format!("class {shown:?} has no samples but nonzero sums"));
+            }
+            continue;
+        }
+        let centred = |i: usize, j: usize| {
+            c.scatter[packed_index(d, i.min(j), i.max(j))] - c.sum[i] * c.sum[j] / n
+        };
+        let scale = |i: usize| c.scatter[packed_index(d, i, i)].abs() + c.sum[i] * c.sum[i] / n;
+        let tol = 1e-9;
+        let diag: Vec<f64> = (0..d).map(|i| centred(i, i)).collect();
+        for (i, &v) in diag.iter().enumerate() {
+            if v < -tol * scale(i) - f64::MIN_POSITIVE {
+                return Err(format!(
+                    "class {shown:?}: its scatter has a negative variance ({v:e}) at feature {i}"
+                ));
+            }
+        }
+        for i in 0..d {
+            for j in i + 1..d {
+                let bound = (diag[i].max(0.0) * diag[j].max(0.0)).sqrt()
+                    + tol * (scale(i) * scale(j)).sqrt()
+                    + f64::MIN_POSITIVE;
+                if centred(i, j).abs() > bound {
+                    return Err(format!(
+                        "class {shown:?}: its scatter is not positive semi-definite (features {i} and {j})"
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
 }

@@ -193,7 +193,7 @@ impl OwnedFrame {
         let vb = encoding.value_bytes();
         let row = w * encoding.channels() * vb;
         let step = spec.step.map_or(row, |s| s as usize);
-        if step < row || step % vb != 0 {
+        if step < row || !step.is_multiple_of(vb) {
             return Err(Error::invalid(
                 "frame step",
                 step,

@@ -177,7 +177,7 @@ impl Service {
     pub fn handle_line(&self, line: &[u8], raw: Option<Vec<u8>>, stream: &mut Stream) -> Value {
         match protocol::parse(line) {
             Ok(req) => self.handle(req, raw, stream),
-            Err((id, e)) => error_response(id, &e),
+            Err(b) => error_response(b.0, &b.1),
         }
     }
 

@@ -131,22 +131,22 @@ pub fn read_line(input: &mut impl BufRead, max: u64, buf: &mut Vec<u8>) -> std::
 
 /// Parses a request line. An error still carries the request's id when the line is JSON with
 /// one, so the answer can echo it.
-pub fn parse(line: &[u8]) -> std::result::Result<Request, (Value, Error)> {
+pub fn parse(line: &[u8]) -> std::result::Result<Request, Box<(Value, Error)>> {
     let text = std::str::from_utf8(line).map_err(|e| {
-        (
+        Box::new((
             Value::Null,
             Error::invalid("request", "not UTF-8", format!("a UTF-8 JSON line ({e})")),
-        )
+        ))
     })?;
     serde_json::from_str::<Request>(text).map_err(|e| {
         let id = serde_json::from_str::<Value>(text)
             .ok()
             .and_then(|v| v.get("id").cloned())
             .unwrap_or(Value::Null);
-        (
+        Box::new((
             id,
             Error::invalid("request", "malformed", format!("a JSON request line ({e})")),
-        )
+        ))
     })
 }
 

@@ -71,7 +71,8 @@ pub fn serve_stream<R: BufRead, W: Write>(
         }
         let req = match protocol::parse(&line) {
             Ok(r) => r,
-            Err((id, e)) => {
+            Err(b) => {
+                let (id, e) = *b;
                 respond(
                     &mut output,
                     &json!({"id": id, "ok": false, "error": e.to_string()}),
