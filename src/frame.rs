@@ -271,8 +271,9 @@ impl<'a> Frame<'a> {
                 let row = &p[start..start + n * ch];
                 match self.encoding {
                     Encoding::Mono8 => {
+                        let lut = &*U8_GRAY;
                         for (o, &v) in out.iter_mut().zip(row) {
-                            *o = v as f64 / 255.0;
+                            *o = lut[v as usize];
                         }
                     }
                     Encoding::Rgb8 | Encoding::Rgba8 => luma_row::<0, 2>(row, ch, out),
@@ -370,13 +371,19 @@ impl<'a> Frame<'a> {
     }
 }
 
+/// v / 255 for every 8-bit value (a table lookup: the same bits as the division, several
+/// times faster per pixel).
+static U8_GRAY: std::sync::LazyLock<[f64; 256]> =
+    std::sync::LazyLock::new(|| std::array::from_fn(|v| v as f64 / 255.0));
+
 /// The image crate's luma of 8-bit colour pixels ((2126 R + 7152 G + 722 B) / 10000,
 /// truncated), divided by 255. `R` and `B` are the channel offsets of red and blue.
 #[inline(always)]
 fn luma_row<const R: usize, const B: usize>(row: &[u8], ch: usize, out: &mut [f64]) {
+    let lut = &*U8_GRAY;
     for (o, px) in out.iter_mut().zip(row.chunks_exact(ch)) {
         let l = 2126 * px[R] as u32 + 7152 * px[1] as u32 + 722 * px[B] as u32;
-        *o = (l / 10000) as f64 / 255.0;
+        *o = lut[(l / 10000) as usize];
     }
 }
 

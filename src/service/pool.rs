@@ -1,30 +1,49 @@
-//! A fixed pool of extraction workers, each owning a feature extractor: requests' files are
-//! read and decoded, and their features extracted, here, outside the model's lock; the number
-//! of frames in work at once is the number of workers, whatever the number of clients.
+//! A fixed pool of feature extractors, lent to the threads that serve requests: a request's
+//! file is read and decoded, and its features extracted, while its thread holds an extractor,
+//! outside the model's lock. The number of frames in work at once is the number of
+//! extractors, whatever the number of clients; a request that finds none free waits for one.
+//!
+//! Lending, not handing work to worker threads: the request's own thread does the work, so a
+//! request costs no thread hand-off and wake-up each way (on a VM, ~0.1 ms of a 1 ms frame).
 
 use crate::config::FeatureConfig;
 use crate::engine::{Backend, Extractor};
-use crate::error::{Error, Result};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
-use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
+use crate::error::Result;
+use std::sync::{Condvar, Mutex};
 
-type Job = Box<dyn FnOnce(&mut Extractor) + Send>;
-
-/// The workers (module docs).
+/// The extractors (module docs).
 pub struct Pool {
-    tx: Option<SyncSender<Job>>,
-    handles: Vec<JoinHandle<()>>,
-    /// Workers, and threads per worker's extractor.
+    free: Mutex<Vec<Extractor>>,
+    returned: Condvar,
+    /// Extractors, and threads per extractor.
     pub workers: usize,
     /// See [`Pool::workers`].
     pub threads: usize,
 }
 
+/// Gives an extractor back to the pool when dropped (also when the work panicked).
+struct Lent<'a> {
+    pool: &'a Pool,
+    ex: Option<Extractor>,
+}
+
+impl Drop for Lent<'_> {
+    fn drop(&mut self) {
+        if let Some(ex) = self.ex.take() {
+            self.pool
+                .free
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push(ex);
+            self.pool.returned.notify_one();
+        }
+    }
+}
+
 impl Pool {
-    /// `workers` workers (0: one per two cores) whose extractors use `threads` threads each
-    /// (0: the cores shared out among the workers, at most two each: a 640x480 frame is cut
-    /// into two stripes, so more threads per frame would idle).
+    /// `workers` extractors (0: one per two cores) of `threads` threads each (0: the cores
+    /// shared out among them, at most two each: a 640x480 frame is cut into two stripes, so
+    /// more threads per frame would idle).
     pub fn new(features: &FeatureConfig, workers: usize, threads: usize) -> Result<Pool> {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let (workers, threads) = match (workers, threads) {
@@ -36,68 +55,32 @@ impl Pool {
             (w, 0) => (w, (cores / w).clamp(1, 2)),
             (w, t) => (w, t),
         };
-        let (tx, rx) = sync_channel::<Job>(workers);
-        let rx = Arc::new(Mutex::new(rx));
-        let mut handles = Vec::with_capacity(workers);
-        for i in 0..workers {
-            let mut ex = Extractor::new(features, Backend::Cpu, threads)?;
-            let rx: Arc<Mutex<Receiver<Job>>> = Arc::clone(&rx);
-            let h = std::thread::Builder::new()
-                .name(format!("vctx-worker-{i}"))
-                .spawn(move || loop {
-                    let job = match rx.lock().unwrap_or_else(|e| e.into_inner()).recv() {
-                        Ok(j) => j,
-                        Err(_) => return,
-                    };
-                    // A panic in one request's work must not take the worker down.
-                    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&mut ex)));
-                })
-                .map_err(|e| {
-                    Error::invalid(
-                        "service.workers",
-                        workers,
-                        format!("a count the OS can start ({e})"),
-                    )
-                })?;
-            handles.push(h);
-        }
+        let free = (0..workers)
+            .map(|_| Extractor::new(features, Backend::Cpu, threads))
+            .collect::<Result<Vec<_>>>()?;
         Ok(Pool {
-            tx: Some(tx),
-            handles,
+            free: Mutex::new(free),
+            returned: Condvar::new(),
             workers,
             threads,
         })
     }
 
-    /// Runs `work` on a worker and waits for its result (callers queue while all are busy).
-    pub fn run<T: Send + 'static>(
-        &self,
-        work: impl FnOnce(&mut Extractor) -> Result<T> + Send + 'static,
-    ) -> Result<T> {
-        let (tx, rx) = std::sync::mpsc::channel();
-        let job: Job = Box::new(move |ex| {
-            let _ = tx.send(work(ex));
-        });
-        self.tx
-            .as_ref()
-            .ok_or_else(|| Error::invalid("service", "shut down", "a running service"))?
-            .send(job)
-            .map_err(|_| Error::invalid("service", "workers stopped", "running workers"))?;
-        rx.recv().unwrap_or_else(|_| {
-            Err(Error::invalid(
-                "request",
-                "failed in its worker",
-                "a request the workers can process (this is a bug: please report it)",
-            ))
-        })
-    }
-}
-
-impl Drop for Pool {
-    fn drop(&mut self) {
-        self.tx = None;
-        for h in self.handles.drain(..) {
-            let _ = h.join();
-        }
+    /// Runs `work` with an extractor of the pool, on the calling thread (waiting while all
+    /// are lent).
+    pub fn run<T>(&self, work: impl FnOnce(&mut Extractor) -> Result<T>) -> Result<T> {
+        let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
+        let ex = loop {
+            match free.pop() {
+                Some(ex) => break ex,
+                None => free = self.returned.wait(free).unwrap_or_else(|e| e.into_inner()),
+            }
+        };
+        drop(free);
+        let mut lent = Lent {
+            pool: self,
+            ex: Some(ex),
+        };
+        work(lent.ex.as_mut().expect("lent until dropped"))
     }
 }
