@@ -357,3 +357,71 @@ fn classifier_errors() {
     let mut other = model_with_dim(35);
     assert!(other.merge(&one).is_err());
 }
+
+/// SPEC §4.2 on ill-conditioned features: vctx's own features of the eval images under a Gauss
+/// octave pyramid (raw within-class eigenvalues spread over more than 12 decades) and the
+/// default configuration, with enough samples and with N − M < D. scikit-learn's svd solver
+/// (its rank tolerance set to numpy's) is the reference: same rank, the same decisions, and
+/// distances in a constant ratio (sqrt((N − M) / N) for the eigen solver; 1 for the svd
+/// solver, which whitens with S_w / (N − M) as SPEC §4.2 does). shrinkage = "auto" gives
+/// sklearn's OAS of the standardised class-centred samples.
+#[test]
+fn lda_matches_sklearn_on_ill_conditioned_features() {
+    use vctx::config::Shrinkage;
+    let golden = common::json("lda_ill_golden.json");
+    for case in golden["cases"].as_array().unwrap() {
+        let name = case["name"].as_str().unwrap();
+        let mut cfg = Config::from_toml(case["config"].as_str().unwrap(), name).unwrap();
+        let mut ex = vctx::CpuExtractor::with_threads(&cfg.features, 1).unwrap();
+        let mut feat = |p: &serde_json::Value| {
+            let img = vctx::image::load_gray(&common::data(p.as_str().unwrap())).unwrap();
+            ex.extract(&img).unwrap()
+        };
+        let train: Vec<Vec<f64>> = case["train"].as_array().unwrap().iter().map(&mut feat).collect();
+        let test: Vec<Vec<f64>> = case["test"].as_array().unwrap().iter().map(&mut feat).collect();
+        let labels = case["train_labels"].as_array().unwrap();
+        let mut m = Model::new(cfg.clone());
+        for (x, l) in train.iter().zip(labels) {
+            m.train(l.as_str().unwrap(), x, "train").unwrap();
+        }
+        let lda = m.lda().unwrap();
+        assert_eq!(lda.rank as u64, case["rank"].as_u64().unwrap(), "{name}: rank");
+        let names = m.class_names();
+        let classes: Vec<&str> = case["classes"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let mut ratios = Vec::new();
+        for (i, x) in test.iter().enumerate() {
+            let d = m.classify(x, Mode::Transformed, "test").unwrap();
+            let want = case["predict"][i].as_str().unwrap();
+            assert_eq!(names[d.class], want, "{name}: test sample {i}");
+            for (k, c) in classes.iter().enumerate() {
+                let j = names.iter().position(|n| n == c).unwrap();
+                ratios.push(d.distances[j] / case["distances"][i][k].as_f64().unwrap());
+            }
+        }
+        // sqrt((N − M) / N); to rounding, which grows with the eigenvalue spread.
+        let (n, mm) = (train.len() as f64, classes.len() as f64);
+        let c = ((n - mm) / n).sqrt();
+        let worst = ratios.iter().map(|r| (r / c - 1.0).abs()).fold(0.0, f64::max);
+        eprintln!("{name}: distance ratio / sqrt((N-M)/N) - 1 up to {worst:e}");
+        // Measured: 1e-4 on the Gauss features with all samples (eigenvalues over 13 decades),
+        // 5e-8 and below on the others.
+        let tol = match name {
+            "gauss_3_16_per_class" => 5e-4,
+            _ => 1e-6,
+        };
+        assert!(worst < tol, "{name}: distances off sklearn's by {worst}");
+        assert!(
+            case["raw_eigen_spread"].as_f64().unwrap() > 1e12 || !name.ends_with("_16_per_class") || name.starts_with("default"),
+            "{name}"
+        );
+        // shrinkage = "auto": OAS of the correlations, as sklearn on the standardised data.
+        cfg.classifier.shrinkage = Shrinkage::Auto;
+        let mut auto = Model::new(cfg);
+        for (x, l) in train.iter().zip(labels) {
+            auto.train(l.as_str().unwrap(), x, "train").unwrap();
+        }
+        let a = auto.lda().unwrap().shrinkage;
+        let want = case["oas"].as_f64().unwrap();
+        assert!((a - want).abs() < 1e-9 * want.max(1e-3), "{name}: OAS {a} vs {want}");
+    }
+}
