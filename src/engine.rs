@@ -121,7 +121,7 @@ impl Extractor {
         each!(self, e => e.descriptor_len())
     }
 
-    /// The feature vector of one mono image: an f64 [`crate::Plane`] or a camera [`Frame`].
+    /// The feature vector of one mono image: an f64 [`crate::Plane`] or a camera [`crate::Frame`].
     pub fn extract<F: AsFrame + Sync>(&mut self, image: &F) -> Result<Vec<f64>> {
         each!(self, e => e.extract(image))
     }

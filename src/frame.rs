@@ -3,10 +3,11 @@
 //! the buffer its camera driver filled, without a copy or a conversion pass.
 //!
 //! Conversion to gray follows SPEC §1 exactly as a decoded file would be converted: 8-bit values
-//! are divided by 255, 16-bit by 65535, and colour is the `image` crate's luma,
-//! (2126 R + 7152 G + 722 B) / 10000 in integers (truncated), before the division. So a `mono8`
-//! frame gives the features of the same pixels saved as an 8-bit PNG, and an `rgb8` frame those
-//! of the same pixels saved as an RGB PNG. Alpha is ignored.
+//! are divided by 255, 16-bit by 65535, and colour is the `image` crate's luma, to the bit: each
+//! channel c/255 in f32, the BT.709 luminance coefficients (as the crate derives them, through
+//! `moxcms`) multiplied and summed unfused in f32, rounded to 8 bits, then divided by 255. So a
+//! `mono8` frame gives the features of the same pixels saved as an 8-bit PNG, and an `rgb8`
+//! frame those of the same pixels saved as an RGB PNG (a test pins both). Alpha is ignored.
 
 use crate::error::{Error, Result};
 use crate::plane::Plane;
@@ -376,14 +377,26 @@ impl<'a> Frame<'a> {
 static U8_GRAY: std::sync::LazyLock<[f64; 256]> =
     std::sync::LazyLock::new(|| std::array::from_fn(|v| v as f64 / 255.0));
 
-/// The image crate's luma of 8-bit colour pixels ((2126 R + 7152 G + 722 B) / 10000,
-/// truncated), divided by 255. `R` and `B` are the channel offsets of red and blue.
+/// Per channel (red, green, blue), the f32 product (c / 255) · k_c the image crate forms for
+/// every 8-bit value c, with its BT.709 coefficients k (the Y row of the primaries' RGB → XYZ
+/// matrix for D65).
+static LUMA_TERMS: std::sync::LazyLock<[[f32; 256]; 3]> = std::sync::LazyLock::new(|| {
+    let k = moxcms::ColorPrimaries::BT_709
+        .transform_to_xyz(moxcms::Chromaticity::D65)
+        .v[1];
+    let unit = 1.0 / u8::MAX as f32;
+    std::array::from_fn(|c| std::array::from_fn(|v| (v as f32 * unit) * k[c]))
+});
+
+/// The image crate's luma of 8-bit colour pixels (module docs), divided by 255. `R` and `B` are
+/// the channel offsets of red and blue.
 #[inline(always)]
 fn luma_row<const R: usize, const B: usize>(row: &[u8], ch: usize, out: &mut [f64]) {
-    let lut = &*U8_GRAY;
+    let (lut, t) = (&*U8_GRAY, &*LUMA_TERMS);
     for (o, px) in out.iter_mut().zip(row.chunks_exact(ch)) {
-        let l = 2126 * px[R] as u32 + 7152 * px[1] as u32 + 722 * px[B] as u32;
-        *o = lut[(l / 10000) as usize];
+        // 0 + r·k_r + g·k_g + b·k_b in f32, in this order, unfused, as the crate sums them.
+        let l = ((0.0f32 + t[0][px[R] as usize]) + t[1][px[1] as usize]) + t[2][px[B] as usize];
+        *o = lut[(l * u8::MAX as f32).round() as u8 as usize];
     }
 }
 

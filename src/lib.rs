@@ -28,7 +28,7 @@
 //! ```
 //!
 //! Cargo features: `gpu` (the wgpu engine) and `cli` (the `vctx` command line and its helpers in
-//! [`app`]) are on by default; `cargo build --no-default-features` builds the CPU engine and the
+//! `vctx::app`) are on by default; `cargo build --no-default-features` builds the CPU engine and the
 //! classifier only. The method is specified in `docs/SPEC.md`, the engines' internals are
 //! described in `docs/ARCHITECTURE.md`.
 
@@ -66,3 +66,8 @@ pub use persist::write_atomic;
 pub use plane::Plane;
 pub use spec::FeatureSpec;
 pub use stabilize::{Stabilizer, DEFAULT_BETA};
+
+/// The README's Rust examples, run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -377,17 +377,36 @@ fn lda_matches_sklearn_on_ill_conditioned_features() {
             let img = vctx::image::load_gray(&common::data(p.as_str().unwrap())).unwrap();
             ex.extract(&img).unwrap()
         };
-        let train: Vec<Vec<f64>> = case["train"].as_array().unwrap().iter().map(&mut feat).collect();
-        let test: Vec<Vec<f64>> = case["test"].as_array().unwrap().iter().map(&mut feat).collect();
+        let train: Vec<Vec<f64>> = case["train"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(&mut feat)
+            .collect();
+        let test: Vec<Vec<f64>> = case["test"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(&mut feat)
+            .collect();
         let labels = case["train_labels"].as_array().unwrap();
         let mut m = Model::new(cfg.clone());
         for (x, l) in train.iter().zip(labels) {
             m.train(l.as_str().unwrap(), x, "train").unwrap();
         }
         let lda = m.lda().unwrap();
-        assert_eq!(lda.rank as u64, case["rank"].as_u64().unwrap(), "{name}: rank");
+        assert_eq!(
+            lda.rank as u64,
+            case["rank"].as_u64().unwrap(),
+            "{name}: rank"
+        );
         let names = m.class_names();
-        let classes: Vec<&str> = case["classes"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let classes: Vec<&str> = case["classes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
         let mut ratios = Vec::new();
         for (i, x) in test.iter().enumerate() {
             let d = m.classify(x, Mode::Transformed, "test").unwrap();
@@ -401,7 +420,10 @@ fn lda_matches_sklearn_on_ill_conditioned_features() {
         // sqrt((N − M) / N); to rounding, which grows with the eigenvalue spread.
         let (n, mm) = (train.len() as f64, classes.len() as f64);
         let c = ((n - mm) / n).sqrt();
-        let worst = ratios.iter().map(|r| (r / c - 1.0).abs()).fold(0.0, f64::max);
+        let worst = ratios
+            .iter()
+            .map(|r| (r / c - 1.0).abs())
+            .fold(0.0, f64::max);
         eprintln!("{name}: distance ratio / sqrt((N-M)/N) - 1 up to {worst:e}");
         // Measured: 1e-4 on the Gauss features with all samples (eigenvalues over 13 decades),
         // 5e-8 and below on the others.
@@ -411,7 +433,9 @@ fn lda_matches_sklearn_on_ill_conditioned_features() {
         };
         assert!(worst < tol, "{name}: distances off sklearn's by {worst}");
         assert!(
-            case["raw_eigen_spread"].as_f64().unwrap() > 1e12 || !name.ends_with("_16_per_class") || name.starts_with("default"),
+            case["raw_eigen_spread"].as_f64().unwrap() > 1e12
+                || !name.ends_with("_16_per_class")
+                || name.starts_with("default"),
             "{name}"
         );
         // shrinkage = "auto": OAS of the correlations, as sklearn on the standardised data.
@@ -422,6 +446,9 @@ fn lda_matches_sklearn_on_ill_conditioned_features() {
         }
         let a = auto.lda().unwrap().shrinkage;
         let want = case["oas"].as_f64().unwrap();
-        assert!((a - want).abs() < 1e-9 * want.max(1e-3), "{name}: OAS {a} vs {want}");
+        assert!(
+            (a - want).abs() < 1e-9 * want.max(1e-3),
+            "{name}: OAS {a} vs {want}"
+        );
     }
 }

@@ -670,3 +670,44 @@ fn frames_in_requests_give_the_features_of_the_same_pixels_in_a_png() {
     );
     let _ = d;
 }
+
+/// Colour frames convert to gray exactly as the image crate converts a decoded colour file:
+/// every 8-bit RGB value of a sweep, as rgb8, bgr8, rgba8 and bgra8 frames.
+#[test]
+fn colour_frames_convert_as_the_image_crate_does() {
+    let (w, h) = (256usize, 64usize);
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut s = 12345u64;
+    for (i, v) in rgb.iter_mut().enumerate() {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        // Every value of each channel, and random combinations.
+        *v = if i < 3 * 256 {
+            (i / 3) as u8
+        } else {
+            (s >> 56) as u8
+        };
+    }
+    let img = image::RgbImage::from_raw(w as u32, h as u32, rgb.clone()).unwrap();
+    let want = image::DynamicImage::ImageRgb8(img).to_luma8().into_raw();
+    let bgr: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[2], p[1], p[0]]).collect();
+    let rgba: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[0], p[1], p[2], 7]).collect();
+    let bgra: Vec<u8> = rgb
+        .chunks(3)
+        .flat_map(|p| [p[2], p[1], p[0], 200])
+        .collect();
+    use vctx::Encoding::*;
+    for (enc, data, ch) in [
+        (Rgb8, &rgb, 3),
+        (Bgr8, &bgr, 3),
+        (Rgba8, &rgba, 4),
+        (Bgra8, &bgra, 4),
+    ] {
+        let f = vctx::Frame::color8(w, h, w * ch, enc, data).unwrap();
+        let got = f.to_plane();
+        for (i, (&g, &u)) in got.data.iter().zip(&want).enumerate() {
+            assert_eq!(g, u as f64 / 255.0, "{enc} pixel {i}");
+        }
+    }
+}

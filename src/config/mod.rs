@@ -1,5 +1,5 @@
 //! Configuration (SPEC §8): the modern TOML form and the thesis's legacy `recog.cfg` form
-//! ([`legacy`]). Every key is optional; defaults are the SPEC's.
+//! (`legacy.rs`). Every key is optional; defaults are the SPEC's.
 //!
 //! ```toml
 //! [features]      # SPEC §1-§3: what a feature vector is
