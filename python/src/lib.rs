@@ -148,6 +148,9 @@ fn frame_of<'a, T: Copy + numpy::Element>(
     Frame::new(w, h, stride, enc, wrap(data)).map_err(err)
 }
 
+// The closures `|s| Pixels::U8(s)` are not redundant: the constructor alone is not general
+// enough over the borrow's lifetime for `frame_of`.
+#[allow(clippy::redundant_closure)]
 /// Calls `f` with the frame of a numpy array: a 2-D gray array (uint8, uint16, float32,
 /// float64), or a 3-D uint8 colour array with `encoding` rgb8, bgr8 (OpenCV's), rgba8, bgra8.
 fn with_frame<R>(
