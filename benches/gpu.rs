@@ -1,11 +1,12 @@
 //! CPU and GPU engines side by side, swept by pyramid size, with the GPU measured end to end
-//! (upload + compute + readback, one frame and batches) and as resident compute alone
-//! (`compute_resident`: frames already on the device, no readback). Skipped without a GPU adapter. On lavapipe only the small
-//! sizes are run unless `VCTX_BENCH_LARGE=1`.
+//! (upload + compute + readback): one frame, one batch, and a stream of batches through the
+//! submission ring (`extract_stream`: the host packs one batch and finishes another while the
+//! device runs a third). Camera frames (u8) are what a robot sends. Skipped without a GPU
+//! adapter. On lavapipe only the small sizes are run unless `VCTX_BENCH_LARGE=1`.
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::sync::Arc;
 use vctx::config::Grid;
-use vctx::{CpuExtractor, FeatureConfig, GpuContext, GpuExtractor};
+use vctx::{CpuExtractor, FeatureConfig, Frame, GpuContext, GpuExtractor};
 
 fn engines(c: &mut Criterion) {
     let ctx = match GpuContext::new() {
@@ -32,6 +33,8 @@ fn engines(c: &mut Criterion) {
             };
             let size = format!("{w}x{h}");
             let img = vctx::app::bench::synthetic_frame(w, h, 0);
+            let cam8 = vctx::app::bench::synthetic_u8(w, h, 0);
+            let img8 = Frame::mono8(w, h, w, &cam8).unwrap();
             let mut cpu = CpuExtractor::with_threads(&cfg, 0).unwrap();
             let mut out = vec![0.0; cpu.descriptor_len()];
             g.throughput(Throughput::Elements(1));
@@ -41,11 +44,15 @@ fn engines(c: &mut Criterion) {
             let mut gpu = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
             g.bench_function(
                 BenchmarkId::new(format!("{grid} gpu 1 frame"), &size),
-                |b| b.iter(|| gpu.extract_into(&img, &mut out).unwrap()),
+                |b| b.iter(|| gpu.extract_into(&img8, &mut out).unwrap()),
             );
             let batch = if software { 4 } else { 64 };
-            let frames: Vec<_> = (0..batch)
-                .map(|i| vctx::app::bench::synthetic_frame(w, h, i as u64))
+            let bytes: Vec<Vec<u8>> = (0..batch)
+                .map(|i| vctx::app::bench::synthetic_u8(w, h, i as u64))
+                .collect();
+            let frames: Vec<Frame> = bytes
+                .iter()
+                .map(|b| Frame::mono8(w, h, w, b).unwrap())
                 .collect();
             let mut outs = vec![0.0; batch * out.len()];
             gpu.set_max_batch(batch);
@@ -54,12 +61,12 @@ fn engines(c: &mut Criterion) {
                 BenchmarkId::new(format!("{grid} gpu batch {batch} end to end"), &size),
                 |b| b.iter(|| gpu.extract_batch(&frames, &mut outs).unwrap()),
             );
+            let stream: Vec<Frame> = (0..4).flat_map(|_| frames.iter().cloned()).collect();
+            let mut souts = vec![0.0; stream.len() * out.len()];
+            g.throughput(Throughput::Elements(stream.len() as u64));
             g.bench_function(
-                BenchmarkId::new(format!("{grid} gpu batch {batch} resident compute"), &size),
-                |b| {
-                    gpu.compute_resident(&frames, true).unwrap();
-                    b.iter(|| gpu.compute_resident(&frames, false).unwrap())
-                },
+                BenchmarkId::new(format!("{grid} gpu stream 4x{batch}"), &size),
+                |b| b.iter(|| gpu.extract_stream(&stream, batch, &mut souts).unwrap()),
             );
         }
     }

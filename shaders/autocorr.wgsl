@@ -1,7 +1,9 @@
-// Autocorrelation sums (SPEC §3.2) of every band of every frame, in f32, reduced without atomics:
-// `tile_sums` gives one partial sum per (tile, mask) with a fixed-order tree in workgroup memory,
-// `reduce_bands` adds a band's tiles in tile order (compensated), so results are deterministic.
-// Band means for ACV come from `tile_means` + `reduce_means` the same way.
+// Autocorrelation sums (SPEC §3.2) of every band of every frame, in f32, without atomics:
+// `tile_sums` gives one partial sum per (tile, mask) — each invocation adds its share of the
+// tile's reference points, then a fixed-order tree in workgroup memory — and the host reads the
+// partials back and adds each band's tiles in tile order in f64, so results are deterministic
+// and a frame gives the same numbers alone or in any batch. Band means for ACV come from
+// `tile_means` + `reduce_means` (a pairwise tree over the mean tiles) before the sums.
 //
 // A band is read as planes[a] − planes[b] (b = NONE: planes[a] alone; laplace bands are the
 // difference of two pyramid planes), minus its mean when ACV asks, and 0 outside (zero border).
@@ -56,21 +58,31 @@ struct Tile {
 @group(0) @binding(4) var<storage, read> masks: array<vec4<i32>>;
 @group(0) @binding(5) var<storage, read_write> means: array<f32>;
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
-@group(0) @binding(7) var<storage, read_write> sums: array<f32>;
 
 var<workgroup> shared_sums: array<f32, 2560>; // CHUNK * WG
 
+// What the configuration makes of a band read, fixed when the pipeline is made (the branches
+// not taken are compiled out): zero outside the band (`border = "zero"`; the valid border never
+// reads outside), bands that are a difference of two planes (the staged path's laplace bands),
+// the mean subtracted (acv).
+override ZERO_BORDER: bool = true;
+override DIFFERENCE: bool = true;
+override CENTRED: bool = true;
+
 fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
-    if y < 0 || x < 0 || y >= i32(bd.h) || x >= i32(bd.w) {
+    if ZERO_BORDER && (y < 0 || x < 0 || y >= i32(bd.h) || x >= i32(bd.w)) {
         return 0.0;
     }
     let idx = u32(y) * bd.w + u32(x);
     let base = frame * p.frame_stride;
     var v = planes[base + bd.a + idx];
-    if bd.b != NONE {
+    if DIFFERENCE && bd.b != NONE {
         v -= planes[base + bd.b + idx];
     }
-    return v - mean;
+    if CENTRED {
+        v -= mean;
+    }
+    return v;
 }
 
 // The (2r+1)² window around (y, x), row-major (the host may replace the loop by straight-line
@@ -141,13 +153,22 @@ fn tile_sums(
     let r = p.radius;
     let centre = r * (2 * r + 1) + r;
     var acc: array<f32, CHUNK>;
-    for (var q = lid; q < tile.count; q += WG) {
-        let t = tile.start + q;
-        let y = i32(bd.y0 + t / bd.rw);
-        let x = i32(bd.x0 + t % bd.rw);
-        var win: array<f32, 25>;
-        load_window(&win, bd, frame, y, x, mean, r);
-        accumulate(&win, &acc, wid.z, m0, mcount, centre);
+    // Consecutive invocations on consecutive reference points (row-major), so a step's loads
+    // are contiguous; the point's (row, column) advances by WG without a division.
+    if lid < tile.count {
+        let t = tile.start + lid;
+        var ry = t / bd.rw;
+        var rx = t % bd.rw;
+        for (var q = lid; q < tile.count; q += WG) {
+            var win: array<f32, 25>;
+            load_window(&win, bd, frame, i32(bd.y0 + ry), i32(bd.x0 + rx), mean, r);
+            accumulate(&win, &acc, wid.z, m0, mcount, centre);
+            rx += WG;
+            while rx >= bd.rw {
+                rx -= bd.rw;
+                ry += 1u;
+            }
+        }
     }
     for (var m = 0u; m < CHUNK; m++) {
         shared_sums[m * WG + lid] = acc[m];
@@ -163,29 +184,6 @@ fn tile_sums(
     }
     if lid < mcount {
         partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = shared_sums[lid * WG];
-    }
-}
-
-// Adds a band's tile partials in tile order with Kahan compensation: one workgroup per
-// (band, frame), invocations over the masks.
-@compute @workgroup_size(64, 1, 1)
-fn reduce_bands(
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(local_invocation_index) lid: u32,
-) {
-    let band = wid.x;
-    let frame = wid.y;
-    let bd = bands[band];
-    for (var m = lid; m < p.masks; m += WG) {
-        var s = 0.0;
-        var comp = 0.0;
-        for (var t = 0u; t < bd.num_tiles; t++) {
-            let v = partials[(frame * p.num_tiles + bd.first_tile + t) * p.masks + m] - comp;
-            let next = s + v;
-            comp = (next - s) - v;
-            s = next;
-        }
-        sums[(frame * p.num_bands + band) * p.masks + m] = s;
     }
 }
 
@@ -217,7 +215,8 @@ fn tile_means(
     }
 }
 
-// The mean of each band: its mean-tile partials in order (compensated), over h·w.
+// The mean of each band: its mean-tile partials added by a pairwise tree (a cascade: each
+// partial merges with the stack's top while they cover equal spans), over h·w.
 @compute @workgroup_size(64, 1, 1)
 fn reduce_means(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -230,13 +229,25 @@ fn reduce_means(
     let frame = wid.y;
     let bd = bands[band];
     let off = p.num_tiles * p.masks * p.frames + frame * p.num_mtiles + bd.first_mtile;
-    var s = 0.0;
-    var comp = 0.0;
+    var stack: array<f32, 32>;
+    var span: array<u32, 32>;
+    var top = 0u;
     for (var t = 0u; t < bd.num_mtiles; t++) {
-        let v = partials[off + t] - comp;
-        let next = s + v;
-        comp = (next - s) - v;
-        s = next;
+        var v = partials[off + t];
+        var n = 1u;
+        while top > 0u && span[top - 1u] == n {
+            top -= 1u;
+            v = stack[top] + v;
+            n *= 2u;
+        }
+        stack[top] = v;
+        span[top] = n;
+        top += 1u;
+    }
+    var s = 0.0;
+    while top > 0u {
+        top -= 1u;
+        s = stack[top] + s;
     }
     means[frame * p.num_bands + band] = s / f32(bd.w * bd.h);
 }

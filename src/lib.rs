@@ -66,6 +66,10 @@ pub use persist::write_atomic;
 pub use plane::Plane;
 pub use spec::FeatureSpec;
 pub use stabilize::{Stabilizer, DEFAULT_BETA};
+/// The wgpu this crate is built on, for [`GpuContext::from_device`] (a device of the same
+/// version).
+#[cfg(feature = "gpu")]
+pub use wgpu;
 
 /// The README's Rust examples, run as doctests.
 #[cfg(doctest)]

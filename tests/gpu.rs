@@ -3,6 +3,8 @@
 //! batches and stereo. GPU tests skip without an adapter unless `VCTX_REQUIRE_GPU=1`
 //! (`.ci/run` sets it and installs lavapipe).
 
+#![cfg(feature = "gpu")]
+
 mod common;
 use std::sync::{Arc, OnceLock};
 use vctx::config::{
@@ -30,82 +32,8 @@ fn gpu() -> Option<Arc<GpuContext>> {
     .clone()
 }
 
-/// The SPEC §3 tolerance of every output feature: per band and mask
-/// 1e-4 · Σ_t |b(t) b(t+a_1)...| / n + 1e-7, carried through the normalisation and summed over
-/// the bands that add into the feature.
 fn tolerance(cfg: &FeatureConfig, img: &Plane) -> Vec<f64> {
-    let r = cfg.grid.radius() as isize;
-    let masks = vctx::masks::mask_table(cfg.grid, &cfg.orders);
-    let spec = vctx::FeatureSpec::new(cfg, img.width, img.height).unwrap();
-    let [cl, cr, ct, cb] = cfg.crop.map(|v| v as usize);
-    let mut base = Plane::default();
-    base.copy_rect_from(img, cl, ct, img.width - cl - cr, img.height - ct - cb);
-    for _ in 0..cfg.subsample {
-        let (mut d, mut t) = (Plane::default(), Plane::default());
-        vctx::pyramid::pyr_down(&base, &mut d, &mut t);
-        base = d;
-    }
-    let mut pyr = vctx::pyramid::Pyramid::new(
-        cfg.scale_dist,
-        cfg.filter,
-        cfg.scales as usize,
-        base.width,
-        base.height,
-    );
-    pyr.build(&base);
-    let base_px = (spec.base.0 * spec.base.1) as f64;
-    let mut out = vec![0.0; spec.image_len()];
-    for (bi, b) in pyr.bands.iter().enumerate() {
-        let (w, h) = (b.width as isize, b.height as isize);
-        let mean = match cfg.features {
-            FeatureKind::Acv => b.data.iter().sum::<f64>() / (w * h) as f64,
-            FeatureKind::Acf => 0.0,
-        };
-        let val = |y: isize, x: isize| {
-            if y < 0 || x < 0 || y >= h || x >= w {
-                0.0
-            } else {
-                b.at(y as usize, x as usize) - mean
-            }
-        };
-        let (y0, y1, x0, x1) = match cfg.border {
-            Border::Valid => (r, h - r, r, w - r),
-            Border::Zero => (0, h, 0, w),
-        };
-        let n = ((y1 - y0) * (x1 - x0)) as f64;
-        let mut sq = 0.0;
-        for y in y0..y1 {
-            for x in x0..x1 {
-                sq += val(y, x) * val(y, x);
-            }
-        }
-        let rms = (sq / n).sqrt();
-        for (mi, m) in masks.iter().enumerate() {
-            let mut s = 0.0;
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let mut p = val(y, x).abs();
-                    for d in &m.disps {
-                        p *= val(y + d.0 as isize, x + d.1 as isize).abs();
-                    }
-                    s += p;
-                }
-            }
-            let mut tol = 1e-4 * s / n + 1e-7;
-            if cfg.normalize == Normalize::Sum {
-                tol *= n / base_px;
-            }
-            if cfg.intensity == Intensity::Rms {
-                tol /= rms.powi(m.order() as i32 + 1);
-            }
-            let idx = match cfg.combine {
-                Combine::Add => mi,
-                Combine::Concat => bi * masks.len() + mi,
-            };
-            out[idx] += tol;
-        }
-    }
-    out
+    vctx::gpu::tolerance::tolerance(cfg, img).unwrap()
 }
 
 fn assert_agree(cfg: &FeatureConfig, img: &Plane, gpu: &[f64], cpu: &[f64], what: &str) {
@@ -369,4 +297,213 @@ fn gpu_backend_through_the_binary() {
     ]);
     assert!(ok, "{err}");
     assert!(out.contains("\"backend\":\"gpu\""), "{out}");
+    assert_eq!(j["dispatches"], 4, "{j}");
+    assert_eq!(j["submitted"], 4, "{j}");
+    // verify-gpu: every (size, image, pixel form) is a JSON line within the tolerance, the
+    // worst ratio being the largest |gpu − cpu| / tolerance (recomputed here).
+    let (ok, out, err) = common::vctx(&[
+        "verify-gpu",
+        "--size",
+        "64x48",
+        "--size",
+        "97x65",
+        "--json",
+        &img,
+    ]);
+    assert!(ok, "{err}");
+    let checks: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(checks.len(), 2 * 2 * 2, "{out}");
+    for c in &checks {
+        assert_eq!(c["agree"], true, "{c}");
+        let ratio = c["ratio"].as_f64().unwrap();
+        assert!(ratio < 1.0, "{c}");
+        let (d, t) = (
+            c["difference"].as_f64().unwrap(),
+            c["tolerance"].as_f64().unwrap(),
+        );
+        assert!((d / t - ratio).abs() <= 1e-12 * ratio.max(1.0), "{c}");
+    }
+    assert_eq!(checks[2]["image"], img.as_str());
+    assert_eq!(checks[4]["width"], 97);
+    // A file that is not an image is an error before any check, and the exit is non-zero.
+    let (ok, _, err) = common::vctx(&["verify-gpu", "--size", "64x48", "Cargo.toml"]);
+    assert!(!ok && err.contains("Cargo.toml"), "{err}");
+    let (ok, _, err) = common::vctx(&["verify-gpu", "--size", "64by48"]);
+    assert!(!ok && err.contains("WIDTHxHEIGHT"), "{err}");
+}
+
+/// Camera frames go up as they are: mono8 and mono16 frames (packed, turned into f32 on the
+/// device by a table) give bit for bit the features of the f64 planes of the same pixels (cast to
+/// f32 on the host), through the fused octave kernels (4 dispatches for the default), with
+/// strided rows and a crop.
+#[test]
+fn u8_and_u16_frames_give_the_f32_paths_bits() {
+    let Some(ctx) = gpu() else { return };
+    for cfg in [
+        FeatureConfig::default(),
+        FeatureConfig {
+            crop: [3, 2, 1, 4],
+            grid: Grid::G5x5,
+            ..FeatureConfig::default()
+        },
+    ] {
+        let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
+        let (w, h, stride) = (67usize, 45usize, 70usize);
+        let px: Vec<u8> = (0..stride * h)
+            .map(|i| ((i * 37 + i / 7) % 251) as u8)
+            .collect();
+        let frame = vctx::Frame::mono8(w, h, stride, &px).unwrap();
+        let plane = frame.to_plane();
+        let a = g.extract(&frame).unwrap();
+        if cfg.crop == [0; 4] {
+            assert_eq!(g.dispatches(), 4, "octave kernels + sums");
+        }
+        let b = g.extract(&plane).unwrap();
+        assert_eq!(a, b, "mono8 vs f64 plane {cfg:?}");
+        let wide: Vec<u16> = px.iter().map(|&v| v as u16 * 257 + 3).collect();
+        let frame16 = vctx::Frame::mono16(w, h, stride, &wide).unwrap();
+        assert_eq!(
+            g.extract(&frame16).unwrap(),
+            g.extract(&frame16.to_plane()).unwrap(),
+            "mono16 {cfg:?}"
+        );
+    }
+}
+
+/// Many batches of distinct frames through the ring (more submissions than slots, a last
+/// short batch): every frame's features are the ones it gets alone, in its place.
+#[test]
+fn the_ring_keeps_every_frame_in_its_place() {
+    let Some(ctx) = gpu() else { return };
+    let cfg = FeatureConfig::default();
+    let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
+    let frames: Vec<Plane> = (0..11)
+        .map(|s| common::random_plane(48, 40, 300 + s))
+        .collect();
+    let alone: Vec<Vec<f64>> = frames.iter().map(|f| g.extract(f).unwrap()).collect();
+    let d = g.descriptor_len();
+    let mut out = vec![0.0; frames.len() * d];
+    g.extract_stream(&frames, 2, &mut out).unwrap();
+    for (i, a) in alone.iter().enumerate() {
+        assert_eq!(&out[i * d..(i + 1) * d], &a[..], "frame {i}");
+    }
+    // The host phases are counted, and pass times come with timestamp queries.
+    let t = g.take_host_times();
+    assert_eq!(t.frames, 22);
+    assert!(t.prepare > 0.0 && t.finish > 0.0);
+    let passes = g.pass_times();
+    if ctx.timestamps {
+        let names: Vec<&str> = passes.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["octave 0", "octave 1", "octave 2", "tile_sums"]);
+        assert!(passes.iter().all(|(_, ms)| ms.is_finite() && *ms >= 0.0));
+    } else {
+        assert!(passes.is_empty());
+    }
+}
+
+/// A device whose storage buffers hold fewer frames than the batch asked for: the engine
+/// submits what fits (several submissions through the ring) and every frame's features are the
+/// ones it gets alone.
+#[test]
+fn batches_are_cut_to_the_device_buffer_limits() {
+    use vctx::wgpu;
+    let Some(_) = gpu() else { return };
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.request_adapter(&Default::default())).unwrap();
+    let mut limits = adapter.limits();
+    limits.max_storage_buffer_binding_size = 512 << 10;
+    limits.max_buffer_size = 512 << 10;
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        required_limits: limits,
+        ..Default::default()
+    }))
+    .unwrap();
+    let ctx = Arc::new(GpuContext::from_device(device, queue, "limited"));
+    let cfg = FeatureConfig::default();
+    let mut g = GpuExtractor::with_context(ctx, &cfg).unwrap();
+    let frames: Vec<Plane> = (0..20)
+        .map(|s| common::random_plane(96, 80, 500 + s))
+        .collect();
+    let alone: Vec<Vec<f64>> = frames.iter().map(|f| g.extract(f).unwrap()).collect();
+    let d = g.descriptor_len();
+    let mut out = vec![0.0; frames.len() * d];
+    g.extract_batch(&frames, &mut out).unwrap();
+    let submitted = g.submission_batch();
+    assert!(
+        (2..20).contains(&submitted),
+        "{submitted} frames per submission"
+    );
+    for (i, a) in alone.iter().enumerate() {
+        assert_eq!(&out[i * d..(i + 1) * d], &a[..], "frame {i}");
+    }
+    // A frame that alone exceeds the limits is an error naming the buffer.
+    let big = common::random_plane(400, 300, 9);
+    let e = g.extract(&big).unwrap_err().to_string();
+    assert!(
+        e.contains("buffer needs") && e.contains("smaller batch or image"),
+        "{e}"
+    );
+}
+
+/// The GPU kit's run step (scripts/gpu_kit_run.sh) on a kit of the built binary: on a software
+/// adapter it stops at once with exit 3; allowed to go on, every agreement check is a JSON line
+/// that agrees and every bench run a JSON line with its name.
+#[test]
+fn the_gpu_kit_stops_on_a_software_adapter() {
+    let Some(ctx) = gpu() else { return };
+    if !ctx.adapter.contains("llvmpipe") {
+        eprintln!("skipping: the kit's software check needs a software adapter");
+        return;
+    }
+    let kit = common::tempdir("gpu-kit");
+    std::fs::create_dir_all(kit.join("bin")).unwrap();
+    std::fs::create_dir_all(kit.join("images")).unwrap();
+    std::fs::create_dir_all(kit.join("debs")).unwrap();
+    std::fs::copy(env!("CARGO_BIN_EXE_vctx"), kit.join("bin/vctx")).unwrap();
+    std::fs::copy("scripts/gpu_kit_run.sh", kit.join("run.sh")).unwrap();
+    std::fs::copy(
+        common::data("textures/test/brick/00.png"),
+        kit.join("images/brick.png"),
+    )
+    .unwrap();
+    let run = |allow: &str, out: &str| {
+        std::process::Command::new("bash")
+            .arg(kit.join("run.sh"))
+            .arg(kit.join(out))
+            .env("VCTX_KIT_ALLOW_SOFTWARE", allow)
+            .output()
+            .unwrap()
+    };
+    let o = run("0", "stopped");
+    let log = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{log}");
+    assert!(log.contains("STOP: the adapter is software"), "{log}");
+    assert!(!kit.join("stopped/bench.jsonl").exists());
+
+    let o = run("1", "out");
+    let log = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{log}");
+    let lines = |f: &str| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(kit.join("out").join(f))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    // 2 grids x 2 sizes x (synthetic + 1 image) x 2 pixel forms.
+    let verify = lines("verify.jsonl");
+    assert_eq!(verify.len(), 16, "{log}");
+    assert!(verify.iter().all(|c| c["agree"] == true));
+    let bench = lines("bench.jsonl");
+    assert_eq!(bench.len(), 8, "{log}");
+    assert!(bench
+        .iter()
+        .all(|b| b["run"].is_string() && b["fps"].as_f64() > Some(0.0)));
+    assert!(bench
+        .iter()
+        .any(|b| b["backend"] == "gpu" && b["dispatches"] == 4));
 }

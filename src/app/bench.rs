@@ -89,13 +89,51 @@ pub struct BenchReport {
     pub pixels: Pixel,
     /// The CPU kernels in use (avx512, avx2, baseline; null on the GPU).
     pub kernels: Option<String>,
+    /// GPU: batches per call in flight (0: one submission per call).
+    pub stream: usize,
+    /// GPU: dispatches per batch.
+    pub dispatches: Option<usize>,
+    /// GPU: frames per submission (the batch, lowered where the device's buffer limits need it).
+    pub submitted: Option<usize>,
+    /// GPU: each pass's device time in ms for the last batch (where the adapter has timestamp
+    /// queries).
+    pub passes: Option<Vec<(String, f64)>>,
+    /// GPU: host time per frame in ms by phase (prepare, upload, wait, finish).
+    pub host_ms: Option<std::collections::BTreeMap<String, f64>>,
 }
 
 impl BenchReport {
+    /// Adds the GPU's figures (dispatches, pass times, host phases per frame).
+    #[cfg_attr(not(feature = "gpu"), allow(unused_mut))]
+    fn with_gpu(mut self, extractor: &mut Extractor) -> BenchReport {
+        #[cfg(feature = "gpu")]
+        if let Extractor::Gpu(g) = extractor {
+            self.dispatches = Some(g.dispatches());
+            self.submitted = Some(g.submission_batch());
+            let passes = g.pass_times();
+            self.passes = (!passes.is_empty()).then_some(passes);
+            let t = g.take_host_times();
+            let per = |v: f64| v * 1e3 / t.frames.max(1) as f64;
+            self.host_ms = Some(
+                [
+                    ("prepare", per(t.prepare)),
+                    ("upload", per(t.upload)),
+                    ("wait", per(t.wait)),
+                    ("finish", per(t.finish)),
+                ]
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
+            );
+        }
+        let _ = extractor;
+        self
+    }
+
     /// One line of the figures, as `vctx bench` prints it.
     pub fn summary(&self) -> String {
         format!(
-            "{}x{} {} features, backend {}{}, {} threads, batch {}, {:?} pixels: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
+            "{}x{} {} features, backend {}{}, {} threads, batch {}{}, {:?} pixels: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
             self.width,
             self.height,
             self.features,
@@ -103,6 +141,10 @@ impl BenchReport {
             self.kernels.as_ref().map_or(String::new(), |k| format!(" ({k})")),
             self.threads,
             self.batch,
+            match self.stream {
+                0 => String::new(),
+                n => format!(" x {n} in flight"),
+            },
             self.pixels,
             self.fps,
             self.ms_per_frame,
@@ -122,6 +164,7 @@ pub fn run(
     frames: usize,
     batch: usize,
     pixels: Pixel,
+    stream: usize,
 ) -> Result<BenchReport> {
     let batch = batch.max(1);
     #[cfg(feature = "gpu")]
@@ -129,11 +172,13 @@ pub fn run(
         // One submission per call: the whole batch.
         g.set_max_batch(batch);
     }
-    let images: Vec<Plane> = (0..batch)
+    // A streamed call covers `stream` batches of distinct frames.
+    let per_call = batch * stream.max(1);
+    let images: Vec<Plane> = (0..per_call)
         .map(|i| synthetic_frame(width, height, i as u64))
         .collect();
     let bytes: Vec<Vec<u8>> = match pixels {
-        Pixel::U8 => (0..batch)
+        Pixel::U8 => (0..per_call)
             .map(|i| synthetic_u8(width, height, i as u64))
             .collect(),
         Pixel::F64 => Vec::new(),
@@ -143,9 +188,16 @@ pub fn run(
         .map(|b| crate::Frame::mono8(width, height, width, b))
         .collect::<Result<_>>()?;
     let d = extractor.descriptor_len();
-    let mut out = vec![0.0; batch * d];
+    let mut out = vec![0.0; per_call * d];
     let mut step = |ex: &mut Extractor| -> Result<()> {
-        match (pixels, batch) {
+        #[cfg(feature = "gpu")]
+        if let (Extractor::Gpu(g), true) = (&mut *ex, stream > 0) {
+            return match pixels {
+                Pixel::F64 => g.extract_stream(&images, batch, &mut out),
+                Pixel::U8 => g.extract_stream(&cams, batch, &mut out),
+            };
+        }
+        match (pixels, per_call) {
             (Pixel::F64, 1) => ex.extract_into(&images[0], &mut out),
             (Pixel::F64, _) => ex.extract_batch(&images, &mut out),
             (Pixel::U8, 1) => ex.extract_into(&cams[0], &mut out),
@@ -155,6 +207,11 @@ pub fn run(
     for _ in 0..2 {
         step(extractor)?;
     }
+    #[cfg(feature = "gpu")]
+    if let Extractor::Gpu(g) = extractor {
+        g.take_host_times();
+    }
+    let batch = per_call;
     let rounds = frames.div_ceil(batch).max(1);
     let mut calls = Vec::with_capacity(rounds);
     let t0 = Instant::now();
@@ -188,5 +245,11 @@ pub fn run(
             #[cfg(feature = "gpu")]
             _ => None,
         },
-    })
+        stream,
+        dispatches: None,
+        submitted: None,
+        passes: None,
+        host_ms: None,
+    }
+    .with_gpu(extractor))
 }

@@ -39,6 +39,16 @@ pub fn read_list(path: &Path) -> Result<Vec<PathBuf>> {
         .collect())
 }
 
+/// Parses a frame size `WIDTHxHEIGHT` (for clap).
+pub fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT"))?;
+    let w = w.parse().map_err(|_| format!("`{w}` is not a width"))?;
+    let h = h.parse().map_err(|_| format!("`{h}` is not a height"))?;
+    Ok((w, h))
+}
+
 /// One CSV row: a name then values.
 pub fn row(name: &str, values: &[f64]) -> String {
     let mut line = csv_field(name);

@@ -8,4 +8,6 @@ pub mod demo;
 pub mod eval;
 pub mod io;
 pub mod plot;
+#[cfg(feature = "gpu")]
+pub mod verify;
 pub mod walks;

@@ -1,15 +1,23 @@
-//! The GPU feature engine (wgpu, WGSL compute in `shaders/`): every pyramid stage of every frame
-//! of a batch, then the autocorrelation sums of all bands of all frames in one dispatch, reduced
-//! on the device without float atomics (fixed-order trees and compensated sums), read back as
-//! per-band sums and finished on the host in f64 by the same code as the CPU path
-//! ([`FeatureSpec::finish`]). Arithmetic on the device is f32 (SPEC §3 tolerance).
+//! The GPU feature engine (wgpu, WGSL compute in `shaders/`). For half-octave spacing (the
+//! default) one kernel per octave (`shaders/octave.wgsl`) makes every blur of the octave in
+//! workgroup memory, reading octave 0 from the frame as the camera gave it (8- and 16-bit values
+//! uploaded packed), and writes the octave's bands; one dispatch then computes the
+//! autocorrelation sums of all bands of all frames per tile (`shaders/autocorr.wgsl`), read back
+//! and added in f64 on the host in a fixed order, and finished by the code the CPU path uses
+//! ([`FeatureSpec::finish`]). The 6-scale default is 4 dispatches per batch. Other
+//! configurations (octave spacing, subsampling) run the staged kernels of
+//! `shaders/pyramid.wgsl`, one dispatch per stage. Arithmetic on the device is f32 (SPEC §3
+//! tolerance).
 //!
 //! Plans are made per (width, height, batch) and own every buffer; the steady state allocates
-//! nothing on the device. Two staging buffers rotate, so reading back one batch overlaps the
-//! computation of the next.
+//! nothing on the device. A ring of `submit::SLOTS` persistently mapped upload and readback
+//! buffers keeps batches in flight: the host packs one batch while the device runs another and
+//! the host finishes a third. Where the adapter has timestamp queries, every pass is timed.
 
 mod plan;
 mod shaders;
+mod submit;
+pub mod tolerance;
 mod uniforms;
 
 #[cfg(test)]
@@ -18,12 +26,14 @@ mod tests;
 use crate::config::{FeatureConfig, Stereo};
 use crate::error::{Error, Result};
 use crate::frame::{AsFrame, Frame};
-use crate::plane::Plane;
 use crate::spec::FeatureSpec;
-use plan::{Layout, OpKind};
 use std::sync::Arc;
-use uniforms::{Params, CHUNK};
-use wgpu::util::DeviceExt;
+use submit::GpuPlan;
+pub use submit::HostTimes;
+use uniforms::CHUNK;
+
+/// Compiled sums pipelines by (mask table, band reads); an empty table is the generic kernel.
+type SumsCache = Vec<((Vec<[i32; 4]>, plan::BandReads), wgpu::ComputePipeline)>;
 
 /// Largest batch one plan takes; longer batches are processed in chunks of this size.
 pub const DEFAULT_MAX_BATCH: usize = 64;
@@ -37,9 +47,11 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     /// The adapter's name and backend, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)".
     pub adapter: String,
+    /// Whether passes are timed (the device has timestamp queries).
+    pub timestamps: bool,
     pipelines: std::sync::OnceLock<Arc<Pipelines>>,
     /// `tile_sums` specialised per mask table (see [`shaders::autocorr_for`]).
-    sums_pipelines: std::sync::Mutex<Vec<(Vec<[i32; 4]>, wgpu::ComputePipeline)>>,
+    sums_pipelines: std::sync::Mutex<SumsCache>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -77,9 +89,14 @@ impl GpuContext {
                 info.name, limits.max_storage_buffers_per_shader_stage
             )));
         }
+        let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
+        let required_features = match timestamps {
+            true => wgpu::Features::TIMESTAMP_QUERY,
+            false => wgpu::Features::empty(),
+        };
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vctx"),
-            required_features: wgpu::Features::empty(),
+            required_features,
             required_limits: limits,
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -87,6 +104,7 @@ impl GpuContext {
         }))
         .map_err(|e| Error::Gpu(format!("cannot open {}: {e}", info.name)))?;
         Ok(GpuContext {
+            timestamps,
             device,
             queue,
             adapter: format!("{} ({:?})", info.name, info.backend),
@@ -103,6 +121,7 @@ impl GpuContext {
         adapter: impl Into<String>,
     ) -> Self {
         GpuContext {
+            timestamps: device.features().contains(wgpu::Features::TIMESTAMP_QUERY),
             device,
             queue,
             adapter: adapter.into(),
@@ -112,7 +131,7 @@ impl GpuContext {
     }
 
     /// Blocks until submission `index` has run.
-    fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
+    pub(crate) fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: Some(index),
@@ -124,12 +143,20 @@ impl GpuContext {
 
     /// The `tile_sums` pipeline for a mask table, compiled once per table; `None` for the
     /// generic, table-driven kernel.
-    fn sums_pipeline(&self, masks: Option<&[[i32; 4]]>, radius: usize) -> wgpu::ComputePipeline {
-        let key: Vec<[i32; 4]> = match masks {
-            Some(m) => m.to_vec(),
-            // The generic kernel's key: no table (it reads the masks buffer).
-            None => Vec::new(),
-        };
+    fn sums_pipeline(
+        &self,
+        masks: Option<&[[i32; 4]]>,
+        radius: usize,
+        reads: plan::BandReads,
+    ) -> wgpu::ComputePipeline {
+        let key = (
+            match masks {
+                Some(m) => m.to_vec(),
+                // The generic kernel's key: no table (it reads the masks buffer).
+                None => Vec::new(),
+            },
+            reads,
+        );
         let mut cache = self
             .sums_pipelines
             .lock()
@@ -154,7 +181,14 @@ impl GpuContext {
                 layout: None,
                 module: &module,
                 entry_point: Some("tile_sums"),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[
+                        ("ZERO_BORDER", reads.zero_border as u8 as f64),
+                        ("DIFFERENCE", reads.difference as u8 as f64),
+                        ("CENTRED", reads.centred as u8 as f64),
+                    ],
+                    zero_initialize_workgroup_memory: true,
+                },
                 cache: None,
             });
         cache.push((key, p.clone()));
@@ -174,7 +208,9 @@ struct Pipelines {
     blur: wgpu::ComputePipeline,
     decimate: wgpu::ComputePipeline,
     pyr_up: wgpu::ComputePipeline,
-    reduce_bands: wgpu::ComputePipeline,
+    /// The octave kernel per input kind (`OctaveOp::kind`), on one explicit layout.
+    octave: [wgpu::ComputePipeline; 4],
+    octave_layout: wgpu::BindGroupLayout,
     tile_means: wgpu::ComputePipeline,
     reduce_means: wgpu::ComputePipeline,
 }
@@ -189,6 +225,40 @@ impl Pipelines {
         };
         let pyr = module("pyramid.wgsl", shaders::PYRAMID);
         let ac = module("autocorr.wgsl", shaders::AUTOCORR);
+        let oc = module("octave.wgsl", shaders::OCTAVE);
+        let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty,
+            count: None,
+        };
+        let storage = |read_only: bool| wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        };
+        let octave_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("octave"),
+            entries: &[
+                entry(
+                    0,
+                    wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                ),
+                entry(1, storage(false)),
+                entry(2, storage(true)),
+                entry(3, storage(true)),
+            ],
+        });
+        let octave_pipeline_layout =
+            device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("octave"),
+                bind_group_layouts: &[Some(&octave_layout)],
+                immediate_size: 0,
+            });
         let pipe = |m: &wgpu::ShaderModule, entry: &str| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
@@ -203,16 +273,39 @@ impl Pipelines {
             blur: pipe(&pyr, "blur"),
             decimate: pipe(&pyr, "decimate"),
             pyr_up: pipe(&pyr, "pyr_up"),
-            reduce_bands: pipe(&ac, "reduce_bands"),
+            octave: std::array::from_fn(|kind| {
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some("octave"),
+                    layout: Some(&octave_pipeline_layout),
+                    module: &oc,
+                    entry_point: Some("octave"),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &[("KIND", kind as f64)],
+                        // Every workgroup value is written before it is read.
+                        zero_initialize_workgroup_memory: false,
+                    },
+                    cache: None,
+                })
+            }),
+            octave_layout,
             tile_means: pipe(&ac, "tile_means"),
             reduce_means: pipe(&ac, "reduce_means"),
         }
     }
 }
 
-fn bind(
+pub(crate) fn bind(
     device: &wgpu::Device,
     pipeline: &wgpu::ComputePipeline,
+    entries: &[(u32, wgpu::BindingResource<'_>)],
+) -> wgpu::BindGroup {
+    bind_layout(device, &pipeline.get_bind_group_layout(0), entries)
+}
+
+/// A bind group of `layout` from (binding, resource) pairs.
+pub(crate) fn bind_layout(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
     entries: &[(u32, wgpu::BindingResource<'_>)],
 ) -> wgpu::BindGroup {
     let entries: Vec<wgpu::BindGroupEntry<'_>> = entries
@@ -224,31 +317,9 @@ fn bind(
         .collect();
     device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: None,
-        layout: &pipeline.get_bind_group_layout(0),
+        layout,
         entries: &entries,
     })
-}
-
-/// Every buffer and bind group of one (width, height, batch).
-struct GpuPlan {
-    spec: FeatureSpec,
-    layout: Layout,
-    batch: usize,
-    planes: wgpu::Buffer,
-    sums: wgpu::Buffer,
-    staging: [wgpu::Buffer; 2],
-    op_groups: Vec<(OpKind, wgpu::BindGroup)>,
-    ops: Vec<uniforms::PlaneOp>,
-    g_tile_sums: wgpu::BindGroup,
-    g_reduce_bands: wgpu::BindGroup,
-    g_tile_means: Option<wgpu::BindGroup>,
-    g_reduce_means: Option<wgpu::BindGroup>,
-    /// Each mask's order (for the rms normalisation).
-    orders: Vec<usize>,
-    /// Host scratch: one cropped frame in f32, and the per-band sums in f64.
-    upload: Vec<f32>,
-    row: Vec<f64>,
-    band_sums: Vec<f64>,
 }
 
 /// What the shaders need of a device (a host's own device may have been opened with less).
@@ -258,7 +329,7 @@ fn check_limits(device: &wgpu::Device) -> Result<()> {
         (
             "max_storage_buffers_per_shader_stage",
             l.max_storage_buffers_per_shader_stage,
-            6,
+            4,
         ),
         // autocorr.wgsl: CHUNK x WG f32 sums.
         (
@@ -269,12 +340,34 @@ fn check_limits(device: &wgpu::Device) -> Result<()> {
         (
             "max_compute_invocations_per_workgroup",
             l.max_compute_invocations_per_workgroup,
-            64,
+            256,
         ),
         (
             "max_compute_workgroup_size_x",
             l.max_compute_workgroup_size_x,
             64,
+        ),
+        // octave.wgsl: 256 invocations, 7376 f32 values of workgroup memory.
+        (
+            "max_compute_workgroup_size_x",
+            l.max_compute_workgroup_size_x,
+            256,
+        ),
+        (
+            "max_compute_workgroup_storage_size",
+            l.max_compute_workgroup_storage_size,
+            7376 * 4,
+        ),
+        // The octave kernel's table of 8- and 16-bit pixel values.
+        (
+            "max_storage_buffer_binding_size",
+            l.max_storage_buffer_binding_size.min(u32::MAX as u64) as u32,
+            submit::PIXEL_TABLE_BYTES,
+        ),
+        (
+            "max_buffer_size",
+            l.max_buffer_size.min(u32::MAX as u64) as u32,
+            submit::PIXEL_TABLE_BYTES,
         ),
     ];
     for (name, have, want) in need {
@@ -287,7 +380,7 @@ fn check_limits(device: &wgpu::Device) -> Result<()> {
     Ok(())
 }
 
-fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
+pub(crate) fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
     let lim = device.limits();
     let max = lim.max_buffer_size.min(lim.max_storage_buffer_binding_size);
     if bytes > max {
@@ -296,313 +389,6 @@ fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Result<()> {
         )));
     }
     Ok(())
-}
-
-impl GpuPlan {
-    fn new(
-        ctx: &GpuContext,
-        p: &Pipelines,
-        tile_sums: &wgpu::ComputePipeline,
-        specialised: bool,
-        spec: FeatureSpec,
-        batch: usize,
-    ) -> Result<GpuPlan> {
-        let device = &ctx.device;
-        let layout = Layout::new(&spec);
-        let max_dim = device.limits().max_compute_workgroups_per_dimension;
-        if layout.num_tiles.max(layout.num_mtiles) > max_dim || batch as u32 > max_dim {
-            return Err(Error::Gpu(format!(
-                "{} tiles of {} pixels exceed the device's {} workgroups per dimension",
-                layout.num_tiles,
-                plan::TILE_PIXELS,
-                max_dim
-            )));
-        }
-        let f32s = |n: usize| (n * 4) as u64;
-        let nb = layout.bands.len();
-        let nm = layout.masks.len();
-        let planes_len = f32s(layout.frame_stride as usize * batch);
-        check_size(device, "planes", planes_len)?;
-        let partial_len =
-            f32s(batch * (layout.num_tiles as usize * nm + layout.num_mtiles as usize)).max(4);
-        check_size(device, "partial sums", partial_len)?;
-        let storage = wgpu::BufferUsages::STORAGE;
-        let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size,
-                usage,
-                mapped_at_creation: false,
-            })
-        };
-        let init = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents,
-                usage,
-            })
-        };
-        let planes = buffer("planes", planes_len, storage | wgpu::BufferUsages::COPY_DST);
-        let sums_len = f32s(batch * nb * nm);
-        let sums = buffer("sums", sums_len, storage | wgpu::BufferUsages::COPY_SRC);
-        let staging = [0, 1].map(|i| {
-            buffer(
-                if i == 0 { "staging 0" } else { "staging 1" },
-                sums_len,
-                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            )
-        });
-        let means = buffer("means", f32s(batch * nb), storage);
-        let partials = buffer("partials", partial_len, storage);
-        let bands = init("bands", bytemuck::cast_slice(&layout.bands), storage);
-        let tiles = init("tiles", bytemuck::cast_slice(&layout.tiles), storage);
-        let masks = init("masks", bytemuck::cast_slice(&layout.masks), storage);
-        let params = Params {
-            frame_stride: layout.frame_stride,
-            num_bands: nb as u32,
-            num_tiles: layout.num_tiles,
-            num_mtiles: layout.num_mtiles,
-            masks: nm as u32,
-            radius: spec.config.grid.radius() as i32,
-            use_mean: layout.use_mean as u32,
-            frames: batch as u32,
-        };
-        let params = init(
-            "params",
-            bytemuck::bytes_of(&params),
-            wgpu::BufferUsages::UNIFORM,
-        );
-        // One uniform slot per stage, at the device's offset alignment.
-        let align = device.limits().min_uniform_buffer_offset_alignment as usize;
-        let slot = std::mem::size_of::<uniforms::PlaneOp>().next_multiple_of(align);
-        let mut op_bytes = vec![0u8; slot * layout.ops.len().max(1)];
-        for (i, (_, o)) in layout.ops.iter().enumerate() {
-            op_bytes[i * slot..i * slot + 32].copy_from_slice(bytemuck::bytes_of(o));
-        }
-        let op_buf = init("plane ops", &op_bytes, wgpu::BufferUsages::UNIFORM);
-        let op_groups = layout
-            .ops
-            .iter()
-            .enumerate()
-            .map(|(i, (kind, _))| {
-                let pipe = match kind {
-                    OpKind::Blur => &p.blur,
-                    OpKind::Decimate => &p.decimate,
-                    OpKind::PyrUp => &p.pyr_up,
-                };
-                let group = bind(
-                    device,
-                    pipe,
-                    &[
-                        (
-                            0,
-                            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                buffer: &op_buf,
-                                offset: (i * slot) as u64,
-                                size: wgpu::BufferSize::new(32),
-                            }),
-                        ),
-                        (1, planes.as_entire_binding()),
-                    ],
-                );
-                (*kind, group)
-            })
-            .collect();
-        let mut entries = vec![
-            (0, params.as_entire_binding()),
-            (1, planes.as_entire_binding()),
-            (2, bands.as_entire_binding()),
-            (3, tiles.as_entire_binding()),
-            (5, means.as_entire_binding()),
-            (6, partials.as_entire_binding()),
-        ];
-        if !specialised {
-            // Only the generic kernel reads the table from a buffer.
-            entries.push((4, masks.as_entire_binding()));
-        }
-        let g_tile_sums = bind(device, tile_sums, &entries);
-        let g_reduce_bands = bind(
-            device,
-            &p.reduce_bands,
-            &[
-                (0, params.as_entire_binding()),
-                (2, bands.as_entire_binding()),
-                (6, partials.as_entire_binding()),
-                (7, sums.as_entire_binding()),
-            ],
-        );
-        let (g_tile_means, g_reduce_means) = if layout.use_mean {
-            (
-                Some(bind(
-                    device,
-                    &p.tile_means,
-                    &[
-                        (0, params.as_entire_binding()),
-                        (1, planes.as_entire_binding()),
-                        (2, bands.as_entire_binding()),
-                        (3, tiles.as_entire_binding()),
-                        (6, partials.as_entire_binding()),
-                    ],
-                )),
-                Some(bind(
-                    device,
-                    &p.reduce_means,
-                    &[
-                        (0, params.as_entire_binding()),
-                        (2, bands.as_entire_binding()),
-                        (5, means.as_entire_binding()),
-                        (6, partials.as_entire_binding()),
-                    ],
-                )),
-            )
-        } else {
-            (None, None)
-        };
-        let nm_cpu = spec.masks.len();
-        Ok(GpuPlan {
-            orders: spec.masks.iter().map(|m| m.order()).collect(),
-            upload: vec![0.0; layout.input.0 * layout.input.1],
-            row: Vec::new(),
-            band_sums: vec![0.0; nb * (nm_cpu + 1)],
-            ops: layout.ops.iter().map(|(_, o)| *o).collect(),
-            spec,
-            layout,
-            batch,
-            planes,
-            sums,
-            staging,
-            op_groups,
-            g_tile_sums,
-            g_reduce_bands,
-            g_tile_means,
-            g_reduce_means,
-        })
-    }
-
-    /// Uploads `frames` (at most `batch`), records every stage and the copy of the sums into
-    /// staging buffer `slot`, and submits.
-    fn submit(
-        &mut self,
-        ctx: &GpuContext,
-        p: &Pipelines,
-        tile_sums: &wgpu::ComputePipeline,
-        frames: &[Frame],
-        slot: usize,
-        upload: bool,
-    ) -> wgpu::SubmissionIndex {
-        let cfg = &self.spec.config;
-        let [cl, _, ct, _] = cfg.crop.map(|v| v as usize);
-        let (w, h) = self.layout.input;
-        let stride = self.layout.frame_stride as u64 * 4;
-        for (f, img) in frames.iter().enumerate().filter(|_| upload) {
-            for y in 0..h {
-                self.row.resize(w, 0.0);
-                img.gray_row(y + ct, cl, &mut self.row);
-                for (d, s) in self.upload[y * w..(y + 1) * w].iter_mut().zip(&self.row) {
-                    *d = *s as f32;
-                }
-            }
-            ctx.queue.write_buffer(
-                &self.planes,
-                f as u64 * stride,
-                bytemuck::cast_slice(&self.upload),
-            );
-        }
-        let nf = frames.len() as u32;
-        let mut enc = ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("vctx"),
-            });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("features"),
-                timestamp_writes: None,
-            });
-            for ((kind, group), o) in self.op_groups.iter().zip(&self.ops) {
-                pass.set_pipeline(match kind {
-                    OpKind::Blur => &p.blur,
-                    OpKind::Decimate => &p.decimate,
-                    OpKind::PyrUp => &p.pyr_up,
-                });
-                pass.set_bind_group(0, group, &[]);
-                pass.dispatch_workgroups(o.dst_w.div_ceil(8), o.dst_h.div_ceil(8), nf);
-            }
-            let nb = self.layout.bands.len() as u32;
-            if let (Some(tm), Some(rm)) = (&self.g_tile_means, &self.g_reduce_means) {
-                pass.set_pipeline(&p.tile_means);
-                pass.set_bind_group(0, tm, &[]);
-                pass.dispatch_workgroups(self.layout.num_mtiles, nf, 1);
-                pass.set_pipeline(&p.reduce_means);
-                pass.set_bind_group(0, rm, &[]);
-                pass.dispatch_workgroups(nb, nf, 1);
-            }
-            pass.set_pipeline(tile_sums);
-            pass.set_bind_group(0, &self.g_tile_sums, &[]);
-            pass.dispatch_workgroups(self.layout.num_tiles, nf, self.layout.chunks);
-            pass.set_pipeline(&p.reduce_bands);
-            pass.set_bind_group(0, &self.g_reduce_bands, &[]);
-            pass.dispatch_workgroups(nb, nf, 1);
-        }
-        let bytes = (frames.len() * self.layout.bands.len() * self.layout.masks.len() * 4) as u64;
-        enc.copy_buffer_to_buffer(&self.sums, 0, &self.staging[slot], 0, bytes);
-        ctx.queue.submit([enc.finish()])
-    }
-
-    /// Waits for staging buffer `slot` (holding `n` frames) and finishes their feature vectors
-    /// into `out` (`n` vectors of `image_len`).
-    fn collect(
-        &mut self,
-        ctx: &GpuContext,
-        slot: usize,
-        n: usize,
-        index: wgpu::SubmissionIndex,
-        out: &mut [f64],
-    ) -> Result<()> {
-        let nb = self.layout.bands.len();
-        let nm = self.layout.masks.len();
-        let bytes = (n * nb * nm * 4) as u64;
-        let buf = &self.staging[slot];
-        let (tx, rx) = std::sync::mpsc::channel();
-        buf.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        ctx.wait(index)?;
-        rx.recv()
-            .map_err(|e| Error::Gpu(format!("readback never completed: {e}")))?
-            .map_err(|e| Error::Gpu(format!("cannot map the readback buffer: {e}")))?;
-        let orders = &self.orders;
-        let nm_cpu = orders.len();
-        let image_len = self.spec.image_len();
-        let result = {
-            let view = buf
-                .slice(..bytes)
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("cannot read the readback buffer: {e}")))?;
-            let sums: &[f32] = bytemuck::cast_slice(&view);
-            let mut result = Ok(());
-            for f in 0..n {
-                let frame = &sums[f * nb * nm..(f + 1) * nb * nm];
-                for b in 0..nb {
-                    let dst = &mut self.band_sums[b * (nm_cpu + 1)..(b + 1) * (nm_cpu + 1)];
-                    for (d, s) in dst.iter_mut().zip(&frame[b * nm..(b + 1) * nm]) {
-                        *d = *s as f64;
-                    }
-                    if nm == nm_cpu {
-                        dst[nm_cpu] = 0.0;
-                    }
-                }
-                let o = &mut out[f * image_len..(f + 1) * image_len];
-                if let Err(e) = self.spec.finish(&self.band_sums, orders, o) {
-                    result = Err(e);
-                    break;
-                }
-            }
-            result
-        };
-        buf.unmap();
-        result
-    }
 }
 
 /// Builds feature vectors on the GPU. Build it once, call it per frame or per batch.
@@ -615,6 +401,7 @@ pub struct GpuExtractor {
     max_batch: usize,
     /// Plans by (input width, height, batch), most recent last (at most four kept).
     plans: Vec<GpuPlan>,
+    dispatches: usize,
 }
 
 impl GpuExtractor {
@@ -645,7 +432,11 @@ impl GpuExtractor {
         check_limits(&ctx.device)?;
         let pipelines = ctx.pipelines();
         let rows = plan::mask_rows(config);
-        let tile_sums = ctx.sums_pipeline(specialised.then_some(&rows[..]), config.grid.radius());
+        let tile_sums = ctx.sums_pipeline(
+            specialised.then_some(&rows[..]),
+            config.grid.radius(),
+            plan::BandReads::of(config),
+        );
         Ok(GpuExtractor {
             ctx,
             pipelines,
@@ -654,10 +445,12 @@ impl GpuExtractor {
             config: config.clone(),
             max_batch: DEFAULT_MAX_BATCH,
             plans: Vec::new(),
+            dispatches: 0,
         })
     }
 
-    /// Sets the largest batch one submission takes (at least 1).
+    /// Sets the largest batch one submission takes (at least 1; lowered per frame size where the
+    /// device's buffer limits need it, see [`Self::submission_batch`]).
     pub fn set_max_batch(&mut self, n: usize) {
         self.max_batch = n.max(1);
     }
@@ -683,6 +476,7 @@ impl GpuExtractor {
             .iter()
             .position(|p| p.spec.input == (width, height) && p.batch == batch)
         {
+            self.dispatches = self.plans[i].dispatches();
             return Ok(i);
         }
         let spec = FeatureSpec::new(&self.config, width, height)?;
@@ -697,12 +491,13 @@ impl GpuExtractor {
             spec,
             batch,
         )?;
+        self.dispatches = plan.dispatches();
         self.plans.push(plan);
         Ok(self.plans.len() - 1)
     }
 
     /// Features of images of one size (ignoring `stereo`): `image_len` values each into `out`,
-    /// in chunks of at most `max_batch` frames, reading one chunk back while the next runs.
+    /// in submissions of at most `max_batch` frames, `submit::SLOTS` of them in flight.
     fn images_into(&mut self, images: &[Frame], out: &mut [f64]) -> Result<()> {
         let Some(first) = images.first() else {
             return Ok(());
@@ -711,24 +506,87 @@ impl GpuExtractor {
             im.check_len()?;
         }
         crate::spec::check_frames(images.iter().copied(), false)?;
-        let batch = images.len().min(self.max_batch);
+        // Submissions as large as asked and as the device's buffer limits allow.
+        let spec = FeatureSpec::new(&self.config, first.width(), first.height())?;
+        let layout = plan::Layout::new(&spec);
+        let batch =
+            submit::fitting_batch(&self.ctx.device, &layout, images.len().min(self.max_batch));
         let pi = self.plan(first.width(), first.height(), batch)?;
         let ctx = Arc::clone(&self.ctx);
         let plan = &mut self.plans[pi];
-        let len = plan.spec.image_len();
-        let mut pending: Option<(usize, usize, usize, wgpu::SubmissionIndex)> = None;
+        let mut result = Ok(());
         for (c, chunk) in images.chunks(batch).enumerate() {
-            let slot = c % 2;
-            let index = plan.submit(&ctx, &self.pipelines, &self.tile_sums, chunk, slot, true);
-            if let Some((s, start, n, idx)) = pending.take() {
-                plan.collect(&ctx, s, n, idx, &mut out[start * len..(start + n) * len])?;
+            let s = c % submit::SLOTS;
+            // The slot's earlier batch finishes (into `out`) before its buffers are reused.
+            if let Err(e) = plan.drain(&ctx, s, out) {
+                result = Err(e);
+                break;
             }
-            pending = Some((slot, c * batch, chunk.len(), index));
+            if let Err(e) = plan.submit(&ctx, &self.pipelines, &self.tile_sums, chunk, c * batch) {
+                result = Err(e);
+                break;
+            }
         }
-        if let Some((s, start, n, idx)) = pending {
-            plan.collect(&ctx, s, n, idx, &mut out[start * len..(start + n) * len])?;
+        // Every batch read back, also after an error (no slot keeps a stale batch).
+        for s in 0..submit::SLOTS {
+            let r = plan.drain(&ctx, s, out);
+            if result.is_ok() {
+                result = r;
+            }
         }
-        Ok(())
+        result
+    }
+
+    /// Feature vectors of a stream of equally sized mono frames into `out`, submitted in
+    /// batches of `batch` with `submit::SLOTS` batches in flight: the host packs one batch and
+    /// finishes another while the device runs a third.
+    pub fn extract_stream<F: AsFrame + Sync>(
+        &mut self,
+        frames: &[F],
+        batch: usize,
+        out: &mut [f64],
+    ) -> Result<()> {
+        crate::spec::check_mono_output(&self.config, "extract_stream", frames.len(), out.len())?;
+        let keep = self.max_batch;
+        self.max_batch = batch.max(1);
+        let frames: Vec<Frame> = frames.iter().map(AsFrame::as_frame).collect();
+        let r = self.images_into(&frames, out);
+        self.max_batch = keep;
+        r
+    }
+
+    /// Frames per submission of the last plan used: the batch asked for (`set_max_batch`, or
+    /// the frames given), lowered where the device's buffer limits need it.
+    pub fn submission_batch(&self) -> usize {
+        self.plans.last().map_or(0, |p| p.batch)
+    }
+
+    /// Dispatches per batch of the last plan used.
+    pub fn dispatches(&self) -> usize {
+        self.dispatches
+    }
+
+    /// The last batch's pass times on the device (name, ms), where the adapter has timestamp
+    /// queries (empty otherwise).
+    pub fn pass_times(&self) -> Vec<(String, f64)> {
+        self.plans
+            .last()
+            .map(|p| p.passes.clone())
+            .unwrap_or_default()
+    }
+
+    /// Host time per phase since the last call (summed over the plans), and resets it.
+    pub fn take_host_times(&mut self) -> HostTimes {
+        let mut t = HostTimes::default();
+        for p in &mut self.plans {
+            let h = std::mem::take(&mut p.host);
+            t.prepare += h.prepare;
+            t.upload += h.upload;
+            t.wait += h.wait;
+            t.finish += h.finish;
+            t.frames += h.frames;
+        }
+        t
     }
 
     /// The feature vector of one mono image into `out` (`stereo` must be `mono`).
@@ -773,21 +631,5 @@ impl GpuExtractor {
         crate::spec::check_mono_output(&self.config, "extract_batch", images.len(), out.len())?;
         let frames: Vec<Frame> = images.iter().map(AsFrame::as_frame).collect();
         self.images_into(&frames, out)
-    }
-
-    /// Runs the device stages on `frames` (one batch, at most `max_batch`) without reading the
-    /// results back; with `upload = false` the frames already on the device are used again, so
-    /// a benchmark can time the resident compute alone.
-    pub fn compute_resident(&mut self, frames: &[Plane], upload: bool) -> Result<()> {
-        let Some(first) = frames.first() else {
-            return Ok(());
-        };
-        let batch = frames.len().min(self.max_batch);
-        let pi = self.plan(first.width, first.height, batch)?;
-        let ctx = Arc::clone(&self.ctx);
-        let refs: Vec<Frame> = frames[..batch].iter().map(Frame::from).collect();
-        let idx = self.plans[pi].submit(&ctx, &self.pipelines, &self.tile_sums, &refs, 0, upload);
-        ctx.wait(idx)?;
-        Ok(())
     }
 }

@@ -2,13 +2,41 @@
 //! buffer, the stages that fill them, the bands as (plane − plane), and the tiles the sums run
 //! over. It mirrors the CPU pyramid (src/pyramid.rs) stage by stage.
 
-use super::uniforms::{Band, PlaneOp, Tile, CHUNK, NONE, WG};
+use super::uniforms::{Band, OctaveOp, PlaneOp, Tile, CHUNK, NONE, WG};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
 use crate::masks::window_index;
 use crate::spec::FeatureSpec;
 
-/// Pixels per workgroup of the sums: 16 per invocation.
-pub const TILE_PIXELS: u32 = WG * 16;
+/// Pixels per workgroup of the sums: 64 per invocation (each adds its share in f32, the
+/// workgroup's tree adds the shares, the host adds the tiles in f64).
+pub const TILE_PIXELS: u32 = WG * 64;
+
+/// Side of an octave kernel's tile (`shaders/octave.wgsl`'s `T`).
+pub const OCTAVE_TILE: u32 = 32;
+
+/// How the sums kernel reads a band value, fixed per configuration (`autocorr.wgsl`'s
+/// override constants): the branches a configuration never takes are compiled out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BandReads {
+    /// `border = "zero"`: reads outside the band are 0 (the valid border never reads outside).
+    pub zero_border: bool,
+    /// Some band is a difference of two planes (the staged path's Laplacian bands).
+    pub difference: bool,
+    /// The band mean is subtracted (`features = "acv"`).
+    pub centred: bool,
+}
+
+impl BandReads {
+    /// What `cfg`'s layouts need, whatever the frame size.
+    pub fn of(cfg: &FeatureConfig) -> BandReads {
+        let fused = cfg.scale_dist == ScaleDist::HalfOctave && cfg.subsample == 0;
+        BandReads {
+            zero_border: cfg.border == Border::Zero,
+            difference: cfg.filter == Filter::Laplace && !fused,
+            centred: cfg.features == FeatureKind::Acv,
+        }
+    }
+}
 
 /// Which shader entry point a stage runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -23,8 +51,13 @@ pub enum OpKind {
 pub struct Layout {
     /// f32 values per frame in the planes buffer.
     pub frame_stride: u32,
-    /// The uploaded (cropped) image, at offset 0.
+    /// The uploaded (cropped) image: in the input buffer for the fused path, else at offset 0
+    /// of the planes.
     pub input: (usize, usize),
+    /// The fused path (half-octave spacing without subsampling): one octave kernel per octave,
+    /// reading the frame from the input buffer as the camera gave it.
+    pub octaves: Vec<OctaveOp>,
+    /// The staged path (the rest): one dispatch per blur / decimate / pyrUp stage.
     pub ops: Vec<(OpKind, PlaneOp)>,
     pub bands: Vec<Band>,
     /// Mask tiles, then mean tiles.
@@ -66,6 +99,7 @@ fn half((w, h): (usize, usize)) -> (usize, usize) {
 }
 
 impl Layout {
+    /// The layout of `spec`'s frames.
     pub fn new(spec: &FeatureSpec) -> Layout {
         let cfg = &spec.config;
         let [l, r, t, b] = cfg.crop.map(|v| v as usize);
@@ -85,7 +119,47 @@ impl Layout {
         let laplace = cfg.filter == Filter::Laplace;
         let scales = spec.bands.len();
         let mut band_planes: Vec<(u32, u32)> = Vec::with_capacity(scales);
+        let mut octaves = Vec::new();
+        let fused = cfg.scale_dist == ScaleDist::HalfOctave && cfg.subsample == 0;
+        if fused {
+            // The input lives in its own buffer: the planes hold only bands and octave inputs.
+            alloc = Alloc(0);
+        }
         match cfg.scale_dist {
+            ScaleDist::HalfOctave if fused => {
+                let mut src = NONE;
+                for o in 0..scales.div_ceil(2) {
+                    let s = spec.bands[2 * o];
+                    let a = alloc.plane(s);
+                    let b = match 2 * o + 1 < scales {
+                        true => alloc.plane(s),
+                        false => NONE,
+                    };
+                    let next = match 2 * o + 2 < scales {
+                        true => alloc.plane(half(s)),
+                        false => NONE,
+                    };
+                    band_planes.push((a, NONE));
+                    if b != NONE {
+                        band_planes.push((b, NONE));
+                    }
+                    octaves.push(OctaveOp {
+                        kind: if o == 0 { 3 } else { 0 },
+                        src: if o == 0 { 0 } else { src },
+                        src_frame_words: (input.0 * input.1) as u32,
+                        blur_first: (o == 0) as u32,
+                        w: s.0 as u32,
+                        h: s.1 as u32,
+                        band_a: a,
+                        band_b: b,
+                        next,
+                        next_w: half(s).0 as u32,
+                        laplace: laplace as u32,
+                        frame_stride: 0,
+                    });
+                    src = next;
+                }
+            }
             ScaleDist::HalfOctave => {
                 // G_0 = B∗I.
                 let mut g = alloc.plane(size);
@@ -153,8 +227,11 @@ impl Layout {
                 }
             }
         }
-        let frame_stride = alloc.0;
+        let frame_stride = alloc.0.max(1);
         for (_, o) in &mut ops {
+            o.frame_stride = frame_stride;
+        }
+        for o in &mut octaves {
             o.frame_stride = frame_stride;
         }
 
@@ -193,11 +270,17 @@ impl Layout {
         let (num_tiles, num_mtiles) = (tiles.len() as u32, mtiles.len() as u32);
         tiles.extend(mtiles);
 
+        // The pipeline was specialised from the configuration alone: hold the layout to it.
+        let reads = BandReads::of(cfg);
+        debug_assert!(reads.difference || bands.iter().all(|b| b.b == NONE));
+        debug_assert_eq!(reads.centred, use_mean);
+
         let masks = mask_rows(cfg);
         let chunks = (masks.len() as u32).div_ceil(CHUNK);
         Layout {
             frame_stride,
             input,
+            octaves,
             ops,
             bands,
             tiles,

@@ -4,6 +4,8 @@
 pub const PYRAMID: &str = include_str!("../../shaders/pyramid.wgsl");
 /// `shaders/autocorr.wgsl`.
 pub const AUTOCORR: &str = include_str!("../../shaders/autocorr.wgsl");
+/// `shaders/octave.wgsl`.
+pub const OCTAVE: &str = include_str!("../../shaders/octave.wgsl");
 
 /// Every shader: (file name, source, compute entry points).
 #[cfg(test)]
@@ -12,8 +14,9 @@ pub const SHADERS: &[(&str, &str, &[&str])] = &[
     (
         "autocorr.wgsl",
         AUTOCORR,
-        &["tile_sums", "reduce_bands", "tile_means", "reduce_means"],
+        &["tile_sums", "tile_means", "reduce_means"],
     ),
+    ("octave.wgsl", OCTAVE, &["octave"]),
 ];
 
 /// Parses and validates a shader with naga (no GPU needed); the error names the file.

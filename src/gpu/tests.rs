@@ -39,7 +39,7 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
         }
     }
     seen.sort();
-    assert_eq!(seen, ["Band", "Params", "PlaneOp", "Tile"]);
+    assert_eq!(seen, ["Band", "OctaveOp", "Params", "PlaneOp", "Tile"]);
     // The constants the host relies on.
     for (c, v) in [("CHUNK", uniforms::CHUNK), ("WG", uniforms::WG)] {
         assert!(

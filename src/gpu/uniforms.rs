@@ -18,6 +18,32 @@ pub struct PlaneOp {
     pub step: u32,
 }
 
+/// `OctaveOp` of `octave.wgsl`: one octave of the fused half-octave pyramid.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct OctaveOp {
+    /// 0: f32 plane of `planes`; 1: u8 packed; 2: u16 packed; 3: f32 bits of `input`.
+    pub kind: u32,
+    pub src: u32,
+    pub src_frame_words: u32,
+    pub blur_first: u32,
+    pub w: u32,
+    pub h: u32,
+    pub band_a: u32,
+    pub band_b: u32,
+    pub next: u32,
+    pub next_w: u32,
+    pub laplace: u32,
+    pub frame_stride: u32,
+}
+
+/// Input kinds of [`OctaveOp::kind`].
+pub const KIND_U8: u32 = 1;
+/// See [`KIND_U8`].
+pub const KIND_U16: u32 = 2;
+/// See [`KIND_U8`].
+pub const KIND_F32: u32 = 3;
+
 /// `Params` of `autocorr.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
@@ -71,6 +97,7 @@ pub const WG: u32 = 64;
 #[cfg(test)]
 pub const TWINS: &[(&str, usize)] = &[
     ("PlaneOp", std::mem::size_of::<PlaneOp>()),
+    ("OctaveOp", std::mem::size_of::<OctaveOp>()),
     ("Params", std::mem::size_of::<Params>()),
     ("Band", std::mem::size_of::<Band>()),
     ("Tile", std::mem::size_of::<Tile>()),

@@ -328,12 +328,33 @@ pub enum Command {
         /// Feature engine.
         #[arg(long, value_enum, default_value_t = Backend::Cpu)]
         backend: Backend,
+        /// GPU: each call streams N batches of distinct frames, SLOTS in flight (0: one
+        /// submission per call).
+        #[arg(long, default_value_t = 0, value_name = "N")]
+        stream: usize,
         /// The frame's pixel type: u8 (a camera's mono8) or f64 (a decoded plane).
         #[arg(long, value_enum, default_value_t = vctx::app::bench::Pixel::F64)]
         pixels: vctx::app::bench::Pixel,
         /// End with one JSON line of the figures.
         #[arg(long)]
         json: bool,
+    },
+    /// Check the GPU engine against the CPU reference on this machine's adapter (SPEC §3's
+    /// tolerance): synthetic frames and the given images resized to each size, as 8-bit and
+    /// f64 pixels. Exits non-zero where any feature disagrees.
+    VerifyGpu {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Frame size WIDTHxHEIGHT (repeatable).
+        #[arg(long = "size", value_name = "WxH", default_value = "640x480",
+              value_parser = vctx::app::io::parse_size)]
+        sizes: Vec<(usize, usize)>,
+        /// Print one JSON line per check instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Images (any size; each is resized to every --size).
+        #[arg(value_name = "IMAGE")]
+        images: Vec<PathBuf>,
     },
     /// Print a shell completion script.
     Completions {

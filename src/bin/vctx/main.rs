@@ -484,6 +484,7 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             batch,
             backend,
+            stream,
             pixels,
             json,
         } => {
@@ -492,7 +493,14 @@ fn run(cli: Cli) -> Result<()> {
             // The synthetic frame is mono; a stereo setting would only double the work.
             features.stereo = Stereo::Mono;
             let mut ex = Extractor::new(&features, backend, threads)?;
-            let r = vctx::app::bench::run(&mut ex, width, height, frames, batch, pixels)?;
+            if stream > 0 && ex.backend_name() != "gpu" {
+                return Err(Error::invalid(
+                    "--stream",
+                    stream,
+                    "--stream with --backend gpu only",
+                ));
+            }
+            let r = vctx::app::bench::run(&mut ex, width, height, frames, batch, pixels, stream)?;
             println!("{}", r.summary());
             if json {
                 println!(
@@ -502,6 +510,12 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::VerifyGpu {
+            config,
+            sizes,
+            json,
+            images,
+        } => verify_gpu(config.config.as_deref(), &sizes, json, &images),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "vctx", &mut std::io::stdout());
             Ok(())
@@ -640,4 +654,51 @@ fn features_csv(
     }
     bar.finish_and_clear();
     out.finish()
+}
+
+#[cfg(feature = "gpu")]
+fn verify_gpu(
+    config: Option<&Path>,
+    sizes: &[(usize, usize)],
+    json: bool,
+    images: &[PathBuf],
+) -> Result<()> {
+    let cfg = load_config(config)?;
+    let mut features = cfg.features.clone();
+    features.stereo = Stereo::Mono;
+    if !json {
+        println!("image\tsize\tgrid\tpixels\tworst |gpu-cpu|/tolerance\tagree");
+    }
+    let checks = vctx::app::verify::run(&features, sizes, images, |c| {
+        if json {
+            println!("{}", serde_json::to_string(c).expect("a check serialises"));
+        } else {
+            println!(
+                "{}\t{}x{}\t{}\t{}\t{:.3e} (feature {})\t{}",
+                c.image, c.width, c.height, c.grid, c.pixels, c.ratio, c.worst_index, c.agree
+            );
+        }
+    })?;
+    let bad = checks.iter().filter(|c| !c.agree).count();
+    if bad > 0 {
+        return Err(Error::Gpu(format!(
+            "{bad} of {} checks disagree with the CPU beyond SPEC §3's tolerance on {}",
+            checks.len(),
+            checks[0].adapter
+        )));
+    }
+    eprintln!(
+        "{} checks agree on {}",
+        checks.len(),
+        checks.first().map_or("", |c| c.adapter.as_str())
+    );
+    Ok(())
+}
+
+#[cfg(not(feature = "gpu"))]
+fn verify_gpu(_: Option<&Path>, _: &[(usize, usize)], _: bool, _: &[PathBuf]) -> Result<()> {
+    Err(Error::Unsupported {
+        what: "verify-gpu".into(),
+        why: "this vctx was built without the `gpu` feature".into(),
+    })
 }

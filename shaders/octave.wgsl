@@ -1,0 +1,231 @@
+// One octave of the half-octave pyramid (SPEC §2.2) in one dispatch: a workgroup makes a
+// 32x32 tile of the octave's grid (each of its 256 invocations four outputs), every blur of the octave in workgroup memory, and writes the
+// octave's two bands and the next octave's input:
+//
+//   E = B∗I (octave 0; later octaves read E as the octave before wrote it), O = B∗E,
+//   T = B∗O, H = B∗T; laplace bands E − O and O − H, gauss bands E and O; E_next = H decimated.
+//
+// The twin of the CPU's streamed engine (src/cpu/stream.rs), stage for stage. Borders are
+// reflect-101 (the mirror without repeating the edge): the tile's halo is loaded with mirrored
+// coordinates, and since B is symmetric every stage computed on the mirrored halo equals the
+// stage's mirror, so the halo of each stage is right too. Octave 0 reads the frame from the
+// input buffer as the camera gave it: f32 bits, or 8- or 16-bit values packed four or two to a
+// word, turned into f32 by a table the host fills with (v / 255) and (v / 65535) as f64 then
+// rounded to f32 (the values the f64 → f32 path would give, bit for bit).
+//
+// z of the dispatch is the frame of the batch.
+
+const T: i32 = 32;
+// Side of the largest stage held: the tile plus a halo of 8 (octave 0's input: four blurs).
+const S: i32 = 48;
+const NONE: u32 = 0xffffffffu;
+
+struct OctaveOp {
+    // Source: input kind (0: f32 plane of `planes`, 1: u8 packed, 2: u16 packed, 3: f32 bits of
+    // `input`), its offset (values) and frame stride (32-bit words) for the input buffer.
+    kind: u32,
+    src: u32,
+    src_frame_words: u32,
+    // Whether the source is I (octave 0: blur it first) or E itself (later octaves).
+    blur_first: u32,
+    // The octave's grid.
+    w: u32,
+    h: u32,
+    // Outputs (planes offsets): band 2o, band 2o + 1 (NONE: no second band), E_next (NONE:
+    // last octave) and its width.
+    band_a: u32,
+    band_b: u32,
+    next: u32,
+    next_w: u32,
+    laplace: u32,
+    frame_stride: u32,
+}
+
+@group(0) @binding(0) var<uniform> op: OctaveOp;
+@group(0) @binding(1) var<storage, read_write> planes: array<f32>;
+@group(0) @binding(2) var<storage, read> input: array<u32>;
+@group(0) @binding(3) var<storage, read> lut: array<f32>;
+
+// I (48²), then O (40²); E (44²), then T (36²); H (32²); a vertical pass (at most 44 x 48).
+// 29.5 KiB in all (lavapipe allows 32).
+var<workgroup> buf_a: array<f32, 2304>;
+var<workgroup> buf_b: array<f32, 1936>;
+var<workgroup> buf_c: array<f32, 1024>;
+var<workgroup> tmp: array<f32, 2112>;
+
+// reflect-101 for any position (the mirror extension is periodic, of period 2n − 2).
+fn mirror(p: i32, n: i32) -> i32 {
+    if p >= 0 && p < n {
+        return p;
+    }
+    if n == 1 {
+        return 0;
+    }
+    let period = 2 * n - 2;
+    var q = p % period;
+    if q < 0 {
+        q += period;
+    }
+    if q >= n {
+        q = period - q;
+    }
+    return q;
+}
+
+// The input kind, fixed when the pipeline is made (one pipeline per kind: the other cases are
+// compiled out). 0: f32 plane of `planes`, 1: u8 packed, 2: u16 packed, 3: f32 bits of `input`.
+override KIND: u32 = 0u;
+
+fn source(frame: u32, x: i32, y: i32) -> f32 {
+    let i = u32(y) * op.w + u32(x);
+    switch KIND {
+        case 1u: {
+            let word = input[frame * op.src_frame_words + (op.src + i) / 4u];
+            return lut[(word >> (8u * ((op.src + i) % 4u))) & 0xffu];
+        }
+        case 2u: {
+            let word = input[frame * op.src_frame_words + (op.src + i) / 2u];
+            return lut[256u + ((word >> (16u * ((op.src + i) % 2u))) & 0xffffu)];
+        }
+        case 3u: {
+            return bitcast<f32>(input[frame * op.src_frame_words + op.src + i]);
+        }
+        default: {
+            return planes[frame * op.frame_stride + op.src + i];
+        }
+    }
+}
+
+// One blur of a square stage of side `side` into the stage of side − 4: the vertical pass into
+// `tmp`, then the horizontal pass, with the integer taps and one exact 1/256 at the end (the
+// CPU's form). A macro-like trio (no branch on the buffers inside the loops: on devices that
+// run a workgroup's invocations as vector lanes a switch costs every case): buf_a → buf_b,
+// buf_b → buf_a, buf_b → buf_c. Every invocation does a share; the barriers are in uniform
+// control flow.
+fn vertical_from_a(side: i32, lid: i32) {
+    for (var i = lid; i < (side - 4) * side; i += 256) {
+        let r = i;
+        tmp[r] = buf_a[r] + buf_a[r + 4 * side]
+            + 4.0 * (buf_a[r + side] + buf_a[r + 3 * side]) + 6.0 * buf_a[r + 2 * side];
+    }
+    workgroupBarrier();
+}
+
+fn vertical_from_b(side: i32, lid: i32) {
+    for (var i = lid; i < (side - 4) * side; i += 256) {
+        let r = i;
+        tmp[r] = buf_b[r] + buf_b[r + 4 * side]
+            + 4.0 * (buf_b[r + side] + buf_b[r + 3 * side]) + 6.0 * buf_b[r + 2 * side];
+    }
+    workgroupBarrier();
+}
+
+fn horizontal(side: i32, i: i32) -> f32 {
+    let out = side - 4;
+    let r = (i / out) * side + i % out;
+    return (tmp[r] + tmp[r + 4] + 4.0 * (tmp[r + 1] + tmp[r + 3]) + 6.0 * tmp[r + 2])
+        * (1.0 / 256.0);
+}
+
+fn blur_a_to_b(side: i32, lid: i32) {
+    vertical_from_a(side, lid);
+    for (var i = lid; i < (side - 4) * (side - 4); i += 256) {
+        buf_b[i] = horizontal(side, i);
+    }
+    workgroupBarrier();
+}
+
+fn blur_b_to_a(side: i32, lid: i32) {
+    vertical_from_b(side, lid);
+    for (var i = lid; i < (side - 4) * (side - 4); i += 256) {
+        buf_a[i] = horizontal(side, i);
+    }
+    workgroupBarrier();
+}
+
+fn blur_b_to_c(side: i32, lid: i32) {
+    vertical_from_b(side, lid);
+    for (var i = lid; i < (side - 4) * (side - 4); i += 256) {
+        buf_c[i] = horizontal(side, i);
+    }
+    workgroupBarrier();
+}
+
+@compute @workgroup_size(256, 1, 1)
+fn octave(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lidx: u32,
+) {
+    let lid = i32(lidx);
+    let frame = wid.z;
+    let w = i32(op.w);
+    let h = i32(op.h);
+    let x0 = i32(wid.x) * T;
+    let y0 = i32(wid.y) * T;
+    // Load the source with its halo: I with 8 (then E = B∗I into buf_b, side 28), or E with
+    // 6 straight into buf_b.
+    if op.blur_first != 0u {
+        for (var i = lid; i < S * S; i += 256) {
+            let y = mirror(y0 - 8 + i / S, h);
+            let x = mirror(x0 - 8 + i % S, w);
+            buf_a[i] = source(frame, x, y);
+        }
+        workgroupBarrier();
+        blur_a_to_b(S, lid);
+    } else {
+        let side = S - 4;
+        for (var i = lid; i < side * side; i += 256) {
+            let y = mirror(y0 - 6 + i / side, h);
+            let x = mirror(x0 - 6 + i % side, w);
+            buf_b[i] = source(frame, x, y);
+        }
+        workgroupBarrier();
+    }
+    // E: buf_b (side 44, halo 6). O = B∗E: buf_a (side 40, halo 4).
+    blur_b_to_a(S - 4, lid);
+    let base = frame * op.frame_stride;
+    let wide = op.band_b != NONE || op.next != NONE;
+    var o_kept: array<f32, 4>;
+    for (var k = 0; k < 4; k++) {
+        let idx = lid + 256 * k;
+        let tx = idx % T;
+        let ty = idx / T;
+        let x = x0 + tx;
+        let y = y0 + ty;
+        let e = buf_b[(ty + 6) * (S - 4) + tx + 6];
+        let o = buf_a[(ty + 4) * (S - 8) + tx + 4];
+        o_kept[k] = o;
+        if x < w && y < h {
+            var a = e;
+            if op.laplace != 0u {
+                a = e - o;
+            }
+            planes[base + op.band_a + u32(y * w + x)] = a;
+        }
+    }
+    if !wide {
+        return;
+    }
+    workgroupBarrier();
+    // T = B∗O: buf_b (side 36, halo 2). H = B∗T: buf_c (side 32).
+    blur_a_to_b(S - 8, lid);
+    blur_b_to_c(S - 12, lid);
+    for (var k = 0; k < 4; k++) {
+        let idx = lid + 256 * k;
+        let tx = idx % T;
+        let ty = idx / T;
+        let x = x0 + tx;
+        let y = y0 + ty;
+        let hv = buf_c[ty * T + tx];
+        if x < w && y < h && op.band_b != NONE {
+            var b = o_kept[k];
+            if op.laplace != 0u {
+                b = o_kept[k] - hv;
+            }
+            planes[base + op.band_b + u32(y * w + x)] = b;
+        }
+        if x < w && y < h && op.next != NONE && x % 2 == 0 && y % 2 == 0 {
+            planes[base + op.next + u32((y / 2) * i32(op.next_w) + x / 2)] = hv;
+        }
+    }
+}
