@@ -25,9 +25,12 @@ failed=0
 echo "kit $(cat "$kit/COMMIT" 2>/dev/null) on $(uname -n), $(date -u +%FT%TZ)"
 
 # 1. Loaders: the system's if it has them, else the carried .debs.
-if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
+# (grep reads the whole list: `grep -q` would stop early and fail the pipe under pipefail.)
+if ! ldconfig -p 2>/dev/null | grep 'libvulkan\.so\.1' > /dev/null; then
+    debs=("$kit"/debs/*.deb)
+    [ -e "${debs[0]}" ] || { echo "STOP: no Vulkan loader here and none in $kit/debs"; exit 3; }
     echo "no Vulkan loader: unpacking the carried ones"
-    for f in "$kit"/debs/*.deb; do dpkg -x "$f" / || { echo "cannot unpack $f"; exit 1; }; done
+    for f in "${debs[@]}"; do dpkg -x "$f" / || { echo "cannot unpack $f"; exit 1; }; done
     ldconfig
 fi
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"

@@ -69,6 +69,28 @@ impl Plane {
         self.data.resize(width * height, 0.0);
     }
 
+    /// The plane resampled to `width` x `height` (bilinear: the `image` crate's Triangle
+    /// filter, in f32).
+    pub fn resampled(&self, width: usize, height: usize) -> Plane {
+        let buf = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_raw(
+            self.width as u32,
+            self.height as u32,
+            self.data.iter().map(|&v| v as f32).collect(),
+        )
+        .expect("a plane holds width · height values");
+        let r = image::imageops::resize(
+            &buf,
+            width as u32,
+            height as u32,
+            image::imageops::FilterType::Triangle,
+        );
+        Plane {
+            width,
+            height,
+            data: r.into_raw().into_iter().map(f64::from).collect(),
+        }
+    }
+
     /// Value at (y, x).
     #[inline]
     pub fn at(&self, y: usize, x: usize) -> f64 {

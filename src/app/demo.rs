@@ -39,23 +39,7 @@ fn view(img: &Plane, x: usize, y: usize, side: usize) -> Plane {
     if side == WIN {
         return c;
     }
-    let buf = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_raw(
-        side as u32,
-        side as u32,
-        c.data.iter().map(|v| *v as f32).collect(),
-    )
-    .expect("buffer size");
-    let r = image::imageops::resize(
-        &buf,
-        WIN as u32,
-        WIN as u32,
-        image::imageops::FilterType::Triangle,
-    );
-    Plane {
-        width: WIN,
-        height: WIN,
-        data: r.into_raw().into_iter().map(f64::from).collect(),
-    }
+    c.resampled(WIN, WIN)
 }
 
 /// Training windows (upper half) and test windows per zoom (lower half) of each texture.

@@ -43,27 +43,6 @@ pub struct Check {
     pub adapter: String,
 }
 
-/// `img` resampled to `width` x `height` (a triangle filter, as a camera's scaler would).
-fn resized(img: &Plane, width: usize, height: usize) -> Plane {
-    let src = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_vec(
-        img.width as u32,
-        img.height as u32,
-        img.data.iter().map(|&v| v as f32).collect(),
-    )
-    .expect("a plane's length is width · height");
-    let out = image::imageops::resize(
-        &src,
-        width as u32,
-        height as u32,
-        image::imageops::FilterType::Triangle,
-    );
-    Plane {
-        width,
-        height,
-        data: out.into_raw().into_iter().map(f64::from).collect(),
-    }
-}
-
 /// Every (size, image) pair, synthetic first, in both pixel forms; `progress` gets each check
 /// as it is made.
 pub fn run(
@@ -87,7 +66,7 @@ pub fn run(
         for (name, img) in &sources {
             let plane = match img {
                 None => crate::app::bench::synthetic_frame(w, h, 7),
-                Some(img) => resized(img, w, h),
+                Some(img) => img.resampled(w, h),
             };
             // The camera form: the plane quantised to 8 bits, and the plane of those values.
             let bytes: Vec<u8> = plane
