@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Throughput of `vctx serve` with 640x480 mono8 frames in the requests (issue 18's benchmark).
 
-    python3 scripts/bench_serve.py target/release/vctx MODEL [--frames 400]
+    python3 scripts/bench_serve.py target/release/vctx MODEL [--frames 400] [--workers N]
 
 Starts the service on TCP and on a Unix socket, and measures, for one client, requests/s with
 raw frames ("bytes": N after the line) and with base64 frames ("data"), then 8 concurrent raw
@@ -14,6 +14,8 @@ import numpy as np
 
 exe, model = sys.argv[1], sys.argv[2]
 frames = int(sys.argv[sys.argv.index("--frames") + 1]) if "--frames" in sys.argv else 400
+# The service's extractor pool (`--workers`; 0: one per two cores).
+workers = sys.argv[sys.argv.index("--workers") + 1] if "--workers" in sys.argv else "0"
 W, H = 640, 480
 rng = np.random.default_rng(1)
 yy, xx = np.mgrid[0:H, 0:W]
@@ -54,7 +56,7 @@ def rate(connect, req, n, clients=1, key=None):
 
 
 def start(args):
-    p = subprocess.Popen([exe, "serve", "--model", model] + args, stderr=subprocess.PIPE)
+    p = subprocess.Popen([exe, "serve", "--model", model, "--workers", workers] + args, stderr=subprocess.PIPE)
     while True:
         line = p.stderr.readline().decode()
         if "listening on" in line:
@@ -85,11 +87,12 @@ def unix():
 res["unix_raw"] = rate(unix, raw_req, frames)
 p.terminate(); p.wait()
 t0 = time.perf_counter()
-sp = subprocess.run([exe, "serve", "--model", model], input=raw_req * frames, capture_output=True)
+sp = subprocess.run([exe, "serve", "--model", model, "--workers", workers], input=raw_req * frames, capture_output=True)
 res["stdin_raw"] = frames / (time.perf_counter() - t0)
 assert sp.stdout.count(b'"ok":true') == frames
 med = lambda v: v[len(v) // 2] * 1e3
 out = {k: round(v, 1) for k, v in res.items()}
+out["workers"] = workers
 out["bench_u8_fps"] = [round(b0["fps"], 1), round(b1["fps"], 1)]
 out["bench_u8_ms_median"] = [round(b0["ms_median"], 3), round(b1["ms_median"], 3)]
 for k, v in LAT.items():

@@ -47,7 +47,7 @@
 //! max_pixels = 16777216   # 4096 x 4096
 //! max_connections = 64
 //! idle_timeout = 300      # seconds without a request before a connection is closed
-//! workers = 0             # decode and extraction threads (0: one per core)
+//! workers = 0             # extractors serving requests at once (0: one per two cores)
 //!
 //! [files]         # the legacy file keys; only from a configuration the operator passes,
 //! use_classifier = "model.vctx"   # never from a model file
@@ -615,7 +615,7 @@ pub struct ServiceConfig {
     pub max_connections: u32,
     /// Seconds a connection may stay silent before it is closed.
     pub idle_timeout: f64,
-    /// Threads decoding frames and extracting features (0: one per core).
+    /// Extractors serving requests at once (0: one per two cores, each of two threads).
     pub workers: u32,
 }
 
