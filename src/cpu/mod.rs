@@ -1,7 +1,7 @@
 //! The CPU feature engine: crop → subsample → pyramid → per-band autocorrelation sums →
 //! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
 //!
-//! Two engines compute the pyramid and sums: the streamed one ([`crate::stream`], half-octave
+//! Two engines compute the pyramid and sums: the streamed one ([`crate::cpu::stream`], half-octave
 //! spacing, the default), which stores only each octave's quarter-size input, and the planar
 //! one (pyramid planes, then sums over fixed row blocks) for octave spacing.
 //!
@@ -145,7 +145,7 @@ impl FramePlan {
 }
 
 /// The threads of an extractor with more than one: the team runs the streamed engine's stripes
-/// (a frame's sections start without a hand-off, see [`crate::team`]), the rayon pool the planar
+/// (a frame's sections start without a hand-off, see [`crate::cpu::team`]), the rayon pool the planar
 /// engine (whose pyramid and sums use rayon), a batch's frames and the finite check.
 struct Workers {
     pool: rayon::ThreadPool,

@@ -308,8 +308,8 @@ fn pyr_down_rows_impl(src: &Plane, y0: usize, out: &mut [f64], tmp: &mut [f64]) 
 }
 
 /// One line of OpenCV's `pyrUp` expansion (unscaled, ×8 of the 1-D result): output sample 2i
-/// is s[i−1] + 6 s[i] + s[i+1], sample 2i+1 is 4 (s[i] + s[i+1]); at the start s[−1] = s[1]
-/// (reflect-101), at the end s[n] = s[n−1] (OpenCV repeats the last sample). `out.len()` may be
+/// is `s[i−1] + 6 s[i] + s[i+1]`, sample 2i+1 is `4 (s[i] + s[i+1])`; at the start
+/// `s[−1] = s[1]` (reflect-101), at the end `s[n] = s[n−1]` (OpenCV repeats the last sample). `out.len()` may be
 /// 2n or 2n − 1.
 fn expand_line(
     get: impl Fn(usize) -> f64,
@@ -463,7 +463,7 @@ pub struct Pyramid {
     height: usize,
     /// The bands, finest first.
     pub bands: Vec<Plane>,
-    /// Gauss levels G_0..G_S (octave: G_0 is the image itself and levels[0] stays empty).
+    /// Gauss levels G_0..G_S (octave: G_0 is the image itself and `levels[0]` stays empty).
     levels: Vec<Plane>,
     /// Per level: B∗G_k (half-octave) or pyr_up(G_{k+1}) (octave).
     n1: Vec<Plane>,

@@ -5,7 +5,7 @@
 use crate::cpu::simd::Portable;
 
 /// The 5x5 register-window kernel for a vector type; plans use it only on AVX-512
-/// ([`super::MaskPlan::uses_window5`]).
+/// (`MaskPlan::window5`).
 pub(super) trait Window5: crate::cpu::simd::Simd {
     /// Sums the full 5x5 table of one reference row (see [`super::window5::window5`]).
     ///

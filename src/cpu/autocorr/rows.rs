@@ -253,7 +253,7 @@ impl RowSums {
         (self.lanes, self.valid) = (None, 0..width - 2 * r);
     }
 
-    /// Sums for rows in `lanes` (the streamed engine's layout, see [`crate::lanes`]). With
+    /// Sums for rows in `lanes` (the streamed engine's layout, see [`crate::cpu::lanes`]). With
     /// `zero` (`border = "zero"`) every column is a reference point and the columns beyond
     /// the row are zero; the caller pushes the r zero rows above and below the band.
     pub(crate) fn for_lanes(

@@ -15,11 +15,11 @@
 //! stage's ring, the image or the octave's input plane) and emits output row y once input row
 //! min(y + 2, h − 1) has arrived (reflect-101 at both ends), with the planar engine's formula
 //! (`pyramid::blur_output_row`), so the bands are bit-identical. Every row is held in the
-//! lane-interleaved layout of [`crate::lanes`] (the image's rows are transposed into it after
+//! lane-interleaved layout of [`crate::cpu::lanes`] (the image's rows are transposed into it after
 //! the first vertical pass), which the sums read without transposing and in which E_{o+1} is
 //! every other vector of H_o. Rows go through the chain a block at a time ([`BLOCK`] input rows:
 //! each stage makes every row the block allows, then the next stage), so that a blur's five
-//! input rows stay in L1 from one output row to the next; rings of [`CAP`] rows suffice.
+//! input rows stay in L1 from one output row to the next; rings of [`stage::CAP`] rows suffice.
 //!
 //! The octaves run one after the other: octave o streams its input through its stages and
 //! writes E_{o+1} (a quarter of its size) to a plane the next octave reads. Each octave is cut
@@ -31,160 +31,17 @@
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
 use crate::cpu::autocorr::{MaskPlan, RowSums};
 use crate::cpu::lanes::{Lanes, MarginRow};
-use crate::cpu::pyramid::reflect101;
 use crate::cpu::simd::align64;
 use crate::cpu::team::Team;
 use crate::frame::Frame;
+use stage::{Kind, Stage, LINE};
 use std::ops::Range;
+
+mod stage;
 
 /// Input rows a stripe takes in per step: each stage in turn makes all the rows they allow
 /// (see [`Stripe::run`]).
 const BLOCK: usize = 16;
-
-/// Output rows a stage keeps. A later stage lags its input by 2 rows (a blur's window), so H_o
-/// runs 8 rows behind E_o (10 from a stripe's first rows), and the band O_o − H_o reads O_o's
-/// rows from where H_o was when the step began: at most a block and 10 rows back from O_o's
-/// newest row, when the block ends the image and every stage catches up. [`Stage::row`]
-/// asserts it. A power of two, so a row's slot is a mask (~2% of a frame over `% (BLOCK + 12)`).
-const CAP: usize = 32;
-const _: () = assert!(CAP.is_power_of_two() && CAP >= BLOCK + 12);
-
-/// f64 values per 64-byte cache line (a row in lanes is whole lines, so every row of an
-/// aligned buffer is aligned: a misaligned 64-byte load spans two lines and costs two).
-const LINE: usize = 8;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Kind {
-    /// B ∗ input, same size.
-    Blur,
-    /// The input rows themselves (E_o for o > 0, read from the plane the octave before wrote).
-    Source,
-}
-
-/// One stage of the chain: its output size and layout, its ring of output rows and the next
-/// row it will emit. A blur stage reads its input rows where they are (the previous stage's
-/// ring, or the image): vertical pass first, then horizontal ([`crate::lanes`]), so it keeps
-/// no ring of its own input.
-#[derive(Clone, Debug)]
-struct Stage {
-    kind: Kind,
-    lanes: Lanes,
-    h: usize,
-    /// The last `CAP` output rows, slot = row % CAP, each starting on a 64-byte line (see
-    /// [`Stage::slot`]); empty for a source stage, whose rows are its input's.
-    out: Vec<f64>,
-    /// The next row to make (`usize::MAX` before the first input row).
-    next: usize,
-}
-
-impl Stage {
-    fn new(kind: Kind, lanes: Lanes, h: usize) -> Stage {
-        Stage {
-            kind,
-            lanes,
-            h,
-            out: match kind {
-                Kind::Blur => vec![0.0; CAP * lanes.len() + LINE],
-                Kind::Source => Vec::new(),
-            },
-            next: usize::MAX,
-        }
-    }
-
-    /// Where row `y`'s slot starts in `out`: the first line-aligned value, then whole lines per
-    /// row. Taken from the pointer each time, so a clone (another allocation) is aligned too.
-    fn slot(&self, y: usize) -> usize {
-        align64(&self.out) + (y % CAP) * self.lanes.len()
-    }
-
-    #[inline(always)]
-    fn row(&self, y: usize) -> &[f64] {
-        debug_assert_eq!(
-            self.kind,
-            Kind::Blur,
-            "a source stage's rows are its input's"
-        );
-        assert!(
-            y < self.next && y + CAP >= self.next,
-            "row {y} is not in the ring (next {}, h {}, {:?})",
-            self.next,
-            self.h,
-            self.lanes
-        );
-        let s = self.slot(y);
-        &self.out[s..s + self.lanes.len()]
-    }
-
-    /// Input row `k` has arrived (rows arrive in order): returns the output rows that can now
-    /// be made (a source stage's row is the input row itself, read where it is).
-    fn accept(&mut self, k: usize) -> Range<usize> {
-        match self.kind {
-            Kind::Source => {
-                self.next = k + 1;
-                k..k + 1
-            }
-            Kind::Blur => {
-                if self.next == usize::MAX {
-                    // The first input row: from the image's top edge every row can be made
-                    // (reflect-101), from inside a stripe only rows with two real rows above.
-                    self.next = if k == 0 { 0 } else { k + 2 };
-                }
-                // Output row y needs input rows y − 2 ..= min(y + 2, h − 1).
-                let end = if k + 1 == self.h {
-                    self.h
-                } else {
-                    (k + 1).saturating_sub(2)
-                };
-                let start = self.next;
-                self.next = end.max(start);
-                start..self.next
-            }
-        }
-    }
-
-    /// The input rows y − 2 ..= y + 2 of output row `y` (reflected here).
-    #[inline(always)]
-    fn inputs<'a>(&self, y: usize, input: impl Fn(usize) -> &'a [f64]) -> [&'a [f64]; 5] {
-        debug_assert_eq!(self.kind, Kind::Blur);
-        let h = self.h;
-        // A macro: `array::map`, or a closure called five times, was left out of line (~2% of
-        // a frame).
-        macro_rules! r {
-            ($d:expr) => {
-                input(reflect101(y as isize + $d, h))
-            };
-        }
-        [r!(-2), r!(-1), r!(0), r!(1), r!(2)]
-    }
-
-    /// Makes output row `y` of a blur stage from `input(row)`, the input rows in its lanes,
-    /// with `margin` for the vertical pass.
-    fn make<'a>(&mut self, y: usize, input: impl Fn(usize) -> &'a [f64], margin: &mut MarginRow) {
-        let rows = self.inputs(y, input);
-        let (lanes, s) = (self.lanes, self.slot(y));
-        assert!(rows.iter().all(|r| r.len() == lanes.len()));
-        let out = &mut self.out[s..s + lanes.len()];
-        // SAFETY: every row and `out` hold `lanes.len()` values (asserted).
-        unsafe {
-            crate::cpu::lanes::blur(lanes, rows.map(|r| r.as_ptr()), margin, out.as_mut_ptr())
-        };
-    }
-
-    /// The same from row-major input rows (the image), with `flat` for the vertical pass
-    /// ([`crate::cpu::lanes::flat_len`] values, zero past the row).
-    fn make_from_image<'a>(
-        &mut self,
-        y: usize,
-        input: impl Fn(usize) -> &'a [f64],
-        flat: &mut [f64],
-        margin: &mut MarginRow,
-    ) {
-        let rows = self.inputs(y, input);
-        let (lanes, s) = (self.lanes, self.slot(y));
-        let out = &mut self.out[s..s + lanes.len()];
-        crate::cpu::lanes::blur_image(lanes, rows, flat, margin, out);
-    }
-}
 
 /// An octave's input rows: the image, or E_{o+1} as the octave before wrote it.
 #[derive(Clone, Copy)]
