@@ -5,7 +5,7 @@ earlier one? Issue 18's "stdin and Unix socket no slower than today".
 
     python3 scripts/bench_serve_paths.py OLD_VCTX NEW_VCTX [--requests 300] [--rounds 3]
 
-Writes a 640x480 PNG and trains a one-class model with OLD (new binaries read old models),
+Writes a 640x480 PNG and trains a two-class model with OLD (new binaries read old models),
 then per round and binary: requests/s on stdin (one process, all requests piped) and on a Unix
 socket (one client, a request at a time). Prints one JSON line with every round's figures and
 the per-round ratios new/old.
@@ -32,10 +32,12 @@ def png(path, a):
     open(path, "wb").write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
 
 
-os.makedirs(os.path.join(tmp, "set", "a"))
+# Two classes (classify needs two): the pattern and its transpose-like flips.
+for c, variants in (("a", (px, px[::-1])), ("b", (px[:, ::-1], px[::-1, ::-1]))):
+    os.makedirs(os.path.join(tmp, "set", c))
+    for i, v in enumerate(variants):
+        png(os.path.join(tmp, "set", c, f"{i}.png"), np.ascontiguousarray(v))
 frame = os.path.join(tmp, "set", "a", "0.png")
-png(frame, px)
-png(os.path.join(tmp, "set", "a", "1.png"), px[::-1].copy())
 model = os.path.join(tmp, "m.vctx")
 subprocess.run([old, "train", "--labels", os.path.join(tmp, "set"), "--model", model], check=True, capture_output=True)
 req = (json.dumps({"mode": "classify", "image": frame}) + "\n").encode()
