@@ -608,6 +608,64 @@ fn striped_frames_do_not_depend_on_the_thread_count() {
     }
 }
 
+/// Frames wider than a column strip (1703 columns: three strips at octave 0, two at octave 1,
+/// E_o handed on row-major) give the same bits on one and two threads, from a mono8 frame
+/// (converted a strip at a time, with a row stride and a crop) and from the f64 plane of the
+/// same values, for the default, the zero border with a crop, acv and 5x5. (The values
+/// themselves are checked against the planar engine at every option by the streamed engine's
+/// unit test, with strips of 24 columns.)
+#[test]
+fn column_strips_do_not_depend_on_threads_or_pixel_type() {
+    let (w, h, stride) = (1703, 131, 1710);
+    let mut s = 77u64;
+    let px: Vec<u8> = (0..stride * h)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 56) as u8
+        })
+        .collect();
+    let frame = vctx::Frame::mono8(w, h, stride, &px).unwrap();
+    let plane = Plane {
+        width: w,
+        height: h,
+        data: (0..h)
+            .flat_map(|y| {
+                px[y * stride..y * stride + w]
+                    .iter()
+                    .map(|&v| v as f64 / 255.0)
+            })
+            .collect(),
+    };
+    let configs = [
+        FeatureConfig::default(),
+        FeatureConfig {
+            border: Border::Zero,
+            crop: [3, 0, 2, 1],
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            features: FeatureKind::Acv,
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            grid: Grid::G5x5,
+            scales: 5,
+            ..FeatureConfig::default()
+        },
+    ];
+    for cfg in configs {
+        let mut one = CpuExtractor::with_threads(&cfg, 1).unwrap();
+        let mut two = CpuExtractor::with_threads(&cfg, 2).unwrap();
+        let a = one.extract(&plane).unwrap();
+        assert!(a.iter().all(|v| v.is_finite()), "{cfg:?}");
+        assert_eq!(two.extract(&plane).unwrap(), a, "{cfg:?}");
+        assert_eq!(one.extract_frame(&frame).unwrap(), a, "{cfg:?} mono8");
+        assert_eq!(two.extract_frame(&frame).unwrap(), a, "{cfg:?} mono8");
+    }
+}
+
 /// The table-free mask count (used per frame by the length checks) is the table's length for
 /// every grid and every set of orders, repeated or unsorted ones included.
 #[test]

@@ -292,15 +292,23 @@ pub(crate) fn blur_image(
     }
 }
 
-/// Σ over the columns below w of `row` − `minus` (or `row`), rows in `lanes`: four vector
-/// partial sums over the vectors whose lanes all hold columns below w, then the lanes, then
-/// the rest one value at a time (a fixed order, whatever the thread count).
-pub(crate) fn row_sum(lanes: Lanes, row: &[f64], minus: Option<&[f64]>) -> f64 {
+/// Σ over the columns `cols` (below w) of `row` − `minus` (or `row`), rows in `lanes`: four
+/// vector partial sums over the vectors whose lanes all hold columns in `cols`, then the
+/// lanes, then the rest one value at a time (a fixed order, whatever the thread count).
+pub(crate) fn row_sum(
+    lanes: Lanes,
+    row: &[f64],
+    minus: Option<&[f64]>,
+    cols: std::ops::Range<usize>,
+) -> f64 {
     let n = lanes.len();
     assert!(row.len() >= n && minus.is_none_or(|b| b.len() >= n));
     let (w, m) = (lanes.w, lanes.m);
-    // Vectors below `full` hold a column below w in every lane.
-    let full = w.saturating_sub((LANES - 1) * m).min(m);
+    assert!(cols.end <= w);
+    // Vectors `start .. full` hold a column of `cols` in every lane (lane 0's first is
+    // cols.start, lane 7's last cols.end − 1).
+    let start = cols.start.min(m);
+    let full = cols.end.saturating_sub((LANES - 1) * m).min(m).max(start);
     let mut vectors = [0.0; LANES];
     let (r, b, v) = (
         row.as_ptr(),
@@ -310,11 +318,11 @@ pub(crate) fn row_sum(lanes: Lanes, row: &[f64], minus: Option<&[f64]>) -> f64 {
     // SAFETY: `full` ≤ m vectors of both rows (asserted); the kernels only use features
     // isa() found.
     unsafe {
-        with_simd!(unsafe fn go(r: *const f64, b: Option<*const f64>, full: usize, v: *mut f64) {
+        with_simd!(unsafe fn go(r: *const f64, b: Option<*const f64>, start: usize, full: usize, v: *mut f64) {
             S => {
                 let mut acc = [S::zero(); 4];
                 let minus_one = S::load([-1.0; LANES].as_ptr());
-                for j in 0..full {
+                for j in start..full {
                     let x = S::load(r.add(j * LANES));
                     // a − b as a + (−1)·b: rounded once, so the bits of a − b.
                     let x = match b {
@@ -329,7 +337,10 @@ pub(crate) fn row_sum(lanes: Lanes, row: &[f64], minus: Option<&[f64]>) -> f64 {
     }
     let mut total: f64 = vectors.iter().sum();
     for l in 0..LANES {
-        for j in full..m.min(w.saturating_sub(l * m)) {
+        // Lane l's columns of `cols` outside the vectors summed: before `start`, from `full`.
+        let lo = cols.start.saturating_sub(l * m).min(m);
+        let hi = cols.end.saturating_sub(l * m).min(m);
+        for j in (lo..start.min(hi)).chain(full.max(lo)..hi) {
             let i = j * LANES + l;
             total += match minus {
                 Some(b) => row[i] - b[i],
@@ -354,6 +365,82 @@ pub(crate) fn decimate(src: &[f64], dst: &mut [f64]) {
                 }
             }
         })
+    }
+}
+
+/// Values of the scratch row [`decimate_row_major`] needs for `lanes`.
+pub(crate) fn half_len(lanes: Lanes) -> usize {
+    LANES * (lanes.m / 2).next_multiple_of(LANES)
+}
+
+/// Decimation into a row-major row: `dst[(x0 + c) / 2]` = column c of `row` (in `lanes`, m
+/// even), for the even columns c of `own` (x0 and own.start even). The even vectors are the
+/// even columns in half-width lanes ([`decimate`]); 8x8 transposes of them give the half row
+/// row-major in `half` ([`half_len`] values), whose columns of `own` are then copied.
+pub(crate) fn decimate_row_major(
+    lanes: Lanes,
+    row: &[f64],
+    own: std::ops::Range<usize>,
+    x0: usize,
+    half: &mut [f64],
+    dst: &mut [f64],
+) {
+    let (m, n) = (lanes.m, lanes.m / 2);
+    assert!(m.is_multiple_of(2) && x0.is_multiple_of(2) && own.start.is_multiple_of(2));
+    assert!(row.len() >= lanes.len() && own.end <= lanes.w && half.len() >= half_len(lanes));
+    let (lo, hi) = (own.start / 2, own.end.div_ceil(2));
+    assert!(x0 / 2 + hi <= dst.len());
+    let (r, hp) = (row.as_ptr(), half.as_mut_ptr());
+    // SAFETY: the vectors read are even vectors below m (clamped), the blocks written are
+    // inside `half` (half_len: n rounded up to whole blocks, per lane), and the kernels only
+    // use features isa() found.
+    unsafe {
+        with_simd!(unsafe fn go(r: *const f64, n: usize, hp: *mut f64) {
+            S => {
+                let mut block = [0.0; LANES * LANES];
+                for j0 in (0..n).step_by(LANES) {
+                    // Vector j0 + k of the half row (even vector 2(j0 + k) of the row) holds
+                    // column l·n + j0 + k in lane l: transposed, lane l's eight columns.
+                    let src = std::array::from_fn(|k| r.add(2 * (j0 + k).min(n - 1) * LANES));
+                    S::transpose8(src, None, block.as_mut_ptr());
+                    let k = (n - j0).min(LANES);
+                    for l in 0..LANES {
+                        std::ptr::copy_nonoverlapping(block.as_ptr().add(l * LANES), hp.add(l * n + j0), k);
+                    }
+                }
+            }
+        })
+    }
+    dst[x0 / 2 + lo..x0 / 2 + hi].copy_from_slice(&half[lo..hi]);
+}
+
+/// A row-major row (`lanes.w` values) into `out` (`lanes.len()` values) in `lanes`: copied
+/// into `flat` ([`flat_len`] values, zero from column w on), then 8x8 transposes into `t` (whole
+/// blocks) and the row into `out`.
+pub(crate) fn copy_image_row(
+    lanes: Lanes,
+    row: &[f64],
+    flat: &mut [f64],
+    t: &mut MarginRow,
+    out: &mut [f64],
+) {
+    let (w, m) = (lanes.w, lanes.m);
+    assert!(row.len() == w && flat.len() >= flat_len(lanes) && out.len() >= lanes.len());
+    assert!(t.data.len() >= MarginRow::len_for(m));
+    flat[..w].copy_from_slice(row);
+    let (f, tp) = (flat.as_ptr(), t.origin());
+    // SAFETY: `flat` holds whole blocks of every lane (flat_len), `t` whole blocks of m
+    // vectors; the kernels only use features isa() found.
+    unsafe {
+        with_simd!(unsafe fn go(f: *const f64, m: usize, tp: *mut f64) {
+            S => {
+                for j0 in (0..m).step_by(LANES) {
+                    let src = std::array::from_fn(|l| f.add(l * m + j0));
+                    S::transpose8(src, None, tp.add(j0 * LANES));
+                }
+            }
+        });
+        out[..lanes.len()].copy_from_slice(std::slice::from_raw_parts(tp, lanes.len()));
     }
 }
 
@@ -484,6 +571,56 @@ mod tests {
             decimate(&from_row_major(lanes, &row), &mut half);
             let want: Vec<f64> = row.iter().step_by(2).copied().collect();
             assert_eq!(to_row_major(lanes.half(), &half), want, "{w} in {m}");
+        }
+    }
+
+    /// A column strip's pieces: the row-major copy into lanes, the decimation back into a
+    /// row-major row (only the owned columns written) and the column-ranged row sum.
+    #[test]
+    fn strips_copy_decimate_and_sum_their_columns() {
+        for &(w, m) in &SHAPES {
+            let lanes = Lanes::new(w, m);
+            let row = noise(w, 7 * w as u64);
+            let mut flat = vec![0.0; flat_len(lanes)];
+            let mut t = MarginRow::new(m);
+            let mut got = vec![f64::NAN; lanes.len()];
+            copy_image_row(lanes, &row, &mut flat, &mut t, &mut got);
+            assert_eq!(to_row_major(lanes, &got), row, "{w} in {m}");
+            let minus = noise(lanes.len(), 3);
+            for cols in [0..w, 1..w, 0..w - 1, w / 3..w / 2, 2..2, w - 1..w] {
+                let want: f64 = cols
+                    .clone()
+                    .map(|c| got[lanes.at(c)] - minus[lanes.at(c)])
+                    .sum();
+                let sum = row_sum(lanes, &got, Some(&minus), cols.clone());
+                assert!(
+                    (sum - want).abs() <= 1e-13 * w as f64,
+                    "{w} in {m} {cols:?}"
+                );
+            }
+            if m % 2 == 1 {
+                continue;
+            }
+            for (x0, own) in [
+                (0, 0..w),
+                (2, 2..w),
+                (4, 2..w.max(3) - 1),
+                (6, 0..(w / 2) & !1),
+            ] {
+                if own.start >= own.end || own.start % 2 == 1 {
+                    continue;
+                }
+                let mut half = vec![0.0; half_len(lanes)];
+                let n = (x0 + w).div_ceil(2);
+                let mut dst = vec![f64::NAN; n];
+                decimate_row_major(lanes, &got, own.clone(), x0, &mut half, &mut dst);
+                for (i, v) in dst.iter().enumerate() {
+                    match (2 * i).checked_sub(x0).filter(|c| own.contains(c)) {
+                        Some(c) => assert_eq!(v.to_bits(), row[c].to_bits(), "{w} in {m} x0 {x0}"),
+                        None => assert!(v.is_nan(), "{w} in {m} x0 {x0}: {i} written"),
+                    }
+                }
+            }
         }
     }
 

@@ -5,7 +5,7 @@
 use super::autocorr::{block_sum_squares, block_sums, MaskPlan, RowBlock};
 use super::isa;
 use super::pyramid::Pyramid;
-use super::stream::{stripe_count, Image, Streamed};
+use super::stream::{column_strips, stripe_count, Image, Streamed, STRIP};
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Grid, Intensity, ScaleDist};
 use crate::masks::mask_table;
 use crate::{Frame, Plane};
@@ -44,11 +44,13 @@ fn max_rel_err(a: &[f64], b: &[f64], floor: f64) -> (f64, usize) {
 /// and acv (centred by each band's mean, taken in a first pass), both borders, both filters, 1 to 7 scales, Σ b² on, both grids, the smallest accepted size,
 /// odd sizes and frames tall enough to be cut into 2 and 4 stripes (whose halos and shares of
 /// each band's reference rows, and with the zero border the zero rows above and below, must
-/// add up to exactly the whole band).
+/// add up to exactly the whole band), and frames wide enough (or strips narrow enough) to be
+/// cut into column strips (whose halos and shares of the reference columns must too).
 #[test]
 fn streamed_engine_equals_planar_pyramid_and_block_sums() {
     let mut seed = 500;
     let mut stripes_seen = std::collections::BTreeSet::new();
+    let (mut copied, mut striped_deep) = (false, false);
     for grid in [Grid::G3x3, Grid::G5x5] {
         let r = grid.radius();
         let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), r);
@@ -73,15 +75,25 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     (mw.max(65), mh.max(41)),
                     (mw.max(160), mh.max(120)),
                     (mw.max(161), mh.max(121)),
+                    // Three column strips at octave 0, one (copied from row-major) at 1.
+                    (mw.max(1283), mh.max(29)),
                 ];
                 let kinds = [FeatureKind::Acf, FeatureKind::Acv];
                 let borders = [Border::Valid, Border::Zero];
+                // Column strips of the default width, and of 24 columns (halos wider than
+                // the strips' lanes, strips at every octave of a small frame).
+                let strips = [STRIP, 24];
                 let runs = sizes.into_iter().flat_map(|s| {
-                    kinds
-                        .into_iter()
-                        .flat_map(move |k| borders.into_iter().map(move |b| (s, k, b)))
+                    kinds.into_iter().flat_map(move |k| {
+                        borders.into_iter().flat_map(move |b| {
+                            strips
+                                .into_iter()
+                                .filter(move |&c| c == STRIP || column_strips(s.0, c) > 1)
+                                .map(move |c| (s, k, b, c))
+                        })
+                    })
                 });
-                for ((w, h), features, border) in runs {
+                for ((w, h), features, border, strip) in runs {
                     seed += 1;
                     let img = random_plane(w, h, seed);
                     let cfg = FeatureConfig {
@@ -90,9 +102,18 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                         intensity: Intensity::Rms,
                         ..cfg.clone()
                     };
-                    let mut st = Streamed::new(&cfg, w, h, &plan);
+                    let mut st = Streamed::with_strips(&cfg, w, h, &plan, strip);
                     assert_eq!(st.stripes(), stripe_count(h));
                     stripes_seen.insert(st.stripes());
+                    let columns = st.columns();
+                    let mut w_o = w;
+                    for &c in &columns {
+                        assert_eq!(c, column_strips(w_o, strip));
+                        w_o = w_o.div_ceil(2);
+                    }
+                    // A striped octave followed by one streamed whole (E_o copied into lanes).
+                    copied |= columns.windows(2).any(|p| p[0] > 1 && p[1] == 1);
+                    striped_deep |= columns.len() > 2 && columns[2] > 1;
                     let mut got = vec![0.0; scales as usize * stride];
                     st.run(
                         Image {
@@ -183,6 +204,7 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
         }
     }
     assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
+    assert!(copied && striped_deep);
 }
 
 /// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask

@@ -275,6 +275,15 @@ impl RowSums {
         sums
     }
 
+    /// Sums only the reference points of the columns `valid` (a column strip's own), within
+    /// the ones [`Self::for_lanes`] chose.
+    pub(crate) fn restrict(&mut self, valid: std::ops::Range<usize>) {
+        assert!(
+            self.lanes.is_some() && valid.start >= self.valid.start && valid.end <= self.valid.end
+        );
+        self.valid = valid;
+    }
+
     /// The buffer for m vectors per lane.
     fn lay_out(&mut self, plan: &MaskPlan, width: usize, m: usize, squares: bool) {
         let r = plan.radius;

@@ -26,18 +26,27 @@
 //! into a fixed number of horizontal stripes ([`stripe_count`]) that run on the thread pool:
 //! each reads the input rows its stages need (a halo of ~10 rows, reflect-101 only at the
 //! image's own edges), sums its share of the octave's bands' reference rows and writes its
-//! share of E_{o+1}; the stripes' sums are added in order.
+//! share of E_{o+1}; the stripes' sums are added in order. An octave wider than 5/4 of
+//! [`STRIP`] columns is also cut into column strips ([`column_strips`]), so that a row of every
+//! stage stays a few KB: each strip reads its columns with a halo (each blur spoils the two
+//! outermost columns of a strip cut inside the image, a band's windows reach r further), sums
+//! only the reference points of the columns it owns, and writes its even columns of E_{o+1},
+//! which is then row-major; the next octave copies its rows into its own lanes
+//! ([`stage::Kind::Copy`]). A stripe runs its strips in turn, on one set of rings.
 
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
 use crate::cpu::autocorr::{MaskPlan, RowSums};
-use crate::cpu::lanes::{Lanes, MarginRow};
+use crate::cpu::lanes::{Lanes, MarginRow, MARGIN};
 use crate::cpu::simd::align64;
+use crate::cpu::simd::LANES;
 use crate::cpu::team::Team;
 use crate::frame::Frame;
 use stage::{Kind, Stage, LINE};
 use std::ops::Range;
+use stripe::{input_rows, Stripe};
 
 mod stage;
+mod stripe;
 
 /// Input rows a stripe takes in per step: each stage in turn makes all the rows they allow
 /// (see [`Stripe::run`]).
@@ -62,6 +71,16 @@ impl<'a> Rows<'a> {
     fn row(self, y: usize) -> &'a [f64] {
         &self.data[y * self.stride..y * self.stride + self.width]
     }
+
+    /// Columns `x0 .. x0 + width` of every row.
+    fn columns(self, x0: usize, width: usize) -> Rows<'a> {
+        assert!(x0 + width <= self.width);
+        Rows {
+            data: &self.data[x0..],
+            stride: self.stride,
+            width,
+        }
+    }
 }
 
 /// The base image of a frame: `width` x `height` pixels of `frame` from column `x0` and row
@@ -79,27 +98,34 @@ pub(crate) struct Image<'a> {
 /// arrived and reads rows y − 2 ..= y + 2, so the newest five rows are ever read.
 const CONVERTED: usize = 8;
 
-/// E_{o+1}, the next octave's input, in its lanes: rows on whole 64-byte lines, so that the
-/// next octave's blurs read them in place as aligned vectors (a stage copying them into a ring
-/// was ~2% of a 640x480 frame).
+/// E_{o+1}, the next octave's input. When both octaves are streamed whole it is in the next
+/// octave's lanes: rows on whole 64-byte lines, so that the next octave's blurs read them in
+/// place as aligned vectors (a stage copying them into a ring was ~2% of a 640x480 frame).
+/// After an octave cut into column strips it is row-major (each strip writes its columns),
+/// and the next octave copies rows into its lanes ([`Kind::Copy`]).
 #[derive(Clone, Debug)]
 struct NextInput {
     data: Vec<f64>,
-    lanes: Lanes,
+    /// Values per row: the lanes' length, or the width.
+    stride: usize,
     height: usize,
 }
 
 impl NextInput {
-    fn new(lanes: Lanes, height: usize) -> NextInput {
+    fn lanes(lanes: Lanes, height: usize) -> NextInput {
+        Self::row_major(lanes.len(), height)
+    }
+
+    fn row_major(stride: usize, height: usize) -> NextInput {
         NextInput {
-            data: vec![0.0; lanes.len() * height + LINE],
-            lanes,
+            data: vec![0.0; stride * height + LINE],
+            stride,
             height,
         }
     }
 
     fn stride(&self) -> usize {
-        self.lanes.len()
+        self.stride
     }
 
     /// The rows, from the first line-aligned value.
@@ -131,6 +157,22 @@ struct Tap {
 /// Most stripes an octave is cut into.
 const MAX_STRIPES: usize = 16;
 
+/// Columns of a column strip: an octave wider than 5/4 of this is cut into strips of about
+/// this many columns ([`column_strips`]), so that a blur's five input rows and a band's
+/// window rows stay in L1 (48 KB here): at 1280 and 1920 columns they did not, and a pixel
+/// cost 1.3–1.7 times one of a 640-wide frame.
+pub(crate) const STRIP: usize = 640;
+
+/// Column strips for an octave `width` columns wide, with strips of about `strip` columns:
+/// fixed by the size alone, like [`stripe_count`].
+pub(crate) fn column_strips(width: usize, strip: usize) -> usize {
+    if width <= strip + strip / 4 {
+        1
+    } else {
+        width.div_ceil(strip)
+    }
+}
+
 /// Stripes for an octave whose input is `height` rows: fixed by the size alone, never by the
 /// thread count, so the summation order (and every bit of the result) does not depend on
 /// `--threads`. Two stripes from 96 rows (so two cores share even a 320x240 frame), then one
@@ -160,35 +202,9 @@ struct Work<'a> {
     means: Option<&'a [f64]>,
 }
 
-/// One horizontal stripe of an octave: its own stages and sums, the input rows it reads, per
-/// band the reference rows it sums, and the rows of the next octave's input it writes (the
-/// stripes partition each band's valid rows and the next input's rows).
-#[derive(Clone, Debug)]
-struct Stripe {
-    stages: Vec<Stage>,
-    /// The blurs' vertical pass: in lanes with margins, and (octave 0, whose input is the
-    /// image) row-major first.
-    margin: MarginRow,
-    flat: Vec<f64>,
-    /// Octave 0, an image whose rows are converted: the last [`CONVERTED`] rows, row-major.
-    converted: Vec<f64>,
-    sums: Vec<RowSums>,
-    /// A zero row (zero border only), the sums' row index of band row 0, and per band the
-    /// sums' zero rows above and below the band that this stripe's windows reach.
-    zeros: Vec<f64>,
-    pad: usize,
-    lead: Vec<Range<usize>>,
-    trail: Vec<Range<usize>>,
-    /// Per band, the rows it sums for the band's mean (acv; the stripes partition the band).
-    mean_rows: Vec<Range<usize>>,
-    input: Range<usize>,
-    refs: Vec<Range<usize>>,
-    sink: Range<usize>,
-}
-
-/// A stripe's work in one frame: the stripe, its partial sums and its rows of E_{o+1} (taken
-/// by the member of the team that runs it).
-type StripeJob<'a> = Option<(&'a mut Stripe, &'a mut [f64], &'a mut [f64])>;
+/// A stripe's work in one frame: the stripe's column strips, their partial sums and its rows
+/// of E_{o+1} (taken by the member of the team that runs it).
+type StripeJob<'a> = Option<(&'a mut [Stripe], &'a mut [f64], &'a mut [f64])>;
 
 /// One octave o of the chain: stages E_o, O_o, T_o, H_o (as many as the bands need), bands 2o
 /// and 2o + 1, and (when a further octave is needed) E_{o+1} = H_o decimated, written to a
@@ -197,11 +213,15 @@ type StripeJob<'a> = Option<(&'a mut Stripe, &'a mut [f64], &'a mut [f64])>;
 /// need ~50 at six scales).
 #[derive(Clone, Debug)]
 struct Octave {
+    /// The octave's size, and its column strips.
+    size: (usize, usize),
+    columns: usize,
     /// Band taps, as local stage indices, and the bands' global indices.
     taps: Vec<Tap>,
     bands: Range<usize>,
     /// Per local stage: the (local) bands whose rows it completes.
     triggers: Vec<Vec<usize>>,
+    /// Per stripe, its column strips, left to right.
     stripes: Vec<Stripe>,
     /// E_{o+1}, when a further octave is needed.
     next: Option<NextInput>,
@@ -227,6 +247,18 @@ impl Streamed {
     /// The engine for `scales` half-octave bands of `width` x `height` base images (sizes are
     /// checked by [`crate::FeatureSpec`]: every band is wider and taller than the window).
     pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed {
+        Self::with_strips(cfg, width, height, plan, STRIP)
+    }
+
+    /// [`Self::new`] with column strips of about `strip` columns ([`column_strips`]; the tests
+    /// cut small frames into many).
+    pub(crate) fn with_strips(
+        cfg: &FeatureConfig,
+        width: usize,
+        height: usize,
+        plan: &MaskPlan,
+        strip: usize,
+    ) -> Streamed {
         let (filter, scales, border) = (cfg.filter, cfg.scales as usize, cfg.border);
         let squares = cfg.intensity == Intensity::Rms;
         assert!(Self::supports(cfg) && scales >= 1);
@@ -238,7 +270,9 @@ impl Streamed {
         let laplace = filter == Filter::Laplace;
         let stride = plan.len() + 1;
         let count = scales.div_ceil(2);
-        let mut lanes = Lanes::new(width, Lanes::first_octave(width, count));
+        // The layout of an octave streamed whole, when the octave before it was too (E_o in
+        // lanes, every other vector of H_{o−1}).
+        let mut whole: Option<Lanes> = None;
         let (mut w, mut h) = (width, height);
         let mut octaves = Vec::with_capacity(count);
         for o in 0..count {
@@ -254,7 +288,19 @@ impl Streamed {
                 })
                 .collect();
             let more = o + 1 < count;
-            // Stage 0 is E_o: a blur of the image for o = 0, the plane E_o otherwise.
+            let columns = column_strips(w, strip);
+            // Stage 0 is E_o: a blur of the image for o = 0; otherwise the plane E_o, read in
+            // place when it is in this octave's lanes, else copied into them a row at a time.
+            let first = match (o, whole) {
+                (0, _) => Kind::Blur,
+                (_, Some(_)) => Kind::Source,
+                (_, None) => Kind::Copy,
+            };
+            // The lanes of an octave streamed whole: even at every octave decimated in lanes.
+            // A striped octave writes E_{o+1} row-major (its strips' columns), so the next
+            // octave starts a layout of its own.
+            let lanes_whole = (columns == 1)
+                .then(|| whole.unwrap_or_else(|| Lanes::new(w, Lanes::first_octave(w, count - o))));
             let used = if more {
                 4
             } else {
@@ -264,144 +310,152 @@ impl Streamed {
                     .max()
                     .unwrap_or(0)
             };
-            let stages: Vec<Stage> = (0..used)
-                .map(|t| {
-                    let kind = if t == 0 && o > 0 {
-                        Kind::Source
-                    } else {
-                        Kind::Blur
-                    };
-                    Stage::new(kind, lanes, h)
-                })
-                .collect();
             let mut triggers = vec![Vec::new(); used];
             for (b, t) in taps.iter().enumerate() {
                 triggers[t.right.unwrap_or(t.left)].push(b);
             }
+            // A strip reads `halo` columns either side of the ones it owns: each blur spoils
+            // its 2 outermost columns (reflected at the strip's cut, not the image's edge), and
+            // a band's windows reach r further. Even, so that the strip's columns keep their
+            // parity (E_{o+1} takes the even ones).
+            let blurs = used - (first != Kind::Blur) as usize;
+            let halo = (2 * blurs + r).next_multiple_of(2);
             let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
             let n = stripe_count(h);
-            let stripes = (0..n)
-                .map(|i| {
-                    // Reference rows [r, h + 2 pad − r) of the sums (band rows [r, h − r), or
-                    // all with the zero border) and next-input rows [0, nh), cut
-                    // proportionally.
-                    let refs: Vec<Range<usize>> = taps
-                        .iter()
-                        .map(|_| {
-                            let v = h + 2 * pad - 2 * r;
-                            r + v * i / n..r + v * (i + 1) / n
-                        })
-                        .collect();
-                    // The sums' rows of each band's windows, and of those the zero rows above
-                    // and below the band.
-                    let window = |rows: &Range<usize>| rows.start - r..rows.end + r;
-                    let lead = refs.iter().map(|rows| match rows.is_empty() {
-                        true => 0..0,
-                        false => window(rows).start..pad.max(window(rows).start),
-                    });
-                    let lead: Vec<Range<usize>> = lead.collect();
-                    let trail = refs.iter().map(|rows| match rows.is_empty() {
-                        true => 0..0,
-                        false => (h + pad).min(window(rows).end)..window(rows).end,
-                    });
-                    let trail: Vec<Range<usize>> = trail.collect();
-                    // The band rows whose sum this stripe adds to the band's mean (acv): the
-                    // stripes' reference rows, the first and last stretched to the band's ends.
-                    let mean_rows = refs
-                        .iter()
-                        .map(|rows| match (i == 0, i + 1 == n) {
-                            (true, true) => 0..h,
-                            (true, false) => 0..rows.end - pad,
-                            (false, true) => rows.start - pad..h,
-                            (false, false) => rows.start - pad..rows.end - pad,
-                        })
-                        .collect();
-                    let sink = if more {
-                        nh * i / n..nh * (i + 1) / n
-                    } else {
-                        0..0
+            let mut stripes = Vec::with_capacity(n * columns);
+            let strip_lanes = |j: usize| {
+                // Owned columns [c_j, c_j+1), cut at even columns; read with the halo.
+                let cut = |j: usize| (w * j / columns) & !1;
+                let own = match j + 1 == columns {
+                    true => cut(j)..w,
+                    false => cut(j)..cut(j + 1),
+                };
+                let (x0, end) = (own.start.saturating_sub(halo), (own.end + halo).min(w));
+                // A strip's m is even: E_{o+1} is made from its even vectors.
+                let lanes = lanes_whole.unwrap_or_else(|| {
+                    let m = (end - x0).div_ceil(LANES).max(MARGIN).next_multiple_of(2);
+                    Lanes::new(end - x0, m)
+                });
+                (own, x0, lanes)
+            };
+            let widest = (0..columns)
+                .map(|j| strip_lanes(j).2.len())
+                .max()
+                .unwrap_or(0);
+            for i in 0..n {
+                // Reference rows [r, h + 2 pad − r) of the sums (band rows [r, h − r), or all
+                // with the zero border) and next-input rows [0, nh), cut proportionally.
+                let refs: Vec<Range<usize>> = taps
+                    .iter()
+                    .map(|_| {
+                        let v = h + 2 * pad - 2 * r;
+                        r + v * i / n..r + v * (i + 1) / n
+                    })
+                    .collect();
+                // The sums' rows of each band's windows, and of those the zero rows above and
+                // below the band.
+                let window = |rows: &Range<usize>| rows.start - r..rows.end + r;
+                let lead = refs.iter().map(|rows| match rows.is_empty() {
+                    true => 0..0,
+                    false => window(rows).start..pad.max(window(rows).start),
+                });
+                let lead: Vec<Range<usize>> = lead.collect();
+                let trail = refs.iter().map(|rows| match rows.is_empty() {
+                    true => 0..0,
+                    false => (h + pad).min(window(rows).end)..window(rows).end,
+                });
+                let trail: Vec<Range<usize>> = trail.collect();
+                // The band rows whose sum this stripe adds to the band's mean (acv): the
+                // stripes' reference rows, the first and last stretched to the band's ends.
+                let mean_rows: Vec<Range<usize>> = refs
+                    .iter()
+                    .map(|rows| match (i == 0, i + 1 == n) {
+                        (true, true) => 0..h,
+                        (true, false) => 0..rows.end - pad,
+                        (false, true) => rows.start - pad..h,
+                        (false, false) => rows.start - pad..rows.end - pad,
+                    })
+                    .collect();
+                let sink = if more {
+                    nh * i / n..nh * (i + 1) / n
+                } else {
+                    0..0
+                };
+                let input = input_rows(&taps, &refs, &sink, used, first, r, pad, h);
+                for j in 0..columns {
+                    let (own, x0, lanes) = strip_lanes(j);
+                    // The stripe's first strip holds rings for the widest (see Stage::lend).
+                    let len = match j {
+                        0 => widest,
+                        _ => 0,
                     };
-                    // The rows each stage must make, back from the bands and the sink.
-                    let mut need: Vec<Option<Range<usize>>> = vec![None; used];
-                    let widen =
-                        |need: &mut Vec<Option<Range<usize>>>, s: usize, rows: Range<usize>| {
-                            if rows.is_empty() {
-                                return;
-                            }
-                            need[s] = Some(match need[s].take() {
-                                Some(old) => old.start.min(rows.start)..old.end.max(rows.end),
-                                None => rows,
-                            });
-                        };
-                    for (t, rows) in taps.iter().zip(&refs) {
-                        if rows.is_empty() {
-                            continue;
-                        }
-                        let band =
-                            (rows.start - r).saturating_sub(pad)..(rows.end + r - pad).min(h);
-                        widen(&mut need, t.left, band.clone());
-                        if let Some(right) = t.right {
-                            widen(&mut need, right, band);
-                        }
-                    }
-                    if !sink.is_empty() {
-                        widen(&mut need, 3, 2 * sink.start..(2 * sink.end - 1).min(h));
-                    }
-                    let mut input = 0..0;
-                    for t in (0..used).rev() {
-                        let Some(rows) = need[t].clone() else {
-                            continue;
-                        };
-                        let want = match stages[t].kind {
-                            Kind::Blur => rows.start.saturating_sub(2)..(rows.end + 2).min(h),
-                            Kind::Source => rows,
-                        };
-                        match t {
-                            0 => input = want,
-                            _ => widen(&mut need, t - 1, want),
-                        }
-                    }
-                    Stripe {
-                        stages: stages.clone(),
+                    let stages: Vec<Stage> = (0..used)
+                        .map(|t| match t {
+                            0 => Stage::new(first, lanes, h, len),
+                            _ => Stage::new(Kind::Blur, lanes, h, len),
+                        })
+                        .collect();
+                    // The reference columns this strip sums, in its own columns.
+                    let cols = match zero {
+                        true => own.clone(),
+                        false => own.start.max(r)..own.end.min(w - r),
+                    };
+                    let cols = cols.start - x0..cols.end - x0;
+                    stripes.push(Stripe {
+                        stages,
                         margin: MarginRow::new(lanes.m),
-                        flat: match o {
-                            0 => vec![0.0; crate::cpu::lanes::flat_len(lanes)],
-                            _ => Vec::new(),
+                        flat: match first {
+                            Kind::Source => Vec::new(),
+                            _ => vec![0.0; crate::cpu::lanes::flat_len(lanes)],
                         },
                         converted: match o {
-                            0 => vec![0.0; CONVERTED * w],
+                            0 => vec![0.0; CONVERTED * lanes.w],
                             _ => Vec::new(),
                         },
                         sums: taps
                             .iter()
-                            .map(|_| RowSums::for_lanes(plan, lanes, squares, zero))
+                            .map(|_| {
+                                let mut s = RowSums::for_lanes(plan, lanes, squares, zero);
+                                s.restrict(cols.clone());
+                                s
+                            })
                             .collect(),
                         zeros: match zero {
                             true => vec![0.0; lanes.len()],
                             false => Vec::new(),
                         },
                         pad,
-                        lead,
-                        trail,
-                        mean_rows,
-                        input,
-                        refs,
-                        sink,
-                    }
-                })
-                .collect();
+                        lead: lead.clone(),
+                        trail: trail.clone(),
+                        mean_rows: mean_rows.clone(),
+                        input: input.clone(),
+                        refs: refs.clone(),
+                        sink: sink.clone(),
+                        x0,
+                        own: own.start - x0..own.end - x0,
+                        sink_stride: (columns > 1).then_some(nw),
+                        half: match columns > 1 && more {
+                            true => vec![0.0; crate::cpu::lanes::half_len(lanes)],
+                            false => Vec::new(),
+                        },
+                    });
+                }
+            }
             octaves.push(Octave {
-                partial: vec![0.0; n * taps.len() * stride],
+                partial: vec![0.0; n * columns * taps.len() * stride],
+                size: (w, h),
+                columns,
                 taps,
                 bands,
                 triggers,
                 stripes,
-                next: more.then(|| NextInput::new(lanes.half(), nh)),
+                next: more.then(|| match lanes_whole {
+                    Some(lanes) => NextInput::lanes(lanes.half(), nh),
+                    None => NextInput::row_major(nw, nh),
+                }),
             });
+            whole = lanes_whole.filter(|_| more).map(Lanes::half);
             (w, h) = (nw, nh);
-            if more {
-                lanes = lanes.half();
-            }
         }
         let bands = octaves.iter().map(|o| o.taps.len()).sum();
         let mut streamed = Streamed {
@@ -426,17 +480,20 @@ impl Streamed {
     pub fn band_sizes(&self) -> Vec<(usize, usize)> {
         self.octaves
             .iter()
-            .flat_map(|o| {
-                let s = &o.stripes[0].stages;
-                o.taps.iter().map(|t| (s[t.left].lanes.w, s[t.left].h))
-            })
+            .flat_map(|o| o.taps.iter().map(|_| o.size))
             .collect()
     }
 
     /// Number of stripes of the first (full-size) octave (see [`stripe_count`]).
     #[cfg(test)]
     pub fn stripes(&self) -> usize {
-        self.octaves[0].stripes.len()
+        self.octaves[0].stripes.len() / self.octaves[0].columns
+    }
+
+    /// Column strips of each octave (see [`column_strips`]).
+    #[cfg(test)]
+    pub fn columns(&self) -> Vec<usize> {
+        self.octaves.iter().map(|o| o.columns).collect()
     }
 
     /// Streams `image` through the chain, octave by octave, each octave's stripes spread over
@@ -523,15 +580,16 @@ impl Streamed {
             // frame).
             let next_stride = oct.next.as_ref().map_or(0, |p| p.stride());
             let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| p.rows_mut());
-            let n = oct.stripes.len();
-            let mut parts = oct.partial.chunks_mut(per);
+            let columns = oct.columns;
+            let n = oct.stripes.len() / columns;
+            let mut parts = oct.partial.chunks_mut(per * columns);
             let mut jobs: [StripeJob; MAX_STRIPES] = std::array::from_fn(|_| None);
-            for (job, stripe) in jobs.iter_mut().zip(&mut oct.stripes) {
-                let len = stripe.sink.len() * next_stride;
+            for (job, strips) in jobs.iter_mut().zip(oct.stripes.chunks_mut(columns)) {
+                let len = strips[0].sink.len() * next_stride;
                 let (sink, after) = std::mem::take(&mut rest).split_at_mut(len);
                 rest = after;
                 let part = parts.next().expect("a partial sum per stripe");
-                *job = Some((stripe, part, sink));
+                *job = Some((strips, part, sink));
             }
             let jobs = &mut jobs[..n];
             let (taps, triggers) = (&oct.taps, &oct.triggers);
@@ -540,7 +598,7 @@ impl Streamed {
                 _ => None,
             };
             let job = |job: &mut StripeJob| {
-                let (stripe, out, sink) = job.take().expect("each stripe runs once");
+                let (strips, out, sink) = job.take().expect("each stripe runs once");
                 let work = Work {
                     plan,
                     taps,
@@ -548,7 +606,23 @@ impl Streamed {
                     pass,
                     means,
                 };
-                stripe.run(input, convert, &work, out, sink, stride)
+                // The column strips one after the other (they share the stripe's rows of
+                // E_{o+1}, each writing its columns), on the first one's rings.
+                let (first, rest) = strips.split_first_mut().expect("a column strip");
+                let mut outs = out.chunks_mut(per);
+                first.run(
+                    input,
+                    convert,
+                    &work,
+                    outs.next().expect("sums"),
+                    sink,
+                    stride,
+                );
+                for (strip, out) in rest.iter_mut().zip(outs) {
+                    strip.lend(first);
+                    strip.run(input, convert, &work, out, sink, stride);
+                    strip.lend(first);
+                }
             };
             match team {
                 Some(team) => team.for_each_mut(jobs, job),
@@ -560,166 +634,6 @@ impl Streamed {
                     *o += p;
                 }
             }
-        }
-    }
-}
-
-/// Stage `i`'s row `y`: its ring's, or for a source stage the octave's input row.
-#[inline(always)]
-fn stage_row<'a>(stages: &'a [Stage], input: Rows<'a>, i: usize, y: usize) -> &'a [f64] {
-    match stages[i].kind {
-        Kind::Blur => stages[i].row(y),
-        Kind::Source => input.row(y),
-    }
-}
-
-/// Rows `a` then rows `b`, which follow them.
-fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
-    match (a.is_empty(), b.is_empty()) {
-        (true, _) => b,
-        (false, true) => a,
-        (false, false) => {
-            assert_eq!(a.end, b.start);
-            a.start..b.end
-        }
-    }
-}
-
-impl Stripe {
-    /// Streams the stripe's input rows through its stages: per band, the sums (`out`, the
-    /// planar engine's layout) or, in the means pass, the band's total over this stripe's
-    /// [`Stripe::mean_rows`] (in `out`'s first value per band); and its rows of E_{o+1}.
-    fn run(
-        &mut self,
-        input: Rows,
-        convert: Option<Image<'_>>,
-        work: &Work,
-        out: &mut [f64],
-        sink: &mut [f64],
-        stride: usize,
-    ) {
-        let plan = work.plan;
-        for s in &mut self.stages {
-            s.next = usize::MAX;
-        }
-        out.fill(0.0);
-        let sums = work.pass == Pass::Sums;
-        if sums {
-            for (b, (s, refs)) in self.sums.iter_mut().zip(&self.refs).enumerate() {
-                s.reset(refs.clone());
-                for y in self.lead[b].clone() {
-                    s.push_lanes(plan, y, &self.zeros, None, 0.0);
-                }
-            }
-        }
-        let mut k = self.input.start;
-        while k < self.input.end {
-            let block = k..(k + BLOCK).min(self.input.end);
-            k = block.end;
-            // Stage 0 takes a block of input rows, then every later stage the rows the one
-            // before it made: a blur's five input rows stay in L1 from one output row to the
-            // next (row by row through the whole chain, every ring row was evicted before it
-            // was read again: ~170 KB of rows and sums per step at 640 wide).
-            let mut made = block;
-            for i in 0..self.stages.len() {
-                // Stage 0 reads the octave's input, every later stage the one before it.
-                let (lo, hi) = self.stages.split_at_mut(i);
-                let lo: &[Stage] = lo;
-                let mut next = 0..0;
-                for y in made {
-                    if let (0, Some(im)) = (i, convert) {
-                        let w = hi[0].lanes.w;
-                        let slot = (y % CONVERTED) * w;
-                        im.frame
-                            .gray_row(im.y0 + y, im.x0, &mut self.converted[slot..slot + w]);
-                    }
-                    let rows = hi[0].accept(y);
-                    if hi[0].kind == Kind::Blur {
-                        // Two calls, so each gets its own reader inlined.
-                        for y2 in rows.clone() {
-                            match i {
-                                // Octave 0's first stage: B ∗ the image.
-                                0 if convert.is_some() => {
-                                    let (conv, w) = (&self.converted, hi[0].lanes.w);
-                                    hi[0].make_from_image(
-                                        y2,
-                                        |r| &conv[(r % CONVERTED) * w..(r % CONVERTED + 1) * w],
-                                        &mut self.flat,
-                                        &mut self.margin,
-                                    )
-                                }
-                                0 => hi[0].make_from_image(
-                                    y2,
-                                    |r| input.row(r),
-                                    &mut self.flat,
-                                    &mut self.margin,
-                                ),
-                                _ => hi[0].make(
-                                    y2,
-                                    |r| stage_row(lo, input, i - 1, r),
-                                    &mut self.margin,
-                                ),
-                            }
-                        }
-                    }
-                    next = join(next, rows);
-                }
-                made = next;
-                // The bands this stage completes, once its rows are made: a band's sums
-                // (~20 KB at 640 wide) and a blur's window do not fit L1 together.
-                for y in made.clone() {
-                    self.complete(i, y, input, work, out, stride, sink);
-                }
-            }
-        }
-        if !sums {
-            return;
-        }
-        for (s, trail) in self.sums.iter_mut().zip(&self.trail) {
-            for y in trail.clone() {
-                s.push_lanes(plan, y, &self.zeros, None, 0.0);
-            }
-        }
-        for (sums, out) in self.sums.iter().zip(out.chunks_mut(stride)) {
-            let n = plan.len() + sums.squares() as usize;
-            sums.finish(plan, &mut out[..n]);
-        }
-    }
-
-    /// Stage `i` has made row `y`: feed the bands it completes (their sums, or in the means
-    /// pass their totals) and (from H_o) the next octave's input.
-    #[allow(clippy::too_many_arguments)]
-    fn complete(
-        &mut self,
-        i: usize,
-        y: usize,
-        input: Rows,
-        work: &Work,
-        out: &mut [f64],
-        stride: usize,
-        sink: &mut [f64],
-    ) {
-        for &b in &work.triggers[i] {
-            let tap = work.taps[b];
-            let left = stage_row(&self.stages, input, tap.left, y);
-            let right = tap.right.map(|r| stage_row(&self.stages, input, r, y));
-            match work.pass {
-                Pass::Sums => {
-                    let mean = work.means.map_or(0.0, |m| m[b]);
-                    self.sums[b].push_lanes(work.plan, y + self.pad, left, right, mean);
-                }
-                Pass::Means if self.mean_rows[b].contains(&y) => {
-                    let lanes = self.stages[tap.left].lanes;
-                    out[b * stride] += crate::cpu::lanes::row_sum(lanes, left, right);
-                }
-                Pass::Means => {}
-            }
-        }
-        if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
-            // E_{o+1} row y / 2: the even columns of H_o row y.
-            let n = self.stages[3].lanes.half().len();
-            let at = (y / 2 - self.sink.start) * n;
-            crate::cpu::lanes::decimate(self.stages[3].row(y), &mut sink[at..at + n]);
         }
     }
 }

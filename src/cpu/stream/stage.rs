@@ -23,8 +23,12 @@ pub(super) const LINE: usize = 8;
 pub(super) enum Kind {
     /// B ∗ input, same size.
     Blur,
-    /// The input rows themselves (E_o for o > 0, read from the plane the octave before wrote).
+    /// The input rows themselves (E_o for o > 0, read from the plane the octave before wrote
+    /// in this octave's lanes).
     Source,
+    /// The input rows copied into the lanes (E_o for o > 0, written row-major by an octave cut
+    /// into column strips).
+    Copy,
 }
 
 /// One stage of the chain: its output size and layout, its ring of output rows and the next
@@ -44,17 +48,27 @@ pub(super) struct Stage {
 }
 
 impl Stage {
-    pub(super) fn new(kind: Kind, lanes: Lanes, h: usize) -> Stage {
+    /// A stage whose ring has room for rows of `len` values (at least `lanes.len()`; column
+    /// strips lend one ring to each other, see [`Self::lend`]), or none (`len` 0).
+    pub(super) fn new(kind: Kind, lanes: Lanes, h: usize, len: usize) -> Stage {
+        assert!(len == 0 || len >= lanes.len());
         Stage {
             kind,
             lanes,
             h,
-            out: match kind {
-                Kind::Blur => vec![0.0; CAP * lanes.len() + LINE],
-                Kind::Source => Vec::new(),
+            out: match (kind, len) {
+                (Kind::Blur | Kind::Copy, 1..) => vec![0.0; CAP * len + LINE],
+                _ => Vec::new(),
             },
             next: usize::MAX,
         }
+    }
+
+    /// Swaps rings with `other` (of the same chain position in another column strip): the
+    /// strips of a stripe run one after the other, and one ring in cache for all of them
+    /// beats one per strip (~170 KB each at 640 columns; a 1920x1080 frame had 48).
+    pub(super) fn lend(&mut self, other: &mut Stage) {
+        std::mem::swap(&mut self.out, &mut other.out);
     }
 
     /// Where row `y`'s slot starts in `out`: the first line-aligned value, then whole lines per
@@ -65,9 +79,9 @@ impl Stage {
 
     #[inline(always)]
     pub(super) fn row(&self, y: usize) -> &[f64] {
-        debug_assert_eq!(
+        debug_assert_ne!(
             self.kind,
-            Kind::Blur,
+            Kind::Source,
             "a source stage's rows are its input's"
         );
         assert!(
@@ -85,7 +99,7 @@ impl Stage {
     /// be made (a source stage's row is the input row itself, read where it is).
     pub(super) fn accept(&mut self, k: usize) -> Range<usize> {
         match self.kind {
-            Kind::Source => {
+            Kind::Source | Kind::Copy => {
                 self.next = k + 1;
                 k..k + 1
             }
@@ -143,6 +157,21 @@ impl Stage {
         unsafe {
             crate::cpu::lanes::blur(lanes, rows.map(|r| r.as_ptr()), margin, out.as_mut_ptr())
         };
+    }
+
+    /// Makes row `y` of a copy stage from `row`, row-major, with `flat` and `margin` as
+    /// [`Self::make_from_image`]'s.
+    pub(super) fn make_copy(
+        &mut self,
+        y: usize,
+        row: &[f64],
+        flat: &mut [f64],
+        margin: &mut MarginRow,
+    ) {
+        debug_assert_eq!(self.kind, Kind::Copy);
+        let (lanes, s) = (self.lanes, self.slot(y));
+        let out = &mut self.out[s..s + lanes.len()];
+        crate::cpu::lanes::copy_image_row(lanes, row, flat, margin, out);
     }
 
     /// The same from row-major input rows (the image), with `flat` for the vertical pass

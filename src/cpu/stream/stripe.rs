@@ -1,0 +1,299 @@
+//! One piece of an octave's work ([`Stripe`]): a horizontal stripe of the octave, or of one of
+//! its column strips, streamed through its own stages into its own sums (module docs of
+//! [`super`]).
+
+use super::stage::{Kind, Stage};
+use super::{Image, Pass, Rows, Tap, Work, BLOCK, CONVERTED};
+use crate::cpu::autocorr::RowSums;
+use crate::cpu::lanes::MarginRow;
+use std::ops::Range;
+
+/// One piece of an octave, a horizontal stripe (of one column strip, for a wide octave): its
+/// own stages and sums, the input rows and columns it reads, per band the reference rows it
+/// sums, and the rows of the next octave's input it writes (the pieces partition each band's
+/// valid rows and columns and the next input's rows and columns).
+#[derive(Clone, Debug)]
+pub(super) struct Stripe {
+    pub(super) stages: Vec<Stage>,
+    /// The blurs' vertical pass: in lanes with margins, and (octave 0, whose input is the
+    /// image) row-major first.
+    pub(super) margin: MarginRow,
+    pub(super) flat: Vec<f64>,
+    /// Octave 0, an image whose rows are converted: the last [`CONVERTED`] rows, row-major.
+    pub(super) converted: Vec<f64>,
+    pub(super) sums: Vec<RowSums>,
+    /// A zero row (zero border only), the sums' row index of band row 0, and per band the
+    /// sums' zero rows above and below the band that this stripe's windows reach.
+    pub(super) zeros: Vec<f64>,
+    pub(super) pad: usize,
+    pub(super) lead: Vec<Range<usize>>,
+    pub(super) trail: Vec<Range<usize>>,
+    /// Per band, the rows it sums for the band's mean (acv; the stripes partition the band).
+    pub(super) mean_rows: Vec<Range<usize>>,
+    pub(super) input: Range<usize>,
+    pub(super) refs: Vec<Range<usize>>,
+    pub(super) sink: Range<usize>,
+    /// The first of the octave's columns the stripe reads (its lanes' column 0), and the
+    /// columns it owns (in its lanes' columns): their reference points, their share of a
+    /// band's mean and their even columns of E_{o+1}.
+    pub(super) x0: usize,
+    pub(super) own: Range<usize>,
+    /// E_{o+1} row-major, `sink_stride` values per row (a striped octave), or in lanes (None),
+    /// and scratch for its rows ([`crate::cpu::lanes::decimate_row_major`]).
+    pub(super) sink_stride: Option<usize>,
+    pub(super) half: Vec<f64>,
+}
+
+/// Stage `i`'s row `y`: its ring's, or for a source stage the octave's input row.
+#[inline(always)]
+fn stage_row<'a>(stages: &'a [Stage], input: Rows<'a>, i: usize, y: usize) -> &'a [f64] {
+    match stages[i].kind {
+        Kind::Blur | Kind::Copy => stages[i].row(y),
+        Kind::Source => input.row(y),
+    }
+}
+
+/// The input rows a stripe reads: back from the band rows its sums need (`refs`, in the
+/// sums' rows) and the rows of E_{o+1} it writes (`sink`), through every stage (a blur needs
+/// two rows either side of each output row).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn input_rows(
+    taps: &[Tap],
+    refs: &[Range<usize>],
+    sink: &Range<usize>,
+    used: usize,
+    first: Kind,
+    r: usize,
+    pad: usize,
+    h: usize,
+) -> Range<usize> {
+    let mut need: Vec<Option<Range<usize>>> = vec![None; used];
+    let widen = |need: &mut Vec<Option<Range<usize>>>, s: usize, rows: Range<usize>| {
+        if rows.is_empty() {
+            return;
+        }
+        need[s] = Some(match need[s].take() {
+            Some(old) => old.start.min(rows.start)..old.end.max(rows.end),
+            None => rows,
+        });
+    };
+    for (t, rows) in taps.iter().zip(refs) {
+        if rows.is_empty() {
+            continue;
+        }
+        let band = (rows.start - r).saturating_sub(pad)..(rows.end + r - pad).min(h);
+        widen(&mut need, t.left, band.clone());
+        if let Some(right) = t.right {
+            widen(&mut need, right, band);
+        }
+    }
+    if !sink.is_empty() {
+        widen(&mut need, 3, 2 * sink.start..(2 * sink.end - 1).min(h));
+    }
+    let mut input = 0..0;
+    for t in (0..used).rev() {
+        let Some(rows) = need[t].clone() else {
+            continue;
+        };
+        let want = match (t, first) {
+            (0, Kind::Source | Kind::Copy) => rows,
+            _ => rows.start.saturating_sub(2)..(rows.end + 2).min(h),
+        };
+        match t {
+            0 => input = want,
+            _ => widen(&mut need, t - 1, want),
+        }
+    }
+    input
+}
+
+/// Rows `a` then rows `b`, which follow them.
+fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
+    match (a.is_empty(), b.is_empty()) {
+        (true, _) => b,
+        (false, true) => a,
+        (false, false) => {
+            assert_eq!(a.end, b.start);
+            a.start..b.end
+        }
+    }
+}
+
+impl Stripe {
+    /// Swaps the stages' rings with `other`'s (see [`Stage::lend`]).
+    pub(super) fn lend(&mut self, other: &mut Stripe) {
+        for (a, b) in self.stages.iter_mut().zip(&mut other.stages) {
+            a.lend(b);
+        }
+    }
+
+    /// Streams the stripe's input rows through its stages: per band, the sums (`out`, the
+    /// planar engine's layout) or, in the means pass, the band's total over this stripe's
+    /// [`Stripe::mean_rows`] (in `out`'s first value per band); and its rows of E_{o+1}.
+    pub(super) fn run(
+        &mut self,
+        input: Rows,
+        convert: Option<Image<'_>>,
+        work: &Work,
+        out: &mut [f64],
+        sink: &mut [f64],
+        stride: usize,
+    ) {
+        let plan = work.plan;
+        for s in &mut self.stages {
+            s.next = usize::MAX;
+        }
+        // This strip's columns of the octave's input (all of them for an octave streamed
+        // whole, whose input may be in its lanes).
+        let lanes = self.stages[0].lanes;
+        let (input, convert) = match self.sink_stride.is_some() || self.stages[0].kind == Kind::Copy
+        {
+            true => (
+                match convert {
+                    Some(_) => input,
+                    None => input.columns(self.x0, lanes.w),
+                },
+                convert.map(|im| Image {
+                    x0: im.x0 + self.x0,
+                    ..im
+                }),
+            ),
+            false => (input, convert),
+        };
+        out.fill(0.0);
+        let sums = work.pass == Pass::Sums;
+        if sums {
+            for (b, (s, refs)) in self.sums.iter_mut().zip(&self.refs).enumerate() {
+                s.reset(refs.clone());
+                for y in self.lead[b].clone() {
+                    s.push_lanes(plan, y, &self.zeros, None, 0.0);
+                }
+            }
+        }
+        let mut k = self.input.start;
+        while k < self.input.end {
+            let block = k..(k + BLOCK).min(self.input.end);
+            k = block.end;
+            // Stage 0 takes a block of input rows, then every later stage the rows the one
+            // before it made: a blur's five input rows stay in L1 from one output row to the
+            // next (row by row through the whole chain, every ring row was evicted before it
+            // was read again: ~170 KB of rows and sums per step at 640 wide).
+            let mut made = block;
+            for i in 0..self.stages.len() {
+                // Stage 0 reads the octave's input, every later stage the one before it.
+                let (lo, hi) = self.stages.split_at_mut(i);
+                let lo: &[Stage] = lo;
+                let mut next = 0..0;
+                for y in made {
+                    if let (0, Some(im)) = (i, convert) {
+                        let w = hi[0].lanes.w;
+                        let slot = (y % CONVERTED) * w;
+                        im.frame
+                            .gray_row(im.y0 + y, im.x0, &mut self.converted[slot..slot + w]);
+                    }
+                    let rows = hi[0].accept(y);
+                    if hi[0].kind == Kind::Copy {
+                        hi[0].make_copy(y, input.row(y), &mut self.flat, &mut self.margin);
+                    }
+                    if hi[0].kind == Kind::Blur {
+                        // Two calls, so each gets its own reader inlined.
+                        for y2 in rows.clone() {
+                            match i {
+                                // Octave 0's first stage: B ∗ the image.
+                                0 if convert.is_some() => {
+                                    let (conv, w) = (&self.converted, hi[0].lanes.w);
+                                    hi[0].make_from_image(
+                                        y2,
+                                        |r| &conv[(r % CONVERTED) * w..(r % CONVERTED + 1) * w],
+                                        &mut self.flat,
+                                        &mut self.margin,
+                                    )
+                                }
+                                0 => hi[0].make_from_image(
+                                    y2,
+                                    |r| input.row(r),
+                                    &mut self.flat,
+                                    &mut self.margin,
+                                ),
+                                _ => hi[0].make(
+                                    y2,
+                                    |r| stage_row(lo, input, i - 1, r),
+                                    &mut self.margin,
+                                ),
+                            }
+                        }
+                    }
+                    next = join(next, rows);
+                }
+                made = next;
+                // The bands this stage completes, once its rows are made: a band's sums
+                // (~20 KB at 640 wide) and a blur's window do not fit L1 together.
+                for y in made.clone() {
+                    self.complete(i, y, input, work, out, stride, sink);
+                }
+            }
+        }
+        if !sums {
+            return;
+        }
+        for (s, trail) in self.sums.iter_mut().zip(&self.trail) {
+            for y in trail.clone() {
+                s.push_lanes(plan, y, &self.zeros, None, 0.0);
+            }
+        }
+        for (sums, out) in self.sums.iter().zip(out.chunks_mut(stride)) {
+            let n = plan.len() + sums.squares() as usize;
+            sums.finish(plan, &mut out[..n]);
+        }
+    }
+
+    /// Stage `i` has made row `y`: feed the bands it completes (their sums, or in the means
+    /// pass their totals) and (from H_o) the next octave's input.
+    #[allow(clippy::too_many_arguments)]
+    fn complete(
+        &mut self,
+        i: usize,
+        y: usize,
+        input: Rows,
+        work: &Work,
+        out: &mut [f64],
+        stride: usize,
+        sink: &mut [f64],
+    ) {
+        for &b in &work.triggers[i] {
+            let tap = work.taps[b];
+            let left = stage_row(&self.stages, input, tap.left, y);
+            let right = tap.right.map(|r| stage_row(&self.stages, input, r, y));
+            match work.pass {
+                Pass::Sums => {
+                    let mean = work.means.map_or(0.0, |m| m[b]);
+                    self.sums[b].push_lanes(work.plan, y + self.pad, left, right, mean);
+                }
+                Pass::Means if self.mean_rows[b].contains(&y) => {
+                    let lanes = self.stages[tap.left].lanes;
+                    let own = self.own.clone();
+                    out[b * stride] += crate::cpu::lanes::row_sum(lanes, left, right, own);
+                }
+                Pass::Means => {}
+            }
+        }
+        if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
+            // E_{o+1} row y / 2: the even columns of H_o row y.
+            let lanes = self.stages[3].lanes;
+            let row = self.stages[3].row(y);
+            match self.sink_stride {
+                None => {
+                    let n = lanes.half().len();
+                    let at = (y / 2 - self.sink.start) * n;
+                    crate::cpu::lanes::decimate(row, &mut sink[at..at + n]);
+                }
+                Some(n) => {
+                    let at = (y / 2 - self.sink.start) * n;
+                    let dst = &mut sink[at..at + n];
+                    let (own, x0, half) = (self.own.clone(), self.x0, &mut self.half);
+                    crate::cpu::lanes::decimate_row_major(lanes, row, own, x0, half, dst);
+                }
+            }
+        }
+    }
+}
