@@ -4,7 +4,7 @@ thread count, for one binary or two in alternation (paired runs, same phase of t
 
     python3 scripts/bench_sizes.py VCTX [OTHER_VCTX] [--rounds 3] [--grids 3x3,5x5]
         [--threads 1,2] [--sizes 160x120,320x240,640x480,1280x720,1280x960,1920x1080]
-        [--config extra.toml] [--pixels f64|u8]
+        [--config extra.toml] [--pixels f64|u8] [--distinct N]
 
 Per binary, grid, threads and size it prints frames/s from the fastest frame (1 / ms_min, the
 figure least disturbed by neighbours on a shared machine) and from the median frame, and the
@@ -26,6 +26,9 @@ threads = [int(t) for t in opt("--threads", "1,2").split(",")]
 sizes = [tuple(map(int, s.split("x"))) for s in opt("--sizes", "160x120,320x240,640x480,1280x720,1280x960,1920x1080").split(",")]
 extra = open(opt("--config", os.devnull)).read()
 pixels = opt("--pixels", "f64")
+# Sets of distinct frames each bench cycles through (`vctx bench --distinct`; 1 = the same frame
+# every call, cache-hot when small; binaries without the option get none).
+distinct = opt("--distinct", "1")
 tmp = tempfile.mkdtemp()
 
 
@@ -43,7 +46,7 @@ def bench(exe, grid, t, w, h):
     per = w * h * (3e-9 if grid == "3x3" else 1e-8) / t
     frames = max(20, min(3000, int(0.3 / per)))
     out = subprocess.run([exe, "bench", "--config", config(grid), "--width", str(w), "--height", str(h),
-                          "--threads", str(t), "--frames", str(frames), "--pixels", pixels, "--json"],
+                          "--threads", str(t), "--frames", str(frames), "--pixels", pixels, "--json"] + (["--distinct", distinct] if distinct != "1" else []),
                          check=True, capture_output=True, text=True).stdout
     j = json.loads(out.strip().splitlines()[-1])
     return 1e3 / j["ms_min"], 1e3 / j["ms_median"]
@@ -72,7 +75,7 @@ for e, exe in enumerate(exes):
                 # Per-round ratio of per-pixel cost, then the median over rounds.
                 ratio = statistics.median(b[0] * 640 * 480 / (x[0] * w * h) for x, b in zip(rs, base)) if base else None
                 fmin, fmed = statistics.median(x[0] for x in rs), statistics.median(x[1] for x in rs)
-                print(f"{w:>5}x{h:<4} {fmin:9.1f} {fmed:9.1f} {ratio if ratio is None else round(ratio, 3):>19}")
+                print(f"{w:>5}x{h:<4} {fmin:9.1f} {fmed:9.1f} {'-' if ratio is None else round(ratio, 3):>19}")
                 table.append({"exe": exe, "grid": grid, "threads": t, "width": w, "height": h,
                               "fps_min_frame": round(fmin, 1), "fps_median_frame": round(fmed, 1),
                               "cost_per_pixel_vs_640x480": ratio and round(ratio, 3)})

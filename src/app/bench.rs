@@ -39,7 +39,7 @@ pub fn synthetic_frame(width: usize, height: usize, seed: u64) -> Plane {
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Pixel {
-    /// 8-bit gray, as a camera gives it ([`crate::Frame::mono8`]).
+    /// 8-bit gray, as a camera gives it (mono8).
     U8,
     /// An f64 plane (a decoded image).
     F64,
@@ -52,6 +52,28 @@ pub fn synthetic_u8(width: usize, height: usize, seed: u64) -> Vec<u8> {
         .iter()
         .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
         .collect()
+}
+
+/// What a benchmark runs: the frames' size and pixel type, how many are timed, how they are
+/// handed to the engine.
+#[derive(Debug, Clone, Copy)]
+pub struct Workload {
+    /// Frame width.
+    pub width: usize,
+    /// Frame height.
+    pub height: usize,
+    /// Frames to time (after a short warm-up).
+    pub frames: usize,
+    /// Frames per call.
+    pub batch: usize,
+    /// The frames' pixel type.
+    pub pixels: Pixel,
+    /// GPU: batches per streamed call (0: one submission per call).
+    pub stream: usize,
+    /// Sets of distinct frames the calls cycle through (1: the same frames every call, which
+    /// stay in cache when they are small; more: each call's frames come from memory, as a
+    /// camera's do).
+    pub distinct: usize,
 }
 
 /// What a benchmark run measured.
@@ -91,6 +113,8 @@ pub struct BenchReport {
     pub kernels: Option<String>,
     /// GPU: batches per call in flight (0: one submission per call).
     pub stream: usize,
+    /// Sets of distinct frames the calls cycled through.
+    pub distinct: usize,
     /// GPU: dispatches per batch.
     pub dispatches: Option<usize>,
     /// GPU: frames per submission (the batch, lowered where the device's buffer limits need it).
@@ -156,17 +180,18 @@ impl BenchReport {
     }
 }
 
-/// Runs `frames` frames (in batches of `batch`) after a short warm-up and reports the rate.
-pub fn run(
-    extractor: &mut Extractor,
-    width: usize,
-    height: usize,
-    frames: usize,
-    batch: usize,
-    pixels: Pixel,
-    stream: usize,
-) -> Result<BenchReport> {
-    let batch = batch.max(1);
+/// Runs the workload's frames (in batches) after a short warm-up and reports the rate.
+pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
+    let Workload {
+        width,
+        height,
+        frames,
+        batch,
+        pixels,
+        stream,
+        distinct,
+    } = work;
+    let (batch, sets) = (batch.max(1), distinct.max(1));
     #[cfg(feature = "gpu")]
     if let Extractor::Gpu(g) = extractor {
         // One submission per call: the whole batch.
@@ -174,11 +199,16 @@ pub fn run(
     }
     // A streamed call covers `stream` batches of distinct frames.
     let per_call = batch * stream.max(1);
-    let images: Vec<Plane> = (0..per_call)
-        .map(|i| synthetic_frame(width, height, i as u64))
-        .collect();
+    // Set k is frames k·per_call .. (k + 1)·per_call (only the f64 planes or the bytes).
+    let all = per_call * sets;
+    let images: Vec<Plane> = match pixels {
+        Pixel::F64 => (0..all)
+            .map(|i| synthetic_frame(width, height, i as u64))
+            .collect(),
+        Pixel::U8 => Vec::new(),
+    };
     let bytes: Vec<Vec<u8>> = match pixels {
-        Pixel::U8 => (0..per_call)
+        Pixel::U8 => (0..all)
             .map(|i| synthetic_u8(width, height, i as u64))
             .collect(),
         Pixel::F64 => Vec::new(),
@@ -189,23 +219,28 @@ pub fn run(
         .collect::<Result<_>>()?;
     let d = extractor.descriptor_len();
     let mut out = vec![0.0; per_call * d];
-    let mut step = |ex: &mut Extractor| -> Result<()> {
+    let mut step = |ex: &mut Extractor, call: usize| -> Result<()> {
+        let set = (call % sets) * per_call..(call % sets + 1) * per_call;
+        let (images, cams) = match pixels {
+            Pixel::F64 => (&images[set], &cams[..0]),
+            Pixel::U8 => (&images[..0], &cams[set]),
+        };
         #[cfg(feature = "gpu")]
         if let (Extractor::Gpu(g), true) = (&mut *ex, stream > 0) {
             return match pixels {
-                Pixel::F64 => g.extract_stream(&images, batch, &mut out),
-                Pixel::U8 => g.extract_stream(&cams, batch, &mut out),
+                Pixel::F64 => g.extract_stream(images, batch, &mut out),
+                Pixel::U8 => g.extract_stream(cams, batch, &mut out),
             };
         }
         match (pixels, per_call) {
             (Pixel::F64, 1) => ex.extract_into(&images[0], &mut out),
-            (Pixel::F64, _) => ex.extract_batch(&images, &mut out),
+            (Pixel::F64, _) => ex.extract_batch(images, &mut out),
             (Pixel::U8, 1) => ex.extract_into(&cams[0], &mut out),
-            (Pixel::U8, _) => ex.extract_batch(&cams, &mut out),
+            (Pixel::U8, _) => ex.extract_batch(cams, &mut out),
         }
     };
-    for _ in 0..2 {
-        step(extractor)?;
+    for call in 0..2 {
+        step(extractor, call)?;
     }
     #[cfg(feature = "gpu")]
     if let Extractor::Gpu(g) = extractor {
@@ -215,9 +250,9 @@ pub fn run(
     let rounds = frames.div_ceil(batch).max(1);
     let mut calls = Vec::with_capacity(rounds);
     let t0 = Instant::now();
-    for _ in 0..rounds {
+    for call in 0..rounds {
         let t = Instant::now();
-        step(extractor)?;
+        step(extractor, call)?;
         calls.push(t.elapsed().as_secs_f64() * 1e3 / batch as f64);
     }
     let secs = t0.elapsed().as_secs_f64();
@@ -246,6 +281,7 @@ pub fn run(
             _ => None,
         },
         stream,
+        distinct: sets,
         dispatches: None,
         submitted: None,
         passes: None,

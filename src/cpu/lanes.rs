@@ -478,8 +478,12 @@ mod tests {
             .collect()
     }
 
-    /// Widths at lane boundaries and not, 8m = w and 8m > w, the smallest m and w.
-    const SHAPES: [(usize, usize); 9] = [
+    /// Widths at lane boundaries and not, 8m = w and 8m > w, the smallest m and w, and
+    /// column strips' shapes: m not a multiple of 8 with the last lane short (the copy's
+    /// blocks read the row in place, then the scratch; write the row, then the tail).
+    const SHAPES: [(usize, usize); 11] = [
+        (650, 82),
+        (1000, 126),
         (3, 2),
         (5, 2),
         (16, 2),

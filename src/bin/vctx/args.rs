@@ -335,6 +335,10 @@ pub enum Command {
         /// The frame's pixel type: u8 (a camera's mono8) or f64 (a decoded plane).
         #[arg(long, value_enum, default_value_t = vctx::app::bench::Pixel::F64)]
         pixels: vctx::app::bench::Pixel,
+        /// Cycle through N sets of distinct frames (1: the same frames every call; they stay
+        /// in cache when small, which a camera's frames do not).
+        #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
+        distinct: usize,
         /// End with one JSON line of the figures.
         #[arg(long)]
         json: bool,

@@ -486,6 +486,7 @@ fn run(cli: Cli) -> Result<()> {
             backend,
             stream,
             pixels,
+            distinct,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
@@ -500,7 +501,16 @@ fn run(cli: Cli) -> Result<()> {
                     "--stream with --backend gpu only",
                 ));
             }
-            let r = vctx::app::bench::run(&mut ex, width, height, frames, batch, pixels, stream)?;
+            let work = vctx::app::bench::Workload {
+                width,
+                height,
+                frames,
+                batch,
+                pixels,
+                stream,
+                distinct,
+            };
+            let r = vctx::app::bench::run(&mut ex, work)?;
             println!("{}", r.summary());
             if json {
                 println!(
