@@ -1,5 +1,7 @@
-//! Whole-frame feature extraction (pyramid + autocorrelation sums), swept by image size, scale
-//! count and grid, one thread and all threads; throughput is frames.
+//! Whole-frame feature extraction (pyramid + autocorrelation sums), swept by image size (up to
+//! 1920x1080, where octaves are cut into column strips), scale count and grid, one thread and
+//! all threads; throughput is pixels, so sizes compare per pixel (`scripts/bench_sizes.py` gives
+//! the same sweep from `vctx bench`, paired across binaries).
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use vctx::config::Grid;
 use vctx::{CpuExtractor, FeatureConfig};
@@ -7,7 +9,14 @@ use vctx::{CpuExtractor, FeatureConfig};
 fn autocorr(c: &mut Criterion) {
     let mut g = c.benchmark_group("features");
     g.sample_size(20);
-    for (w, h) in [(160, 120), (320, 240), (640, 480), (1280, 960)] {
+    for (w, h) in [
+        (160, 120),
+        (320, 240),
+        (640, 480),
+        (1280, 720),
+        (1280, 960),
+        (1920, 1080),
+    ] {
         let img = vctx::app::bench::synthetic_frame(w, h, 0);
         for grid in [Grid::G3x3, Grid::G5x5] {
             for scales in [1, 3, 6] {
@@ -19,7 +28,7 @@ fn autocorr(c: &mut Criterion) {
                     };
                     let mut ex = CpuExtractor::with_threads(&cfg, threads).unwrap();
                     let mut out = vec![0.0; ex.descriptor_len()];
-                    g.throughput(Throughput::Elements(1));
+                    g.throughput(Throughput::Elements((w * h) as u64));
                     let id = BenchmarkId::new(
                         format!("{grid}-{scales}s-{}t", ex.threads()),
                         format!("{w}x{h}"),

@@ -143,22 +143,19 @@ impl Stripe {
         for s in &mut self.stages {
             s.next = usize::MAX;
         }
-        // This strip's columns of the octave's input (all of them for an octave streamed
-        // whole, whose input may be in its lanes).
+        // This strip's columns of the octave's input, when its rows are row-major (the image,
+        // or E_o after a striped octave); an input in lanes is the octave's, streamed whole.
         let lanes = self.stages[0].lanes;
-        let (input, convert) = match self.sink_stride.is_some() || self.stages[0].kind == Kind::Copy
-        {
-            true => (
-                match convert {
-                    Some(_) => input,
-                    None => input.columns(self.x0, lanes.w),
-                },
-                convert.map(|im| Image {
+        let (input, convert) = match (self.stages[0].kind, convert) {
+            (Kind::Source, _) => (input, None),
+            (_, Some(im)) => (
+                input,
+                Some(Image {
                     x0: im.x0 + self.x0,
                     ..im
                 }),
             ),
-            false => (input, convert),
+            (_, None) => (input.columns(self.x0, lanes.w), None),
         };
         out.fill(0.0);
         let sums = work.pass == Pass::Sums;
