@@ -54,7 +54,6 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
     for grid in [Grid::G3x3, Grid::G5x5] {
         let r = grid.radius();
         let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), r);
-        let stride = plan.len() + 1;
         for filter in [Filter::Laplace, Filter::Gauss] {
             for scales in [1u32, 2, 3, 4, 5, 7] {
                 let cfg = FeatureConfig {
@@ -114,97 +113,134 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     // A striped octave followed by one streamed whole (E_o copied into lanes).
                     copied |= columns.windows(2).any(|p| p[0] > 1 && p[1] == 1);
                     striped_deep |= columns.len() > 2 && columns[2] > 1;
-                    let mut got = vec![0.0; scales as usize * stride];
-                    st.run(
-                        Image {
-                            frame: Frame::from(&img),
-                            x0: 0,
-                            y0: 0,
-                        },
-                        &plan,
-                        &mut got,
-                        None,
-                    );
-                    let mut pyr =
-                        Pyramid::new(ScaleDist::HalfOctave, filter, scales as usize, w, h);
-                    pyr.build(&img);
-                    assert_eq!(pyr.bands.len(), st.band_sizes().len());
-                    for (b, band) in pyr.bands.iter().enumerate() {
-                        assert_eq!(st.band_sizes()[b], (band.width, band.height));
-                        let (bw, bh) = (band.width, band.height);
-                        // The planar engine's planes: the band (centred for acv), or a
-                        // zero-padded copy whose every band pixel is a reference point.
-                        let mut band = band.clone();
-                        // The uncentred band's largest value: acv's sums are compared against
-                        // (reference points) x max³, the size of the products they cancel from.
-                        let top = band.data.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                        if features == FeatureKind::Acv {
-                            let mean = band.data.iter().sum::<f64>() / band.data.len() as f64;
-                            band.data.iter_mut().for_each(|v| *v -= mean);
-                        }
-                        let (plane, blk) = match border {
-                            Border::Valid => (
-                                band.clone(),
-                                RowBlock {
-                                    y0: r,
-                                    y1: bh - r,
-                                    x0: r,
-                                    nx: bw - 2 * r,
-                                },
-                            ),
-                            Border::Zero => {
-                                let mut p = Plane::zeros(bw + 2 * r, bh + 2 * r);
-                                for y in 0..bh {
-                                    p.data[(y + r) * (bw + 2 * r) + r..][..bw]
-                                        .copy_from_slice(band.row(y));
-                                }
-                                (
-                                    p,
-                                    RowBlock {
-                                        y0: r,
-                                        y1: bh + r,
-                                        x0: r,
-                                        nx: bw,
-                                    },
-                                )
-                            }
-                        };
-                        let mut want = vec![0.0; stride];
-                        block_sums(
-                            &plan,
-                            &plane.data,
-                            plane.width,
-                            blk,
-                            &mut want[..stride - 1],
-                        );
-                        want[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
-                        // Floor: the sums' scale, so cancelling sums are compared absolutely.
-                        let mut scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                        // acv: the two means are summed in different orders and a centred band's
-                        // sums cancel, so the means' last bits show in them; against the
-                        // products' size they are ~1e-15 (a missing or extra row: ~1e-3).
-                        let tol = match features {
-                            FeatureKind::Acf => 1e-13,
-                            FeatureKind::Acv => {
-                                let points = (blk.y1 - blk.y0) * blk.nx;
-                                scale = scale.max(points as f64 * top.powi(3));
-                                1e-12
-                            }
-                        };
-                        let (e, i) = max_rel_err(&got[b * stride..(b + 1) * stride], &want, scale);
-                        assert!(
-                            e < tol,
-                            "{grid} {filter:?} {features:?} {border:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
-                            got[b * stride + i],
-                            want[i]
-                        );
-                    }
+                    check_against_planar(&cfg, &plan, &mut st, &img);
                 }
             }
         }
     }
     assert_eq!(stripes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 4]);
     assert!(copied && striped_deep);
+}
+
+/// Runs `st` on `img` and checks every band's sums against the planar pyramid and block sums
+/// for `cfg` (acf to 1e-13; acv to 1e-12 of the products its sums cancel from).
+fn check_against_planar(cfg: &FeatureConfig, plan: &MaskPlan, st: &mut Streamed, img: &Plane) {
+    let (grid, filter, features, border, scales) =
+        (cfg.grid, cfg.filter, cfg.features, cfg.border, cfg.scales);
+    let (w, h, r) = (img.width, img.height, grid.radius());
+    let stride = plan.len() + 1;
+    let mut got = vec![0.0; scales as usize * stride];
+    st.run(
+        Image {
+            frame: Frame::from(img),
+            x0: 0,
+            y0: 0,
+        },
+        plan,
+        &mut got,
+        None,
+    );
+    let mut pyr = Pyramid::new(ScaleDist::HalfOctave, filter, scales as usize, w, h);
+    pyr.build(img);
+    assert_eq!(pyr.bands.len(), st.band_sizes().len());
+    for (b, band) in pyr.bands.iter().enumerate() {
+        assert_eq!(st.band_sizes()[b], (band.width, band.height));
+        let (bw, bh) = (band.width, band.height);
+        // The planar engine's planes: the band (centred for acv), or a
+        // zero-padded copy whose every band pixel is a reference point.
+        let mut band = band.clone();
+        // The uncentred band's largest value: acv's sums are compared against
+        // (reference points) x max³, the size of the products they cancel from.
+        let top = band.data.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if features == FeatureKind::Acv {
+            let mean = band.data.iter().sum::<f64>() / band.data.len() as f64;
+            band.data.iter_mut().for_each(|v| *v -= mean);
+        }
+        let (plane, blk) = match border {
+            Border::Valid => (
+                band.clone(),
+                RowBlock {
+                    y0: r,
+                    y1: bh - r,
+                    x0: r,
+                    nx: bw - 2 * r,
+                },
+            ),
+            Border::Zero => {
+                let mut p = Plane::zeros(bw + 2 * r, bh + 2 * r);
+                for y in 0..bh {
+                    p.data[(y + r) * (bw + 2 * r) + r..][..bw].copy_from_slice(band.row(y));
+                }
+                (
+                    p,
+                    RowBlock {
+                        y0: r,
+                        y1: bh + r,
+                        x0: r,
+                        nx: bw,
+                    },
+                )
+            }
+        };
+        let mut want = vec![0.0; stride];
+        block_sums(plan, &plane.data, plane.width, blk, &mut want[..stride - 1]);
+        want[stride - 1] = block_sum_squares(&plane.data, plane.width, blk);
+        // Floor: the sums' scale, so cancelling sums are compared absolutely.
+        let mut scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // acv: the two means are summed in different orders and a centred band's
+        // sums cancel, so the means' last bits show in them; against the
+        // products' size they are ~1e-15 (a missing or extra row: ~1e-3).
+        let tol = match features {
+            FeatureKind::Acf => 1e-13,
+            FeatureKind::Acv => {
+                let points = (blk.y1 - blk.y0) * blk.nx;
+                scale = scale.max(points as f64 * top.powi(3));
+                1e-12
+            }
+        };
+        let (e, i) = max_rel_err(&got[b * stride..(b + 1) * stride], &want, scale);
+        assert!(
+            e < tol,
+            "{grid} {filter:?} {features:?} {border:?} {scales} scales {w}x{h} band {b}: sum {i} got {} want {}",
+            got[b * stride + i],
+            want[i]
+        );
+    }
+}
+
+/// Random sizes, strip widths (8 to 127 columns) and options (seeded): the streamed engine
+/// equals the planar one wherever the cuts fall (halos wider than a strip, odd sizes).
+#[test]
+fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
+    let mut s = 0x5EED_u64;
+    let mut next = |n: usize| {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 33) % n as u64) as usize
+    };
+    let mut striped = 0;
+    for case in 0..200 {
+        let grid = [Grid::G3x3, Grid::G5x5][next(2)];
+        let cfg = FeatureConfig {
+            grid,
+            filter: [Filter::Laplace, Filter::Gauss][next(2)],
+            features: [FeatureKind::Acf, FeatureKind::Acv][next(2)],
+            border: [Border::Valid, Border::Zero][next(2)],
+            intensity: Intensity::Rms,
+            scales: 1 + next(7) as u32,
+            ..FeatureConfig::default()
+        };
+        let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
+        let (w, h) = (mw + next(360), mh + next(90));
+        let strip = 8 + next(120);
+        let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
+        let img = random_plane(w, h, 7000 + case);
+        let mut st = Streamed::with_strips(&cfg, w, h, &plan, strip);
+        striped += (st.columns()[0] > 1) as usize;
+        check_against_planar(&cfg, &plan, &mut st, &img);
+    }
+    assert!(striped >= 120, "{striped} of 200 cases striped");
 }
 
 /// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask
