@@ -206,11 +206,15 @@ pub fn one(
     }
     let mut ex = CpuExtractor::with_threads(&cfg.features, 1)?;
     let mut model = Model::new(cfg.clone());
+    // Teaching trains as `vctx train` does: with `[classifier] scale_shifts`, each frame's
+    // band-shifted vectors too (SPEC §9.1).
+    let shifts = cfg.classifier.scale_shifts as usize;
     for &c in &taught_set {
         let frames = walk(&photos[c].1, TEACH_WALK, &mut rng);
         for f in frames.iter().step_by(TEACH_EVERY) {
-            let v = ex.extract(&Frame::from(f))?;
-            model.train(&photos[c].0, &v, "teach")?;
+            for v in ex.extract_shifts(&Frame::from(f), shifts)? {
+                model.train(&photos[c].0, &v, "teach")?;
+            }
         }
     }
     // The tour: (true context, features).
