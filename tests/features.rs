@@ -530,12 +530,14 @@ fn a_texture_zoomed_by_two_moves_its_band_features_by_two_half_octave_bands() {
     }
 }
 
-/// The planar engine's configurations give the same bits on one and two threads. The frame is
-/// 2100 columns wide, so the octave pyramid's `pyr_down` and `pyr_up` and the half-octave blurs
-/// are cut into several row chunks on two threads.
+/// Octave spacing gives the same bits on one and two threads: streamed (a 2100-column frame,
+/// cut into column strips at its first two levels) and on the planar engine (a 20-column frame
+/// whose fourth level, 3 columns, is too narrow for the streamed pyrUp: its `pyr_down` and
+/// `pyr_up` are cut into row chunks on two threads).
 #[test]
-fn planar_frames_do_not_depend_on_the_thread_count() {
-    let img = common::random_plane(2100, 64, 77);
+fn octave_frames_do_not_depend_on_the_thread_count() {
+    let wide = common::random_plane(2100, 64, 77);
+    let narrow = common::random_plane(20, 700, 78);
     let configs = [
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
@@ -548,7 +550,6 @@ fn planar_frames_do_not_depend_on_the_thread_count() {
             filter: Filter::Gauss,
             ..FeatureConfig::default()
         },
-        // Octave spacing is the planar engine's: its centred and zero-padded planes too.
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             features: FeatureKind::Acv,
@@ -563,15 +564,21 @@ fn planar_frames_do_not_depend_on_the_thread_count() {
         },
     ];
     for cfg in configs {
-        let one = CpuExtractor::with_threads(&cfg, 1)
-            .unwrap()
-            .extract(&img)
-            .unwrap();
-        let two = CpuExtractor::with_threads(&cfg, 2)
-            .unwrap()
-            .extract(&img)
-            .unwrap();
-        assert_eq!(one, two, "{cfg:?}");
+        let narrow_cfg = FeatureConfig {
+            scales: 4,
+            ..cfg.clone()
+        };
+        for (img, cfg) in [(&wide, cfg), (&narrow, narrow_cfg)] {
+            let one = CpuExtractor::with_threads(&cfg, 1)
+                .unwrap()
+                .extract(img)
+                .unwrap();
+            let two = CpuExtractor::with_threads(&cfg, 2)
+                .unwrap()
+                .extract(img)
+                .unwrap();
+            assert_eq!(one, two, "{cfg:?} {}x{}", img.width, img.height);
+        }
     }
 }
 
@@ -611,7 +618,7 @@ fn striped_frames_do_not_depend_on_the_thread_count() {
 /// Frames wider than a column strip (1703 columns: three strips at octave 0, two at octave 1,
 /// E_o handed on row-major) give the same bits on one and two threads, from a mono8 frame
 /// (converted a strip at a time, with a row stride and a crop) and from the f64 plane of the
-/// same values, for the default, the zero border with a crop, acv and 5x5. (The values
+/// same values, for the default, the zero border with a crop, acv, 5x5 and octave spacing. (The values
 /// themselves are checked against the planar engine at every option by the streamed engine's
 /// unit test, with strips of 24 columns.)
 #[test]
@@ -652,6 +659,18 @@ fn column_strips_do_not_depend_on_threads_or_pixel_type() {
         FeatureConfig {
             grid: Grid::G5x5,
             scales: 5,
+            ..FeatureConfig::default()
+        },
+        // Octave spacing: G_0 is the image itself, copied (converted) a strip at a time.
+        FeatureConfig {
+            scale_dist: ScaleDist::Octave,
+            crop: [1, 4, 0, 3],
+            ..FeatureConfig::default()
+        },
+        FeatureConfig {
+            scale_dist: ScaleDist::Octave,
+            filter: Filter::Gauss,
+            features: FeatureKind::Acv,
             ..FeatureConfig::default()
         },
     ];

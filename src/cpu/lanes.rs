@@ -368,6 +368,93 @@ pub(crate) fn decimate(src: &[f64], dst: &mut [f64]) {
     }
 }
 
+/// One row of OpenCV's `pyrUp` expansion (SPEC §2.1), in lanes: `out` (in `full`, m even) =
+/// the horizontal expansion of the even columns of `row` (a row in `full`: the even vectors are
+/// the pyramid's next level in `full.half()`), unscaled as `pyramid::expand_line`: column 2i is
+/// `s[i−1] + 6 s[i] + s[i+1]`, column 2i + 1 is `4 (s[i] + s[i+1])`, with `s[−1] = s[1]`
+/// (reflect-101) and `s[n] = s[n−1]` (the last sample repeated). `t` (a [`MarginRow`] of at
+/// least `full.m` vectors) holds the half row and its margins.
+pub(crate) fn expand_row(full: Lanes, row: &[f64], t: &mut MarginRow, out: &mut [f64]) {
+    let half = full.half();
+    let (n, mh) = (half.w, half.m);
+    assert!(row.len() >= full.len() && out.len() >= full.len());
+    assert!(t.data.len() >= MarginRow::len_for(full.m));
+    let p = t.origin();
+    // SAFETY: `t` holds vectors −MARGIN .. mh + MARGIN from `p` (len_for(full.m) ≥
+    // len_for(mh)); `row` has 2·mh vectors and `out` as many (asserted); the kernels only use
+    // features isa() found.
+    unsafe {
+        decimate(row, std::slice::from_raw_parts_mut(p, mh * LANES));
+        let col = |c: usize| *p.add(half.at(c));
+        // The filler column n (when the row has one) is the repeated last sample.
+        if n < LANES * mh {
+            *p.add(half.at(n)) = col(n - 1);
+        }
+        for l in 0..LANES {
+            // Vector −1 in lane l is column l·mh − 1; vector mh is column (l + 1)·mh.
+            *p.sub(LANES).add(l) = match l {
+                0 => col(if n > 1 { 1 } else { 0 }),
+                _ => col(l * mh - 1),
+            };
+            let c = (l + 1) * mh;
+            *p.add(mh * LANES + l) = match (c < LANES * mh, c == n) {
+                (true, _) => col(c),
+                (false, true) => col(n - 1),
+                (false, false) => 0.0,
+            };
+        }
+        let o = out.as_mut_ptr();
+        with_simd!(unsafe fn go(p: *const f64, mh: usize, o: *mut f64) {
+            S => {
+                let six = S::load([6.0; LANES].as_ptr());
+                let four = S::load([4.0; LANES].as_ptr());
+                for i in 0..mh {
+                    let prev = S::load(p.sub(LANES).add(i * LANES));
+                    let s = S::load(p.add(i * LANES));
+                    let next = S::load(p.add((i + 1) * LANES));
+                    // (prev + 6 s) + next and 4 (s + next): expand_line's operations.
+                    S::store(o.add(2 * i * LANES), S::add(S::add(prev, S::mul(six, s)), next));
+                    S::store(o.add((2 * i + 1) * LANES), S::mul(four, S::add(s, next)));
+                }
+            }
+        })
+    }
+}
+
+/// One row of `pyrUp`'s vertical pass, in lanes: (prev + 6 cur + next) / 64 for an even output
+/// row, 4 (cur + next) / 64 for an odd one (`pyramid::pyr_up`'s operations), rows of expanded
+/// rows ([`expand_row`]).
+pub(crate) fn up_row(
+    lanes: Lanes,
+    prev: &[f64],
+    cur: &[f64],
+    next: &[f64],
+    even: bool,
+    out: &mut [f64],
+) {
+    let n = lanes.len();
+    assert!(prev.len() >= n && cur.len() >= n && next.len() >= n && out.len() >= n);
+    let (a, b, c, o) = (prev.as_ptr(), cur.as_ptr(), next.as_ptr(), out.as_mut_ptr());
+    // SAFETY: n values of each row (asserted); the kernels only use features isa() found.
+    unsafe {
+        with_simd!(unsafe fn go(a: *const f64, b: *const f64, c: *const f64, even: bool, n: usize, o: *mut f64) {
+            S => {
+                let six = S::load([6.0; LANES].as_ptr());
+                let four = S::load([4.0; LANES].as_ptr());
+                let scale = S::load([1.0 / 64.0; LANES].as_ptr());
+                for j in (0..n).step_by(LANES) {
+                    let (cur, next) = (S::load(b.add(j)), S::load(c.add(j)));
+                    let v = match even {
+                        true => S::add(S::add(S::load(a.add(j)), S::mul(six, cur)), next),
+                        false => S::mul(four, S::add(cur, next)),
+                    };
+                    S::store(o.add(j), S::mul(v, scale));
+                }
+            }
+        })
+    }
+}
+
 /// Values of the scratch row [`decimate_row_major`] needs for `lanes`.
 pub(crate) fn half_len(lanes: Lanes) -> usize {
     LANES * (lanes.m / 2).next_multiple_of(LANES)

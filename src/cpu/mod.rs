@@ -1,9 +1,10 @@
 //! The CPU feature engine: crop → subsample → pyramid → per-band autocorrelation sums →
 //! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
 //!
-//! Two engines compute the pyramid and sums: the streamed one ([`crate::cpu::stream`], half-octave
-//! spacing, the default), which stores only each octave's quarter-size input, and the planar
-//! one (pyramid planes, then sums over fixed row blocks) for octave spacing.
+//! Two engines compute the pyramid and sums: the streamed one ([`crate::cpu::stream`], both
+//! scale spacings), which stores only each octave's quarter-size input, and the planar one
+//! (pyramid planes, then sums over fixed row blocks), for octave spacing with a level too
+//! narrow for the streamed pyrUp (a half row under 3 columns).
 //!
 //! Parallelism: one frame's stripes (streamed) or row blocks (planar), both fixed by the size
 //! alone, run on the thread pool and are added in order, so the result does not depend on the
@@ -54,7 +55,7 @@ enum Engine {
 impl FramePlan {
     fn new(spec: FeatureSpec, masks: &MaskPlan) -> FramePlan {
         let cfg = &spec.config;
-        let engine = if Streamed::supports(cfg) {
+        let engine = if Streamed::supports(cfg, spec.base.0, spec.base.1) {
             let streamed = Streamed::new(cfg, spec.base.0, spec.base.1, masks);
             debug_assert_eq!(streamed.band_sizes(), spec.bands);
             Engine::Streamed(streamed)

@@ -1,4 +1,5 @@
-//! The planar CPU engine (octave spacing): every pyramid band as a plane, then the sums over
+//! The planar CPU engine (octave spacing with a level too narrow for the streamed engine, and
+//! the reference the streamed engine is tested against): every pyramid band as a plane, then the sums over
 //! fixed row blocks of each band in parallel, added in block order (so the result does not
 //! depend on the thread count). acv bands are centred (their mean is the rows' sums added in
 //! row order) and zero-border bands padded into work planes first.

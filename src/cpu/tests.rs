@@ -140,7 +140,7 @@ fn check_against_planar(cfg: &FeatureConfig, plan: &MaskPlan, st: &mut Streamed,
         &mut got,
         None,
     );
-    let mut pyr = Pyramid::new(ScaleDist::HalfOctave, filter, scales as usize, w, h);
+    let mut pyr = Pyramid::new(cfg.scale_dist, filter, scales as usize, w, h);
     pyr.build(img);
     assert_eq!(pyr.bands.len(), st.band_sizes().len());
     for (b, band) in pyr.bands.iter().enumerate() {
@@ -208,8 +208,9 @@ fn check_against_planar(cfg: &FeatureConfig, plan: &MaskPlan, st: &mut Streamed,
     }
 }
 
-/// Random sizes, strip widths (8 to 127 columns) and options (seeded): the streamed engine
-/// equals the planar one wherever the cuts fall (halos wider than a strip, odd sizes).
+/// Random sizes, strip widths (8 to 127 columns) and options, both scale spacings (seeded): the
+/// streamed engine equals the planar one wherever the cuts fall (halos wider than a strip, odd
+/// sizes, stripes of octave spacing's longer chain).
 #[test]
 fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
     let mut s = 0x5EED_u64;
@@ -219,7 +220,7 @@ fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
             .wrapping_add(1442695040888963407);
         ((s >> 33) % n as u64) as usize
     };
-    let mut striped = 0;
+    let (mut striped, mut octave, mut octave_stripes, mut octave_strips) = (0, 0, 0, 0);
     for case in 0..200 {
         let grid = [Grid::G3x3, Grid::G5x5][next(2)];
         let cfg = FeatureConfig {
@@ -229,18 +230,37 @@ fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
             border: [Border::Valid, Border::Zero][next(2)],
             intensity: Intensity::Rms,
             scales: 1 + next(7) as u32,
+            scale_dist: [ScaleDist::HalfOctave, ScaleDist::Octave][next(2)],
             ..FeatureConfig::default()
         };
         let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
-        let (w, h) = (mw + next(360), mh + next(90));
+        // Heights to 240 rows beyond the smallest: 1 or 2 stripes at the first level.
+        let (w, h) = (mw + next(360), mh + next(240));
         let strip = 8 + next(120);
         let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
+        if !Streamed::supports(&cfg, w, h) {
+            continue;
+        }
         let img = random_plane(w, h, 7000 + case);
         let mut st = Streamed::with_strips(&cfg, w, h, &plan, strip);
+        if cfg.scale_dist == ScaleDist::Octave {
+            octave += 1;
+            octave_stripes += (st.stripes() > 1) as usize;
+            octave_strips += (st.columns()[0] > 1) as usize;
+        }
         striped += (st.columns()[0] > 1) as usize;
         check_against_planar(&cfg, &plan, &mut st, &img);
     }
-    assert!(striped >= 120, "{striped} of 200 cases striped");
+    assert!(striped >= 60, "{striped} of 200 cases striped");
+    assert!(octave >= 60, "{octave} of 200 cases with octave spacing");
+    assert!(
+        octave_stripes >= 15,
+        "{octave_stripes} octave-spacing cases cut into stripes"
+    );
+    assert!(
+        octave_strips >= 30,
+        "{octave_strips} octave-spacing cases cut into strips"
+    );
 }
 
 /// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask

@@ -33,6 +33,11 @@
 //! only the reference points of the columns it owns, and writes its even columns of E_{o+1},
 //! which is then row-major; the next octave copies its rows into its own lanes
 //! ([`stage::Kind::Copy`]). A stripe runs its strips in turn, on one set of rings.
+//!
+//! Octave spacing (SPEC §2.1) runs through the same machinery with one band per level G_k and
+//! the stages G_k (copied in), B ∗ G_k (its even rows and columns are G_{k+1}, the sink),
+//! G_{k+1} expanded as `pyrUp` does ([`stage::Kind::Expand`]) and pyrUp's vertical pass
+//! ([`stage::Kind::Up`]); every level is handed on row-major.
 
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
 use crate::cpu::autocorr::{MaskPlan, RowSums};
@@ -200,6 +205,8 @@ struct Work<'a> {
     pass: Pass,
     /// The octave's bands' means, subtracted in the sums pass (acv).
     means: Option<&'a [f64]>,
+    /// The stage whose even rows make E_{o+1} ([`Octave::sink_stage`]).
+    sink: usize,
 }
 
 /// A stripe's work in one frame: the stripe's column strips, their partial sums and its rows
@@ -223,6 +230,8 @@ struct Octave {
     triggers: Vec<Vec<usize>>,
     /// Per stripe, its column strips, left to right.
     stripes: Vec<Stripe>,
+    /// The stage whose even rows, decimated, are E_{o+1}: H_o (3), or B ∗ G_k (1).
+    sink_stage: usize,
     /// E_{o+1}, when a further octave is needed.
     next: Option<NextInput>,
     /// Per stripe and band: its sums (the stripes are added in order).
@@ -261,7 +270,7 @@ impl Streamed {
     ) -> Streamed {
         let (filter, scales, border) = (cfg.filter, cfg.scales as usize, cfg.border);
         let squares = cfg.intensity == Intensity::Rms;
-        assert!(Self::supports(cfg) && scales >= 1);
+        assert!(Self::supports(cfg, width, height) && scales >= 1);
         let r = plan.radius();
         // The sums' row index is the band row + pad: with the zero border, r zero rows come
         // first (and r after), and every band row is a reference row.
@@ -269,57 +278,86 @@ impl Streamed {
         let pad = if zero { r } else { 0 };
         let laplace = filter == Filter::Laplace;
         let stride = plan.len() + 1;
-        let count = scales.div_ceil(2);
+        // Octave spacing (SPEC §2.1): one band per level G_k, from stages G_k (copied in),
+        // B ∗ G_k (whose even rows and columns are G_{k+1}), G_{k+1} expanded and pyrUp(G_{k+1});
+        // band k = G_k − pyrUp(G_{k+1}) or G_k. Every level is handed on row-major.
+        let octave = cfg.scale_dist == ScaleDist::Octave;
+        let count = if octave { scales } else { scales.div_ceil(2) };
         // The layout of an octave streamed whole, when the octave before it was too (E_o in
         // lanes, every other vector of H_{o−1}).
         let mut whole: Option<Lanes> = None;
         let (mut w, mut h) = (width, height);
         let mut octaves = Vec::with_capacity(count);
         for o in 0..count {
-            let bands = 2 * o..(2 * o + 2).min(scales);
-            let taps: Vec<Tap> = bands
-                .clone()
-                .map(|k| {
-                    let odd = k % 2 == 1;
-                    Tap {
-                        left: odd as usize,
-                        right: laplace.then_some(if odd { 3 } else { 1 }),
-                    }
-                })
-                .collect();
             let more = o + 1 < count;
-            let columns = column_strips(w, strip);
-            // Stage 0 is E_o: a blur of the image for o = 0; otherwise the plane E_o, read in
-            // place when it is in this octave's lanes, else copied into them a row at a time.
-            let first = match (o, whole) {
-                (0, _) => Kind::Blur,
-                (_, Some(_)) => Kind::Source,
-                (_, None) => Kind::Copy,
+            let (bands, taps, kinds, sink_stage) = if octave {
+                let kinds = [Kind::Copy, Kind::Blur, Kind::Expand, Kind::Up];
+                let used = match (laplace, more) {
+                    (true, _) => 4,
+                    (false, true) => 2,
+                    (false, false) => 1,
+                };
+                let tap = Tap {
+                    left: 0,
+                    right: laplace.then_some(3),
+                };
+                (o..o + 1, vec![tap], kinds[..used].to_vec(), 1)
+            } else {
+                let bands = 2 * o..(2 * o + 2).min(scales);
+                let taps: Vec<Tap> = bands
+                    .clone()
+                    .map(|k| {
+                        let odd = k % 2 == 1;
+                        Tap {
+                            left: odd as usize,
+                            right: laplace.then_some(if odd { 3 } else { 1 }),
+                        }
+                    })
+                    .collect();
+                // Stage 0 is E_o: a blur of the image for o = 0; otherwise the plane E_o, read
+                // in place when it is in this octave's lanes, else copied into them.
+                let first = match (o, whole) {
+                    (0, _) => Kind::Blur,
+                    (_, Some(_)) => Kind::Source,
+                    (_, None) => Kind::Copy,
+                };
+                let used = if more {
+                    4
+                } else {
+                    1 + taps
+                        .iter()
+                        .map(|t| t.right.unwrap_or(t.left))
+                        .max()
+                        .unwrap_or(0)
+                };
+                let mut kinds = vec![first];
+                kinds.resize(used, Kind::Blur);
+                (bands, taps, kinds, 3)
             };
+            let (first, used) = (kinds[0], kinds.len());
+            let columns = column_strips(w, strip);
             // The lanes of an octave streamed whole: even at every octave decimated in lanes.
             // A striped octave writes E_{o+1} row-major (its strips' columns), so the next
-            // octave starts a layout of its own.
-            let lanes_whole = (columns == 1)
-                .then(|| whole.unwrap_or_else(|| Lanes::new(w, Lanes::first_octave(w, count - o))));
-            let used = if more {
-                4
-            } else {
-                1 + taps
-                    .iter()
-                    .map(|t| t.right.unwrap_or(t.left))
-                    .max()
-                    .unwrap_or(0)
-            };
+            // octave starts a layout of its own; so does every octave-spacing level, whose m is
+            // only even (and at least 4, for the half row's margins).
+            let lanes_whole = (columns == 1).then(|| match (octave, whole) {
+                (true, _) => Lanes::new(w, w.div_ceil(LANES).max(4).next_multiple_of(2)),
+                (false, Some(lanes)) => lanes,
+                (false, None) => Lanes::new(w, Lanes::first_octave(w, count - o)),
+            });
+            let row_major_sink = columns > 1 || octave;
             let mut triggers = vec![Vec::new(); used];
             for (b, t) in taps.iter().enumerate() {
                 triggers[t.right.unwrap_or(t.left)].push(b);
             }
             // A strip reads `halo` columns either side of the ones it owns: each blur spoils
-            // its 2 outermost columns (reflected at the strip's cut, not the image's edge), and
-            // a band's windows reach r further. Even, so that the strip's columns keep their
-            // parity (E_{o+1} takes the even ones).
-            let blurs = used - (first != Kind::Blur) as usize;
-            let halo = (2 * blurs + r).next_multiple_of(2);
+            // its 2 outermost columns (reflected at the strip's cut, not the image's edge),
+            // pyrUp's column c reads the blur's columns c − 2 ..= c + 2 (2 more), and a band's
+            // windows reach r further. Even, so that the strip's columns keep their parity
+            // (E_{o+1} takes the even ones).
+            let blurs = kinds.iter().filter(|&&k| k == Kind::Blur).count();
+            let up = if kinds.contains(&Kind::Up) { 2 } else { 0 };
+            let halo = (2 * blurs + up + r).next_multiple_of(2);
             let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
             let n = stripe_count(h);
             let mut stripes = Vec::with_capacity(n * columns);
@@ -331,9 +369,11 @@ impl Streamed {
                     false => cut(j)..cut(j + 1),
                 };
                 let (x0, end) = (own.start.saturating_sub(halo), (own.end + halo).min(w));
-                // A strip's m is even: E_{o+1} is made from its even vectors.
+                // A strip's m is even: E_{o+1} is made from its even vectors (and at least 4
+                // for octave spacing's half rows).
                 let lanes = lanes_whole.unwrap_or_else(|| {
-                    let m = (end - x0).div_ceil(LANES).max(MARGIN).next_multiple_of(2);
+                    let least = if octave { 4 } else { MARGIN };
+                    let m = (end - x0).div_ceil(LANES).max(least).next_multiple_of(2);
                     Lanes::new(end - x0, m)
                 });
                 (own, x0, lanes)
@@ -381,7 +421,7 @@ impl Streamed {
                 } else {
                     0..0
                 };
-                let input = input_rows(&taps, &refs, &sink, used, first, r, pad, h);
+                let input = input_rows(&taps, &refs, &sink, &kinds, sink_stage, r, pad, h);
                 for j in 0..columns {
                     let (own, x0, lanes) = strip_lanes(j);
                     // The stripe's first strip holds rings for the widest (see Stage::lend).
@@ -389,10 +429,11 @@ impl Streamed {
                         0 => widest,
                         _ => 0,
                     };
-                    let stages: Vec<Stage> = (0..used)
-                        .map(|t| match t {
-                            0 => Stage::new(first, lanes, h, len),
-                            _ => Stage::new(Kind::Blur, lanes, h, len),
+                    let stages: Vec<Stage> = kinds
+                        .iter()
+                        .map(|&kind| match kind {
+                            Kind::Expand => Stage::new(kind, lanes, nh, len),
+                            _ => Stage::new(kind, lanes, h, len),
                         })
                         .collect();
                     // The reference columns this strip sums, in its own columns.
@@ -433,8 +474,8 @@ impl Streamed {
                         sink: sink.clone(),
                         x0,
                         own: own.start - x0..own.end - x0,
-                        sink_stride: (columns > 1).then_some(nw),
-                        half: match columns > 1 && more {
+                        sink_stride: row_major_sink.then_some(nw),
+                        half: match row_major_sink && more {
                             true => vec![0.0; crate::cpu::lanes::half_len(lanes)],
                             false => Vec::new(),
                         },
@@ -449,12 +490,15 @@ impl Streamed {
                 bands,
                 triggers,
                 stripes,
-                next: more.then(|| match lanes_whole {
-                    Some(lanes) => NextInput::lanes(lanes.half(), nh),
-                    None => NextInput::row_major(nw, nh),
+                next: more.then(|| match (lanes_whole, row_major_sink) {
+                    (Some(lanes), false) => NextInput::lanes(lanes.half(), nh),
+                    _ => NextInput::row_major(nw, nh),
                 }),
+                sink_stage,
             });
-            whole = lanes_whole.filter(|_| more).map(Lanes::half);
+            whole = lanes_whole
+                .filter(|_| more && !row_major_sink)
+                .map(Lanes::half);
             (w, h) = (nw, nh);
         }
         let bands = octaves.iter().map(|o| o.taps.len()).sum();
@@ -470,10 +514,24 @@ impl Streamed {
         streamed
     }
 
-    /// Whether a configuration is one this engine computes: half-octave spacing (octave
-    /// spacing uses the planar engine).
-    pub fn supports(cfg: &FeatureConfig) -> bool {
-        cfg.scale_dist == ScaleDist::HalfOctave
+    /// Whether this engine computes a configuration at a base size: half-octave spacing at any
+    /// size, octave spacing where every level is wide enough for its lanes.
+    pub fn supports(cfg: &FeatureConfig, width: usize, height: usize) -> bool {
+        match cfg.scale_dist {
+            ScaleDist::HalfOctave => true,
+            // Every level laplace expands must have a half row of 3 columns or more (the
+            // margins' reflections); smaller ones go to the planar engine.
+            ScaleDist::Octave => {
+                let levels = cfg.scales as usize;
+                let laplace = cfg.filter == Filter::Laplace;
+                let (mut w, mut h) = (width, height);
+                (0..levels).all(|_| {
+                    let ok = w >= 3 && h >= 1 && (!laplace || w.div_ceil(2) >= 3);
+                    (w, h) = (w.div_ceil(2), h.div_ceil(2));
+                    ok
+                })
+            }
+        }
     }
 
     /// Band sizes, finest first.
@@ -592,7 +650,7 @@ impl Streamed {
                 *job = Some((strips, part, sink));
             }
             let jobs = &mut jobs[..n];
-            let (taps, triggers) = (&oct.taps, &oct.triggers);
+            let (taps, triggers, sink_stage) = (&oct.taps, &oct.triggers, oct.sink_stage);
             let means = match (pass, acv) {
                 (Pass::Sums, true) => Some(&self.means[oct.bands.clone()]),
                 _ => None,
@@ -605,6 +663,7 @@ impl Streamed {
                     triggers,
                     pass,
                     means,
+                    sink: sink_stage,
                 };
                 // The column strips one after the other (they share the stripe's rows of
                 // E_{o+1}, each writing its columns), on the first one's rings.

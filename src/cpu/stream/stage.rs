@@ -27,8 +27,14 @@ pub(super) enum Kind {
     /// in this octave's lanes).
     Source,
     /// The input rows copied into the lanes (E_o for o > 0, written row-major by an octave cut
-    /// into column strips).
+    /// into column strips; with octave spacing, every level G_k, the image included).
     Copy,
+    /// Octave spacing: row i is level G_{k+1}'s row i (the even columns of the blur's row 2i)
+    /// expanded horizontally as `pyrUp` does ([`crate::cpu::lanes::expand_row`]); its height
+    /// is G_{k+1}'s.
+    Expand,
+    /// Octave spacing: `pyrUp(G_{k+1})`, from the expanded rows (vertical pass).
+    Up,
 }
 
 /// One stage of the chain: its output size and layout, its ring of output rows and the next
@@ -57,8 +63,8 @@ impl Stage {
             lanes,
             h,
             out: match (kind, len) {
-                (Kind::Blur | Kind::Copy, 1..) => vec![0.0; CAP * len + LINE],
-                _ => Vec::new(),
+                (Kind::Source, _) | (_, 0) => Vec::new(),
+                _ => vec![0.0; CAP * len + LINE],
             },
             next: usize::MAX,
         }
@@ -102,6 +108,33 @@ impl Stage {
             Kind::Source | Kind::Copy => {
                 self.next = k + 1;
                 k..k + 1
+            }
+            Kind::Expand => {
+                // Input row k is the blur's: even rows make a row.
+                if self.next == usize::MAX {
+                    self.next = k.div_ceil(2);
+                }
+                if k % 2 == 1 {
+                    return self.next..self.next;
+                }
+                self.next = k / 2 + 1;
+                k / 2..k / 2 + 1
+            }
+            Kind::Up => {
+                // Input row i is an expanded row; output row y needs rows y/2 − 1 ..= y/2 + 1
+                // (reflected at the top, the last repeated at the bottom).
+                let half = self.h.div_ceil(2);
+                if self.next == usize::MAX {
+                    self.next = if k == 0 { 0 } else { 2 * (k + 1) };
+                }
+                let end = if k + 1 == half {
+                    self.h
+                } else {
+                    (2 * k).min(self.h)
+                };
+                let start = self.next;
+                self.next = end.max(start);
+                start..self.next
             }
             Kind::Blur => {
                 if self.next == usize::MAX {
@@ -172,6 +205,34 @@ impl Stage {
         let (lanes, s) = (self.lanes, self.slot(y));
         let out = &mut self.out[s..s + lanes.len()];
         crate::cpu::lanes::copy_image_row(lanes, row, flat, margin, out);
+    }
+
+    /// Makes expanded row `i` of an expand stage from the blur's row 2i (`row`), with
+    /// `margin` for the half row.
+    pub(super) fn make_expand(&mut self, i: usize, row: &[f64], margin: &mut MarginRow) {
+        let (lanes, s) = (self.lanes, self.slot(i));
+        let out = &mut self.out[s..s + lanes.len()];
+        crate::cpu::lanes::expand_row(lanes, row, margin, out);
+    }
+
+    /// Makes row `y` of an up stage from the expanded rows `input(i)` (`half` of them).
+    pub(super) fn make_up<'a>(
+        &mut self,
+        y: usize,
+        half: usize,
+        input: impl Fn(usize) -> &'a [f64],
+    ) {
+        let j = y / 2;
+        let prev = match (j, half) {
+            (0, 1) => 0,
+            (0, _) => 1,
+            _ => j - 1,
+        };
+        let next = (j + 1).min(half - 1);
+        let (lanes, s) = (self.lanes, self.slot(y));
+        let out = &mut self.out[s..s + lanes.len()];
+        let even = y.is_multiple_of(2);
+        crate::cpu::lanes::up_row(lanes, input(prev), input(j), input(next), even, out);
     }
 
     /// The same from row-major input rows (the image), with `flat` for the vertical pass

@@ -48,8 +48,8 @@ pub(super) struct Stripe {
 #[inline(always)]
 fn stage_row<'a>(stages: &'a [Stage], input: Rows<'a>, i: usize, y: usize) -> &'a [f64] {
     match stages[i].kind {
-        Kind::Blur | Kind::Copy => stages[i].row(y),
         Kind::Source => input.row(y),
+        _ => stages[i].row(y),
     }
 }
 
@@ -61,12 +61,13 @@ pub(super) fn input_rows(
     taps: &[Tap],
     refs: &[Range<usize>],
     sink: &Range<usize>,
-    used: usize,
-    first: Kind,
+    kinds: &[Kind],
+    sink_stage: usize,
     r: usize,
     pad: usize,
     h: usize,
 ) -> Range<usize> {
+    let used = kinds.len();
     let mut need: Vec<Option<Range<usize>>> = vec![None; used];
     let widen = |need: &mut Vec<Option<Range<usize>>>, s: usize, rows: Range<usize>| {
         if rows.is_empty() {
@@ -88,16 +89,28 @@ pub(super) fn input_rows(
         }
     }
     if !sink.is_empty() {
-        widen(&mut need, 3, 2 * sink.start..(2 * sink.end - 1).min(h));
+        widen(
+            &mut need,
+            sink_stage,
+            2 * sink.start..(2 * sink.end - 1).min(h),
+        );
     }
     let mut input = 0..0;
     for t in (0..used).rev() {
         let Some(rows) = need[t].clone() else {
             continue;
         };
-        let want = match (t, first) {
-            (0, Kind::Source | Kind::Copy) => rows,
-            _ => rows.start.saturating_sub(2)..(rows.end + 2).min(h),
+        // The rows of stage t − 1 (or of the input) that stage t's rows need.
+        let want = match kinds[t] {
+            Kind::Source | Kind::Copy => rows,
+            Kind::Blur => rows.start.saturating_sub(2)..(rows.end + 2).min(h),
+            // Expanded row i is the blur's row 2i.
+            Kind::Expand => 2 * rows.start..(2 * rows.end - 1).min(h),
+            // Row y needs expanded rows y/2 − 1 ..= y/2 + 1 (row 1 for row 0's reflection).
+            Kind::Up => {
+                let half = h.div_ceil(2);
+                (rows.start / 2).saturating_sub(1)..((rows.end - 1) / 2 + 2).min(half)
+            }
         };
         match t {
             0 => input = want,
@@ -189,8 +202,28 @@ impl Stripe {
                             .gray_row(im.y0 + y, im.x0, &mut self.converted[slot..slot + w]);
                     }
                     let rows = hi[0].accept(y);
-                    if hi[0].kind == Kind::Copy {
-                        hi[0].make_copy(y, input.row(y), &mut self.flat, &mut self.margin);
+                    match hi[0].kind {
+                        Kind::Copy if convert.is_some() => {
+                            // Octave spacing's G_0: the converted image row.
+                            let (w, slot) = (hi[0].lanes.w, y % CONVERTED);
+                            let row = &self.converted[slot * w..(slot + 1) * w];
+                            hi[0].make_copy(y, row, &mut self.flat, &mut self.margin);
+                        }
+                        Kind::Copy => {
+                            hi[0].make_copy(y, input.row(y), &mut self.flat, &mut self.margin)
+                        }
+                        Kind::Expand => {
+                            for i2 in rows.clone() {
+                                hi[0].make_expand(i2, lo[i - 1].row(2 * i2), &mut self.margin);
+                            }
+                        }
+                        Kind::Up => {
+                            let half = lo[i - 1].h;
+                            for y2 in rows.clone() {
+                                hi[0].make_up(y2, half, |r| lo[i - 1].row(r));
+                            }
+                        }
+                        _ => {}
                     }
                     if hi[0].kind == Kind::Blur {
                         // Two calls, so each gets its own reader inlined.
@@ -274,10 +307,10 @@ impl Stripe {
                 Pass::Means => {}
             }
         }
-        if i == 3 && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
-            // E_{o+1} row y / 2: the even columns of H_o row y.
-            let lanes = self.stages[3].lanes;
-            let row = self.stages[3].row(y);
+        if i == work.sink && y.is_multiple_of(2) && self.sink.contains(&(y / 2)) {
+            // E_{o+1} row y / 2: the even columns of H_o row y (octave spacing: of B ∗ G_k).
+            let lanes = self.stages[i].lanes;
+            let row = self.stages[i].row(y);
             match self.sink_stride {
                 None => {
                     let n = lanes.half().len();
