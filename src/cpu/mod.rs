@@ -55,7 +55,7 @@ enum Engine {
 impl FramePlan {
     fn new(spec: FeatureSpec, masks: &MaskPlan) -> FramePlan {
         let cfg = &spec.config;
-        let engine = if Streamed::supports(cfg, spec.base.0, spec.base.1) {
+        let engine = if Streamed::supports(cfg, spec.base.0) {
             let streamed = Streamed::new(cfg, spec.base.0, spec.base.1, masks);
             debug_assert_eq!(streamed.band_sizes(), spec.bands);
             Engine::Streamed(streamed)

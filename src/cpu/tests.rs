@@ -238,7 +238,7 @@ fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
         let (w, h) = (mw + next(360), mh + next(240));
         let strip = 8 + next(120);
         let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
-        if !Streamed::supports(&cfg, w, h) {
+        if !Streamed::supports(&cfg, w) {
             continue;
         }
         let img = random_plane(w, h, 7000 + case);

@@ -270,7 +270,7 @@ impl Streamed {
     ) -> Streamed {
         let (filter, scales, border) = (cfg.filter, cfg.scales as usize, cfg.border);
         let squares = cfg.intensity == Intensity::Rms;
-        assert!(Self::supports(cfg, width, height) && scales >= 1);
+        assert!(Self::supports(cfg, width) && scales >= 1);
         let r = plan.radius();
         // The sums' row index is the band row + pad: with the zero border, r zero rows come
         // first (and r after), and every band row is a reference row.
@@ -514,9 +514,9 @@ impl Streamed {
         streamed
     }
 
-    /// Whether this engine computes a configuration at a base size: half-octave spacing at any
-    /// size, octave spacing where every level is wide enough for its lanes.
-    pub fn supports(cfg: &FeatureConfig, width: usize, height: usize) -> bool {
+    /// Whether this engine computes a configuration for base images `width` wide: half-octave
+    /// spacing at any size, octave spacing where every level is wide enough for its lanes.
+    pub fn supports(cfg: &FeatureConfig, width: usize) -> bool {
         match cfg.scale_dist {
             ScaleDist::HalfOctave => true,
             // Every level laplace expands must have a half row of 3 columns or more (the
@@ -524,10 +524,10 @@ impl Streamed {
             ScaleDist::Octave => {
                 let levels = cfg.scales as usize;
                 let laplace = cfg.filter == Filter::Laplace;
-                let (mut w, mut h) = (width, height);
+                let mut w = width;
                 (0..levels).all(|_| {
-                    let ok = w >= 3 && h >= 1 && (!laplace || w.div_ceil(2) >= 3);
-                    (w, h) = (w.div_ceil(2), h.div_ceil(2));
+                    let ok = w >= 3 && (!laplace || w.div_ceil(2) >= 3);
+                    w = w.div_ceil(2);
                     ok
                 })
             }
