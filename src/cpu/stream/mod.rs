@@ -214,7 +214,8 @@ struct Work<'a> {
 type StripeJob<'a> = Option<(&'a mut [Stripe], &'a mut [f64], &'a mut [f64])>;
 
 /// One octave o of the chain: stages E_o, O_o, T_o, H_o (as many as the bands need), bands 2o
-/// and 2o + 1, and (when a further octave is needed) E_{o+1} = H_o decimated, written to a
+/// and 2o + 1 (octave spacing: level G_o's stages and its one band, see the module docs), and
+/// (when a further octave is needed) E_{o+1} = H_o decimated, written to a
 /// plane that the next octave reads. The octaves run one after the other; within an octave the
 /// stripes run in parallel, each with a halo of only ~10 rows (a stripe of the whole chain would
 /// need ~50 at six scales).
@@ -253,8 +254,9 @@ pub struct Streamed {
 }
 
 impl Streamed {
-    /// The engine for `scales` half-octave bands of `width` x `height` base images (sizes are
-    /// checked by [`crate::FeatureSpec`]: every band is wider and taller than the window).
+    /// The engine for `scales` bands (half-octave or octave spacing, see [`Self::supports`]) of
+    /// `width` x `height` base images (sizes are checked by [`crate::FeatureSpec`]: every band
+    /// is wider and taller than the window).
     pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed {
         Self::with_strips(cfg, width, height, plan, STRIP)
     }
