@@ -10,16 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn serve(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_vctx"))
-        .arg("serve")
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("vctx serve starts")
-}
+use common::spawn_serve as serve;
 
 /// Sends lines on stdin (then EOF) and returns the responses and the exit status.
 fn serve_stdin(args: &[&str], input: &[u8]) -> (Vec<Value>, bool, String) {

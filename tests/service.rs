@@ -5,7 +5,7 @@ use common::{tempdir, texture, vctx};
 use serde_json::{json, Value};
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 /// Parses CSV rows (no quoted fields in these tests) into header and rows.
 fn csv(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
@@ -152,16 +152,7 @@ fn classify_stream_adds_a_stable_class() {
     assert!(!ok && err.contains("0 < beta <= 1"), "{err}");
 }
 
-fn spawn_serve(args: &[&str]) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_vctx"))
-        .arg("serve")
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("vctx serve starts")
-}
+use common::spawn_serve;
 
 #[test]
 fn serve_answers_every_request_and_keeps_going() {

@@ -85,6 +85,19 @@ pub fn vctx(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// Starts `vctx serve ARGS` with stdin, stdout and stderr piped.
+pub fn spawn_serve(args: &[&str]) -> std::process::Child {
+    use std::process::Stdio;
+    std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
+        .arg("serve")
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("vctx serve starts")
+}
+
 /// Runs the built `vctx` binary: (exit status, stdout, stderr).
 pub fn vctx_status(args: &[&str]) -> (Option<i32>, String, String) {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
