@@ -223,13 +223,19 @@ unsafe fn blur_image_row<S: Simd>(
     assert!(flat.len() >= flat_len(lanes) && rows.iter().all(|r| r.len() == w));
     // Inlined here, so compiled for S's features (`mul_add` an FMA instruction).
     crate::cpu::pyramid::blur_column(rows, &mut flat[..w]);
-    let f = flat.as_ptr();
+    into_lanes::<S>(flat.as_ptr(), m, t);
+    lanes.fill_margins::<S>(t, MARGIN);
+    horizontal::<S>(t, out, m);
+}
+
+/// A row-major row at `f` (whole 8x8 blocks of every lane readable, [`flat_len`]) into the
+/// layout of m vectors per lane at `t` (whole blocks written): 8x8 transposes.
+#[inline(always)]
+unsafe fn into_lanes<S: Simd>(f: *const f64, m: usize, t: *mut f64) {
     for j0 in (0..m).step_by(LANES) {
         let src = std::array::from_fn(|l| f.add(l * m + j0));
         S::transpose8(src, None, t.add(j0 * LANES));
     }
-    lanes.fill_margins::<S>(t, MARGIN);
-    horizontal::<S>(t, out, m);
 }
 
 /// Calls `$body` with `$S` the kernel type of the ISA in use.
@@ -520,12 +526,7 @@ pub(crate) fn copy_image_row(
     // vectors; the kernels only use features isa() found.
     unsafe {
         with_simd!(unsafe fn go(f: *const f64, m: usize, tp: *mut f64) {
-            S => {
-                for j0 in (0..m).step_by(LANES) {
-                    let src = std::array::from_fn(|l| f.add(l * m + j0));
-                    S::transpose8(src, None, tp.add(j0 * LANES));
-                }
-            }
+            S => into_lanes::<S>(f, m, tp)
         });
         out[..lanes.len()].copy_from_slice(std::slice::from_raw_parts(tp, lanes.len()));
     }

@@ -120,6 +120,13 @@ pub(super) fn input_rows(
     input
 }
 
+/// Where image row `r`, `w` columns converted, is in a stripe's ring of [`CONVERTED`] rows.
+#[inline(always)]
+fn converted_slot(w: usize, r: usize) -> Range<usize> {
+    let s = (r % CONVERTED) * w;
+    s..s + w
+}
+
 /// Rows `a` then rows `b`, which follow them.
 fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
     match (a.is_empty(), b.is_empty()) {
@@ -196,17 +203,15 @@ impl Stripe {
                 let mut next = 0..0;
                 for y in made {
                     if let (0, Some(im)) = (i, convert) {
-                        let w = hi[0].lanes.w;
-                        let slot = (y % CONVERTED) * w;
+                        let slot = converted_slot(hi[0].lanes.w, y);
                         im.frame
-                            .gray_row(im.y0 + y, im.x0, &mut self.converted[slot..slot + w]);
+                            .gray_row(im.y0 + y, im.x0, &mut self.converted[slot]);
                     }
                     let rows = hi[0].accept(y);
                     match hi[0].kind {
                         Kind::Copy if convert.is_some() => {
                             // Octave spacing's G_0: the converted image row.
-                            let (w, slot) = (hi[0].lanes.w, y % CONVERTED);
-                            let row = &self.converted[slot * w..(slot + 1) * w];
+                            let row = &self.converted[converted_slot(hi[0].lanes.w, y)];
                             hi[0].make_copy(y, row, &mut self.flat, &mut self.margin);
                         }
                         Kind::Copy => {
@@ -223,35 +228,35 @@ impl Stripe {
                                 hi[0].make_up(y2, half, |r| lo[i - 1].row(r));
                             }
                         }
-                        _ => {}
-                    }
-                    if hi[0].kind == Kind::Blur {
-                        // Two calls, so each gets its own reader inlined.
-                        for y2 in rows.clone() {
-                            match i {
-                                // Octave 0's first stage: B ∗ the image.
-                                0 if convert.is_some() => {
-                                    let (conv, w) = (&self.converted, hi[0].lanes.w);
-                                    hi[0].make_from_image(
+                        Kind::Blur => {
+                            // Two calls, so each gets its own reader inlined.
+                            for y2 in rows.clone() {
+                                match i {
+                                    // Octave 0's first stage: B ∗ the image.
+                                    0 if convert.is_some() => {
+                                        let (conv, w) = (&self.converted, hi[0].lanes.w);
+                                        hi[0].make_from_image(
+                                            y2,
+                                            |r| &conv[converted_slot(w, r)],
+                                            &mut self.flat,
+                                            &mut self.margin,
+                                        )
+                                    }
+                                    0 => hi[0].make_from_image(
                                         y2,
-                                        |r| &conv[(r % CONVERTED) * w..(r % CONVERTED + 1) * w],
+                                        |r| input.row(r),
                                         &mut self.flat,
                                         &mut self.margin,
-                                    )
+                                    ),
+                                    _ => hi[0].make(
+                                        y2,
+                                        |r| stage_row(lo, input, i - 1, r),
+                                        &mut self.margin,
+                                    ),
                                 }
-                                0 => hi[0].make_from_image(
-                                    y2,
-                                    |r| input.row(r),
-                                    &mut self.flat,
-                                    &mut self.margin,
-                                ),
-                                _ => hi[0].make(
-                                    y2,
-                                    |r| stage_row(lo, input, i - 1, r),
-                                    &mut self.margin,
-                                ),
                             }
                         }
+                        Kind::Source => {}
                     }
                     next = join(next, rows);
                 }
