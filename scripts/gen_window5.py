@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Generates src/autocorr/window5.rs: the register-window kernel for the full 5x5 mask table.
+"""Generates src/cpu/autocorr/window5.rs: the register-window kernel for the full 5x5 mask table.
 
 The SPEC's 5x5 table (orders 0, 1, 2: 1 + 13 + 205 masks) is rebuilt here from its definition
 (SPEC §3.1), then cut into passes over a reference row. A pass keeps, per window row dy it reads,
@@ -9,7 +9,7 @@ are packed greedily so that accumulators + window registers + products stay with
 AVX-512's 32 registers (u and a spare take the rest), which keeps loads to ~5 per ~13 FMAs where
 the mask groups load one vector per FMA.
 
-Run: python3 scripts/gen_window5.py > src/autocorr/window5.rs  (then cargo fmt)
+Run: python3 scripts/gen_window5.py > src/cpu/autocorr/window5.rs  (then cargo fmt)
 The Rust side matches the kernel's masks to the plan's table by their displacements, so the
 table order here need not be the SPEC's.
 """
@@ -72,7 +72,7 @@ def plan(table):
 
 def vec_at(row, o, k):
     """Rust for the pointer to vector k past offset `o` (None: the row's start) of window row `row`."""
-    terms = ([o] if o else []) + ([] if k == 0 else ["LANES"] if k == 1 else [f"{k} * LANES"])
+    terms = ([o] if o else []) + ([] if k == 0 else ["S::L"] if k == 1 else [f"{k} * S::L"])
     return f"rows[{row}].add({' + '.join(terms)})" if terms else f"rows[{row}]"
 
 
@@ -87,7 +87,7 @@ def emit(table, passes):
     w("//! The register-window kernel for the full 5x5 table (see `scripts/gen_window5.py`).")
     w("")
     w("use super::kernels::flush;")
-    w("use crate::cpu::simd::{Simd, LANES};")
+    w("use crate::cpu::simd::Simd;")
     w("use crate::masks::Disp;")
     w("")
     order = [()]
@@ -106,7 +106,7 @@ def emit(table, passes):
     w("/// row dy at the vector of column −2 (so dx is vector j + 2 + dx), `up` the reference row with")
     w("/// positions past the row zeroed, `out[k]` the accumulator of [`WINDOW5`]`[k]`.")
     w("#[inline(always)]")
-    w(f"pub(super) unsafe fn window5<S: Simd>(rows: [*const f64; 5], up: *const f64, m: usize, out: &[usize; {len(order)}], acc: *mut f64) {{")
+    w(f"pub(super) unsafe fn window5<S: Simd>(rows: [*const S::E; 5], up: *const S::E, m: usize, out: &[usize; {len(order)}], acc: *mut S::E) {{")
     first = 0
     for i, p in enumerate(passes):
         spans = {}
@@ -153,7 +153,7 @@ def emit(table, passes):
             init.append("S::zero()")
             w(f"        let mut {names[dy]} = [{', '.join(init)}];")
         w("        for j in 0..m {")
-        w("            let o = j * LANES;")
+        w("            let o = j * S::L;")
         for dy in sorted(spans):
             lo, hi = spans[dy]
             w(f"            {names[dy]}[{hi - lo}] = S::load({vec_at(dy + R, 'o', hi + R)});")

@@ -52,6 +52,7 @@ mod plane;
 pub mod service;
 pub mod spec;
 mod stabilize;
+pub mod tolerance;
 
 pub use classify::{Clusterer, Decided, Decision, Lda, Model, Novelty, Space, Status};
 pub use config::{Config, FeatureConfig};

@@ -33,6 +33,7 @@ fn config_from_json(c: &serde_json::Value) -> FeatureConfig {
         crop: [crop[0], crop[1], crop[2], crop[3]],
         subsample: c["subsample"].as_u64().unwrap() as u32,
         stereo: Stereo::Mono,
+        precision: Precision::F64,
     }
 }
 
@@ -710,4 +711,170 @@ fn mask_count_is_the_table_length() {
     }
     assert_eq!(mask_count(Grid::G3x3, &[0, 1, 2]), 35);
     assert_eq!(mask_count(Grid::G5x5, &[0, 1, 2]), 219);
+}
+
+/// A smooth gradient with faint noise: bands far smaller than the intensity (the hard case
+/// for f32, whose rounding is relative to the pixel values, not to the bands).
+fn faint(width: usize, height: usize, seed: u64) -> Plane {
+    let noise = common::random_plane(width, height, seed);
+    let data = (0..height)
+        .flat_map(|y| (0..width).map(move |x| (x, y)))
+        .zip(&noise.data)
+        .map(|((x, y), n)| {
+            0.3 + 0.4 * (x as f64 / width as f64) + 0.2 * (y as f64 / height as f64) + 0.02 * n
+        })
+        .collect();
+    Plane {
+        width,
+        height,
+        data,
+    }
+}
+
+/// `precision = "f32"`: every feature within SPEC §3's tolerance of the f64 engine's.
+fn assert_f32_agrees(cfg: &FeatureConfig, img: &Plane, what: &str) -> f64 {
+    let f64_cfg = FeatureConfig {
+        precision: Precision::F64,
+        ..cfg.clone()
+    };
+    let f32_cfg = FeatureConfig {
+        precision: Precision::F32,
+        ..cfg.clone()
+    };
+    let want = features(&f64_cfg, img);
+    let got = features(&f32_cfg, img);
+    let tol = vctx::tolerance::tolerance(cfg, img).unwrap();
+    assert_eq!(got.len(), want.len());
+    let w = vctx::tolerance::worst(&got, &want, &tol).unwrap();
+    assert!(
+        w.ratio() <= 1.0,
+        "{what} {}x{} ({}): feature {}: f32 {} f64 {} |Δ| {} > tolerance {}",
+        img.width,
+        img.height,
+        cfg.summary(),
+        w.index,
+        got[w.index],
+        want[w.index],
+        w.difference,
+        w.tolerance
+    );
+    // Not the f64 engine's bits: the f32 engine did run (but octave frames too small for the
+    // streamed engine's lanes go to the planar one, in f64).
+    let base = vctx::FeatureSpec::new(cfg, img.width, img.height).unwrap().base.0;
+    let planar = cfg.scale_dist == ScaleDist::Octave && base < 4 << cfg.scales;
+    assert!(
+        planar || got != want,
+        "{what}: f32 features equal the f64 ones bit for bit: {}x{} {}",
+        img.width,
+        img.height,
+        cfg.summary()
+    );
+    w.ratio()
+}
+
+#[test]
+fn f32_features_agree_with_f64_within_the_spec_tolerance_over_every_option() {
+    let mut k = 0u64;
+    let mut worst: f64 = 0.0;
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        for dist in [ScaleDist::HalfOctave, ScaleDist::Octave] {
+            for filter in [Filter::Laplace, Filter::Gauss] {
+                for border in [Border::Valid, Border::Zero] {
+                    for j in 0..2u64 {
+                        k += 1;
+                        let cfg = FeatureConfig {
+                            grid,
+                            scale_dist: dist,
+                            filter,
+                            border,
+                            features: [FeatureKind::Acf, FeatureKind::Acv][(k % 2) as usize],
+                            intensity: [Intensity::None, Intensity::Rms][(k / 2 % 2) as usize],
+                            normalize: [Normalize::Mean, Normalize::Sum][(k / 4 % 2) as usize],
+                            combine: [Combine::Add, Combine::Concat][(k / 8 % 2) as usize],
+                            orders: [vec![0, 1, 2], vec![2], vec![1, 2]][(k % 3) as usize].clone(),
+                            scales: [3, 4, 5][(k % 3) as usize],
+                            crop: [[0; 4], [1, 2, 0, 3]][j as usize],
+                            subsample: (k % 5 == 0) as u32,
+                            ..FeatureConfig::default()
+                        };
+                        // Odd sizes; the frame one pixel above the minimum the scales allow.
+                        let min = vctx::FeatureSpec::min_input_size(&cfg);
+                        for (w, h) in [(97, 65), (min.0 + 1, min.1 + 1), (130, 77)] {
+                            let w = w.max(min.0 + 1);
+                            let h = h.max(min.1 + 1);
+                            let img = match (w + k as usize) % 2 {
+                                0 => common::random_plane(w, h, k),
+                                _ => faint(w, h, k),
+                            };
+                            worst = worst.max(assert_f32_agrees(&cfg, &img, "option sweep"));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("worst |f32 − f64| / tolerance over the sweep: {worst:.3e}");
+}
+
+#[test]
+fn f32_features_agree_with_f64_on_wide_and_large_frames() {
+    // Column strips (1703 wide), a photo-like faint frame, and 4096x4096: each reference row's
+    // f32 sums go into f64, so the error does not grow with the frame.
+    let mut worst: f64 = 0.0;
+    for (w, h, cfg) in [
+        (1703, 131, FeatureConfig::default()),
+        (
+            1283,
+            97,
+            FeatureConfig {
+                grid: Grid::G5x5,
+                features: FeatureKind::Acv,
+                ..FeatureConfig::default()
+            },
+        ),
+        (4096, 4096, FeatureConfig::default()),
+    ] {
+        worst = worst.max(assert_f32_agrees(&cfg, &faint(w, h, 5), "large"));
+    }
+    eprintln!("worst |f32 − f64| / tolerance on large frames: {worst:.3e}");
+}
+
+#[test]
+fn f32_features_do_not_depend_on_threads_or_pixel_type() {
+    let (w, h) = (1291, 203);
+    let plane = faint(w, h, 9);
+    let px: Vec<u8> = plane.data.iter().map(|v| (v * 255.0) as u8).collect();
+    let frame = vctx::Frame::mono8(w, h, w, &px).unwrap();
+    let as_plane = Plane {
+        width: w,
+        height: h,
+        data: px.iter().map(|&v| v as f64 / 255.0).collect(),
+    };
+    for cfg in [
+        FeatureConfig::default(),
+        FeatureConfig {
+            scale_dist: ScaleDist::Octave,
+            features: FeatureKind::Acv,
+            ..FeatureConfig::default()
+        },
+    ] {
+        let cfg = FeatureConfig {
+            precision: Precision::F32,
+            ..cfg
+        };
+        let one = CpuExtractor::with_threads(&cfg, 1)
+            .unwrap()
+            .extract_frame(&frame)
+            .unwrap();
+        let two = CpuExtractor::with_threads(&cfg, 2)
+            .unwrap()
+            .extract_frame(&frame)
+            .unwrap();
+        let from_plane = CpuExtractor::with_threads(&cfg, 2)
+            .unwrap()
+            .extract(&as_plane)
+            .unwrap();
+        assert_eq!(one, two, "{}", cfg.summary());
+        assert_eq!(one, from_plane, "{}", cfg.summary());
+    }
 }

@@ -16,6 +16,7 @@
 //! crop = [0, 0, 0, 0]     # pixels removed: left, right, top, bottom
 //! subsample = 0           # pyr_down halvings before the pyramid
 //! stereo = "mono"         # mono | add | concat | pair
+//! precision = "f64"       # f64 | f32: the CPU engine's arithmetic (f32: within SPEC §3's tolerance)
 //!
 //! [classifier]    # SPEC §4
 //! mode = "transformed"    # transformed | complete | euclidean
@@ -107,6 +108,16 @@ string_enum!(
         /// Radius 2: 219 masks.
         G5x5 = "5x5",
     } default G3x3);
+string_enum!(
+    /// The CPU engine's arithmetic: f64 (the reference) or f32 (twice the values per vector
+    /// register; features within SPEC §3's GPU tolerance of the f64 ones). The GPU engine
+    /// always computes in f32.
+    Precision {
+        /// f64 throughout: the reference.
+        F64 = "f64",
+        /// Pyramid and products in f32, each reference row's sums added in f64.
+        F32 = "f32",
+    } default F64);
 string_enum!(
     /// Pyramid spacing (SPEC §2).
     ScaleDist {
@@ -246,6 +257,8 @@ pub struct FeatureConfig {
     pub subsample: u32,
     /// How a stereo pair becomes samples (SPEC §1).
     pub stereo: Stereo,
+    /// The CPU engine's arithmetic; models record it.
+    pub precision: Precision,
 }
 
 impl Default for FeatureConfig {
@@ -264,6 +277,7 @@ impl Default for FeatureConfig {
             crop: [0; 4],
             subsample: 0,
             stereo: Stereo::Mono,
+            precision: Precision::F64,
         }
     }
 }

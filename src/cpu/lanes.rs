@@ -1,6 +1,6 @@
 //! The lane-interleaved row layout of the streamed engine: a row of `w` columns is held as `m`
-//! vectors of [`LANES`] values, lane l of vector j holding column l·m + j (8m ≥ w; the
-//! columns from w on are finite filler). A shift by ±dx columns is then the aligned vector
+//! vectors of L = [`Real::LANES`] values (8 f64 or 16 f32), lane l of vector j holding column
+//! l·m + j (Lm ≥ w; the columns from w on are finite filler). A shift by ±dx columns is then the aligned vector
 //! j ± dx in every lane, so a blur's horizontal taps and a window's displacements are aligned
 //! loads of whole vectors: no shuffles and no loads across cache lines, which bound the
 //! row-major blur (its ±1 taps took a shuffle each and its ±2 taps were split loads).
@@ -16,27 +16,48 @@
 //! (column l·m + 2i is lane l of vector 2i, and column l·m/2 + i of the half-width row), so
 //! E_{o+1} = H_o decimated is a copy of every other vector.
 
-use crate::cpu::simd::{Portable, Simd, LANES};
+use crate::cpu::simd::{Real, Simd, MAX_LANES};
+use std::marker::PhantomData;
 
 /// Margin vectors a row keeps on each side: a blur's reach (a 5x5 window's too).
 pub(crate) const MARGIN: usize = 2;
 
-/// The layout of one row: `w` columns in `m` vectors per lane.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct Lanes {
+/// The layout of one row of `E` values: `w` columns in `m` vectors per lane (`E::LANES`
+/// lanes, L below: 8 for f64, 16 for f32).
+#[derive(Debug)]
+pub(crate) struct Lanes<E> {
     pub w: usize,
     pub m: usize,
+    e: PhantomData<fn() -> E>,
 }
 
-impl Lanes {
-    /// The layout of `w` columns in `m` vectors: 8m ≥ w, and w ≥ 3 and m ≥ [`MARGIN`] so that
+impl<E> Clone for Lanes<E> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<E> Copy for Lanes<E> {}
+
+impl<E> PartialEq for Lanes<E> {
+    fn eq(&self, other: &Self) -> bool {
+        (self.w, self.m) == (other.w, other.m)
+    }
+}
+
+impl<E: Real> Lanes<E> {
+    /// The layout of `w` columns in `m` vectors: Lm ≥ w, and w ≥ 3 and m ≥ [`MARGIN`] so that
     /// every margin value is one reflection or one lane away.
-    pub fn new(w: usize, m: usize) -> Lanes {
+    pub fn new(w: usize, m: usize) -> Lanes<E> {
         assert!(
-            w >= 3 && m >= MARGIN && LANES * m >= w,
+            w >= 3 && m >= MARGIN && E::LANES * m >= w,
             "{w} columns in {m} vectors"
         );
-        Lanes { w, m }
+        Lanes {
+            w,
+            m,
+            e: PhantomData,
+        }
     }
 
     /// Vectors per lane for the first of `octaves` octaves of a `w`-wide image, the next
@@ -44,35 +65,37 @@ impl Lanes {
     /// at the last.
     pub fn first_octave(w: usize, octaves: usize) -> usize {
         let unit = 1 << (octaves.max(1) - 1);
-        w.div_ceil(LANES).max(MARGIN * unit).next_multiple_of(unit)
+        w.div_ceil(E::LANES)
+            .max(MARGIN * unit)
+            .next_multiple_of(unit)
     }
 
     /// The layout of the next octave (ceil(w / 2) columns, m / 2 vectors).
-    pub fn half(self) -> Lanes {
+    pub fn half(self) -> Lanes<E> {
         debug_assert!(self.m.is_multiple_of(2));
         Lanes::new(self.w.div_ceil(2), self.m / 2)
     }
 
     /// Values per row (no margins).
     pub fn len(self) -> usize {
-        LANES * self.m
+        E::LANES * self.m
     }
 
-    /// Where column `c` (< 8m) is in a row.
+    /// Where column `c` (< Lm) is in a row.
     pub fn at(self, c: usize) -> usize {
-        (c % self.m) * LANES + c / self.m
+        (c % self.m) * E::LANES + c / self.m
     }
 
     /// Fills the `k` (≤ [`MARGIN`]) margin vectors on each side of the row whose vector 0 is at
     /// `p`: first the columns w and w + 1 when they are inside the row (reflect-101: columns
     /// w − 2 and w − 3), then each lane's margins from its neighbours, lane 0's left ones with
-    /// columns 1 and 2 and lane 7's right ones with the reflections of columns 8m and 8m + 1
+    /// columns 1 and 2 and the last lane's right ones with the reflections of columns Lm and Lm + 1
     /// where they are w or w + 1 (zero otherwise: those columns are filler).
     ///
     /// # Safety
     /// `p` must be valid for reads and writes from vector −k to vector m − 1 + k.
     #[inline(always)]
-    pub unsafe fn fill_margins<S: Simd>(self, p: *mut f64, k: usize) {
+    pub unsafe fn fill_margins<S: Simd<E = E>>(self, p: *mut E, k: usize) {
         self.margins::<S>(p, k, false)
     }
 
@@ -82,18 +105,18 @@ impl Lanes {
     /// # Safety
     /// As [`Self::fill_margins`].
     #[inline(always)]
-    pub unsafe fn fill_zero_margins<S: Simd>(self, p: *mut f64, k: usize) {
+    pub unsafe fn fill_zero_margins<S: Simd<E = E>>(self, p: *mut E, k: usize) {
         self.margins::<S>(p, k, true)
     }
 
     #[inline(always)]
-    unsafe fn margins<S: Simd>(self, p: *mut f64, k: usize, zero: bool) {
+    unsafe fn margins<S: Simd<E = E>>(self, p: *mut E, k: usize, zero: bool) {
         let (w, m) = (self.w, self.m);
         debug_assert!(k <= MARGIN);
         for c in [w, w + 1] {
-            if c < LANES * m {
+            if c < E::LANES * m {
                 *p.add(self.at(c)) = if zero {
-                    0.0
+                    E::ZERO
                 } else {
                     *p.add(self.at(2 * (w - 1) - c))
                 };
@@ -103,78 +126,83 @@ impl Lanes {
         // stored whole is not forwarded from the store and waits for it (~4% of the sums).
         for d in 1..=k {
             // Vector −d: lane l holds column l·m − d, lane l − 1's vector m − d.
-            let v = S::load(p.add((m - d) * LANES));
-            let fill = if zero { 0.0 } else { *p.add(self.at(d)) };
-            S::store(p.sub(d * LANES), S::up(v, fill));
+            let v = S::load(p.add((m - d) * E::LANES));
+            let fill = if zero { E::ZERO } else { *p.add(self.at(d)) };
+            S::store(p.sub(d * E::LANES), S::up(v, fill));
             // Vector m − 1 + d: lane l holds column (l + 1)·m + d − 1, lane l + 1's vector d − 1.
-            let c = LANES * m + d - 1;
+            let c = E::LANES * m + d - 1;
             let fill = if c <= w + 1 && !zero {
                 *p.add(self.at(2 * (w - 1) - c))
             } else {
-                0.0
+                E::ZERO
             };
-            let v = S::load(p.add((d - 1) * LANES));
-            S::store(p.add((m - 1 + d) * LANES), S::down(v, fill));
+            let v = S::load(p.add((d - 1) * E::LANES));
+            S::store(p.add((m - 1 + d) * E::LANES), S::down(v, fill));
         }
     }
 }
 
 /// A row buffer with margins: vector 0 on a 64-byte line, [`MARGIN`] vectors before it, and
-/// room after the row for its margins and for whole 8x8 blocks (see [`blur_image_row`]).
+/// room after the row for its margins and for whole L x L blocks (see [`blur_image_row`]).
 #[derive(Clone, Debug)]
-pub(crate) struct MarginRow {
-    data: Vec<f64>,
+pub(crate) struct MarginRow<E> {
+    data: Vec<E>,
 }
 
-impl MarginRow {
-    pub fn new(m: usize) -> MarginRow {
+impl<E: Real> MarginRow<E> {
+    pub fn new(m: usize) -> MarginRow<E> {
         MarginRow {
-            data: vec![0.0; Self::len_for(m)],
+            data: vec![E::ZERO; Self::len_for(m)],
         }
     }
 
     fn len_for(m: usize) -> usize {
-        (MARGIN + m.next_multiple_of(LANES) + MARGIN + 1) * LANES
+        (MARGIN + m.next_multiple_of(E::LANES) + MARGIN + 1) * E::LANES
     }
 
     /// Vector 0 (the vectors −MARGIN .. m + MARGIN are in the buffer).
-    pub fn origin(&mut self) -> *mut f64 {
+    pub fn origin(&mut self) -> *mut E {
         let a = crate::cpu::simd::align64(&self.data);
-        // SAFETY: a + MARGIN·LANES is inside the buffer (its length is at least that + m).
-        unsafe { self.data.as_mut_ptr().add(a + MARGIN * LANES) }
+        // SAFETY: a + MARGIN·E::LANES is inside the buffer (its length is at least that + m).
+        unsafe { self.data.as_mut_ptr().add(a + MARGIN * E::LANES) }
     }
 }
 
 /// Values of the row-major scratch row [`blur_image_row`] needs for `lanes`: the row, zero to
-/// the end of lane 7 and a block beyond (whole 8x8 blocks are read).
-pub(crate) fn flat_len(lanes: Lanes) -> usize {
-    lanes.m.next_multiple_of(LANES) + (LANES - 1) * lanes.m
+/// the end of the last lane and a block beyond (whole L x L blocks are read).
+pub(crate) fn flat_len<E: Real>(lanes: Lanes<E>) -> usize {
+    lanes.m.next_multiple_of(E::LANES) + (E::LANES - 1) * lanes.m
 }
 
 /// The binomial taps as vectors (the unnormalised 4 and 6, and 1/256).
 #[inline(always)]
-unsafe fn taps<S: Simd>() -> [S::V; 3] {
-    let splat = |k: f64| [k; LANES];
-    let (k4, k6, scale) = (splat(4.0), splat(6.0), splat(1.0 / 256.0));
+unsafe fn taps<E: Real, S: Simd<E = E>>() -> [S::V; 3] {
     [
-        S::load(k4.as_ptr()),
-        S::load(k6.as_ptr()),
-        S::load(scale.as_ptr()),
+        S::splat(E::of(4.0)),
+        S::splat(E::of(6.0)),
+        S::splat(E::of(1.0 / 256.0)),
     ]
 }
 
 /// `pyramid::tap5` on vectors: 6c + (4(b + d) + (a + e)).
 #[inline(always)]
-unsafe fn tap5<S: Simd>(k: &[S::V; 3], a: S::V, b: S::V, c: S::V, d: S::V, e: S::V) -> S::V {
+unsafe fn tap5<E: Real, S: Simd<E = E>>(
+    k: &[S::V; 3],
+    a: S::V,
+    b: S::V,
+    c: S::V,
+    d: S::V,
+    e: S::V,
+) -> S::V {
     S::fused(c, k[1], S::fused(S::add(b, d), k[0], S::add(a, e)))
 }
 
 /// The horizontal pass of a blur: `out` (m vectors) = B ∗ the vertical pass `t` (vector 0 at
 /// `t`, margins filled), the five taps kept in registers as the window slides.
 #[inline(always)]
-unsafe fn horizontal<S: Simd>(t: *const f64, out: *mut f64, m: usize) {
-    let k = taps::<S>();
-    let at = |j: isize| t.offset(j * LANES as isize);
+unsafe fn horizontal<E: Real, S: Simd<E = E>>(t: *const E, out: *mut E, m: usize) {
+    let k = taps::<E, S>();
+    let at = |j: isize| t.offset(j * E::LANES as isize);
     let (mut a, mut b, mut c, mut d) = (
         S::load(at(-2)),
         S::load(at(-1)),
@@ -184,8 +212,8 @@ unsafe fn horizontal<S: Simd>(t: *const f64, out: *mut f64, m: usize) {
     for j in 0..m {
         let e = S::load(at(j as isize + 2));
         S::store(
-            out.add(j * LANES),
-            S::mul(tap5::<S>(&k, a, b, c, d, e), k[2]),
+            out.add(j * E::LANES),
+            S::mul(tap5::<E, S>(&k, a, b, c, d, e), k[2]),
         );
         (a, b, c, d) = (b, c, d, e);
     }
@@ -195,74 +223,82 @@ unsafe fn horizontal<S: Simd>(t: *const f64, out: *mut f64, m: usize) {
 /// border rows already reflected) are in `lanes`: the vertical pass into `t` (a
 /// [`MarginRow`]'s origin), its margins, then the horizontal pass into `out`.
 #[inline(always)]
-unsafe fn blur_row<S: Simd>(lanes: Lanes, rows: [*const f64; 5], t: *mut f64, out: *mut f64) {
-    let k = taps::<S>();
+unsafe fn blur_row<E: Real, S: Simd<E = E>>(
+    lanes: Lanes<E>,
+    rows: [*const E; 5],
+    t: *mut E,
+    out: *mut E,
+) {
+    let k = taps::<E, S>();
     for j in 0..lanes.m {
-        let v = rows.map(|r| S::load(r.add(j * LANES)));
+        let v = rows.map(|r| S::load(r.add(j * E::LANES)));
         S::store(
-            t.add(j * LANES),
-            tap5::<S>(&k, v[0], v[1], v[2], v[3], v[4]),
+            t.add(j * E::LANES),
+            tap5::<E, S>(&k, v[0], v[1], v[2], v[3], v[4]),
         );
     }
     lanes.fill_margins::<S>(t, MARGIN);
-    horizontal::<S>(t, out, lanes.m);
+    horizontal::<E, S>(t, out, lanes.m);
 }
 
 /// The same for input rows in row-major order (the image): the vertical pass row-major into
 /// `flat` ([`flat_len`] values, zero from column w on: only the first w are written), then
-/// 8x8 transposes into the layout.
+/// L x L transposes into the layout.
 #[inline(always)]
-unsafe fn blur_image_row<S: Simd>(
-    lanes: Lanes,
-    rows: [&[f64]; 5],
-    flat: &mut [f64],
-    t: *mut f64,
-    out: *mut f64,
+unsafe fn blur_image_row<E: Real, S: Simd<E = E>>(
+    lanes: Lanes<E>,
+    rows: [&[E]; 5],
+    flat: &mut [E],
+    t: *mut E,
+    out: *mut E,
 ) {
     let (w, m) = (lanes.w, lanes.m);
     assert!(flat.len() >= flat_len(lanes) && rows.iter().all(|r| r.len() == w));
     // Inlined here, so compiled for S's features (`mul_add` an FMA instruction).
-    crate::cpu::pyramid::blur_column(rows, &mut flat[..w]);
-    into_lanes::<S>(flat.as_ptr(), m, t);
+    crate::cpu::pyramid::blur_column::<E>(rows, &mut flat[..w]);
+    into_lanes::<E, S>(flat.as_ptr(), m, t);
     lanes.fill_margins::<S>(t, MARGIN);
-    horizontal::<S>(t, out, m);
+    horizontal::<E, S>(t, out, m);
 }
 
-/// A row-major row at `f` (whole 8x8 blocks of every lane readable, [`flat_len`]) into the
-/// layout of m vectors per lane at `t` (whole blocks written): 8x8 transposes.
+/// A row-major row at `f` (whole L x L blocks of every lane readable, [`flat_len`]) into the
+/// layout of m vectors per lane at `t` (whole blocks written): L x L transposes.
 #[inline(always)]
-unsafe fn into_lanes<S: Simd>(f: *const f64, m: usize, t: *mut f64) {
-    for j0 in (0..m).step_by(LANES) {
-        let src = std::array::from_fn(|l| f.add(l * m + j0));
-        S::transpose8(src, None, t.add(j0 * LANES));
+unsafe fn into_lanes<E: Real, S: Simd<E = E>>(f: *const E, m: usize, t: *mut E) {
+    for j0 in (0..m).step_by(E::LANES) {
+        let src = std::array::from_fn(|l| f.add(l.min(E::LANES - 1) * m + j0));
+        S::transpose(&src, None, t.add(j0 * E::LANES));
     }
 }
 
-/// Calls `$body` with `$S` the kernel type of the ISA in use.
+/// Calls `$body` with `S` the kernel type of the ISA in use for the element type `E` (the
+/// body is a function generic over both, instantiated per ISA inside a `#[target_feature]`
+/// function, so its intrinsics and `mul_add` compile for that ISA).
 macro_rules! with_simd {
-    (unsafe fn $name:ident($($arg:ident : $ty:ty),*) { $S:ident => $body:expr }) => {{
+    (unsafe fn $name:ident($($arg:ident : $ty:ty),*) { S => $body:expr }) => {{
+        #[inline(always)]
+        unsafe fn body<E: Real, S: Simd<E = E>>($($arg: $ty),*) {
+            $body
+        }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f,avx2,fma")]
-        unsafe fn avx512($($arg: $ty),*) {
-            type $S = crate::cpu::simd::x86::Avx512;
-            $body
+        unsafe fn avx512<E: Real>($($arg: $ty),*) {
+            body::<E, <E as Real>::Avx512>($($arg),*)
         }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2($($arg: $ty),*) {
-            type $S = crate::cpu::simd::x86::Avx2;
-            $body
+        unsafe fn avx2<E: Real>($($arg: $ty),*) {
+            body::<E, <E as Real>::Avx2>($($arg),*)
         }
-        unsafe fn baseline($($arg: $ty),*) {
-            type $S = Portable;
-            $body
+        unsafe fn baseline<E: Real>($($arg: $ty),*) {
+            body::<E, <E as Real>::Portable>($($arg),*)
         }
         match crate::cpu::isa::isa() {
             #[cfg(target_arch = "x86_64")]
-            crate::cpu::isa::Isa::Avx512 => avx512($($arg),*),
+            crate::cpu::isa::Isa::Avx512 => avx512::<E>($($arg),*),
             #[cfg(target_arch = "x86_64")]
-            crate::cpu::isa::Isa::Avx2 => avx2($($arg),*),
-            _ => baseline($($arg),*),
+            crate::cpu::isa::Isa::Avx2 => avx2::<E>($($arg),*),
+            _ => baseline::<E>($($arg),*),
         }
     }};
 }
@@ -272,28 +308,33 @@ macro_rules! with_simd {
 ///
 /// # Safety
 /// Each of `rows` must hold `lanes.len()` values from its pointer, and `out` as many.
-pub(crate) unsafe fn blur(lanes: Lanes, rows: [*const f64; 5], t: &mut MarginRow, out: *mut f64) {
-    assert!(t.data.len() >= MarginRow::len_for(lanes.m));
+pub(crate) unsafe fn blur<E: Real>(
+    lanes: Lanes<E>,
+    rows: [*const E; 5],
+    t: &mut MarginRow<E>,
+    out: *mut E,
+) {
+    assert!(t.data.len() >= MarginRow::<E>::len_for(lanes.m));
     let t = t.origin();
-    with_simd!(unsafe fn go(lanes: Lanes, rows: [*const f64; 5], t: *mut f64, out: *mut f64) {
-        S => blur_row::<S>(lanes, rows, t, out)
+    with_simd!(unsafe fn go(lanes: Lanes<E>, rows: [*const E; 5], t: *mut E, out: *mut E) {
+        S => blur_row::<E, S>(lanes, rows, t, out)
     })
 }
 
 /// B ∗ five row-major rows (`lanes.w` values each) into `out` in `lanes`.
-pub(crate) fn blur_image(
-    lanes: Lanes,
-    rows: [&[f64]; 5],
-    flat: &mut [f64],
-    t: &mut MarginRow,
-    out: &mut [f64],
+pub(crate) fn blur_image<E: Real>(
+    lanes: Lanes<E>,
+    rows: [&[E]; 5],
+    flat: &mut [E],
+    t: &mut MarginRow<E>,
+    out: &mut [E],
 ) {
-    assert!(t.data.len() >= MarginRow::len_for(lanes.m) && out.len() >= lanes.len());
+    assert!(t.data.len() >= MarginRow::<E>::len_for(lanes.m) && out.len() >= lanes.len());
     let (t, o) = (t.origin(), out.as_mut_ptr());
     // SAFETY: the kernels only use features isa() found; the buffers' sizes are asserted.
     unsafe {
-        with_simd!(unsafe fn go(lanes: Lanes, rows: [&[f64]; 5], flat: &mut [f64], t: *mut f64, o: *mut f64) {
-            S => blur_image_row::<S>(lanes, rows, flat, t, o)
+        with_simd!(unsafe fn go(lanes: Lanes<E>, rows: [&[E]; 5], flat: &mut [E], t: *mut E, o: *mut E) {
+            S => blur_image_row::<E, S>(lanes, rows, flat, t, o)
         })
     }
 }
@@ -301,10 +342,10 @@ pub(crate) fn blur_image(
 /// Σ over the columns `cols` (below w) of `row` − `minus` (or `row`), rows in `lanes`: four
 /// vector partial sums over the vectors whose lanes all hold columns in `cols`, then the
 /// lanes, then the rest one value at a time (a fixed order, whatever the thread count).
-pub(crate) fn row_sum(
-    lanes: Lanes,
-    row: &[f64],
-    minus: Option<&[f64]>,
+pub(crate) fn row_sum<E: Real>(
+    lanes: Lanes<E>,
+    row: &[E],
+    minus: Option<&[E]>,
     cols: std::ops::Range<usize>,
 ) -> f64 {
     let n = lanes.len();
@@ -312,10 +353,14 @@ pub(crate) fn row_sum(
     let (w, m) = (lanes.w, lanes.m);
     assert!(cols.end <= w);
     // Vectors `start .. full` hold a column of `cols` in every lane (lane 0's first is
-    // cols.start, lane 7's last cols.end − 1).
+    // cols.start, the last lane's last cols.end − 1).
     let start = cols.start.min(m);
-    let full = cols.end.saturating_sub((LANES - 1) * m).min(m).max(start);
-    let mut vectors = [0.0; LANES];
+    let full = cols
+        .end
+        .saturating_sub((E::LANES - 1) * m)
+        .min(m)
+        .max(start);
+    let mut vectors = [E::ZERO; MAX_LANES];
     let (r, b, v) = (
         row.as_ptr(),
         minus.map(|b| b.as_ptr()),
@@ -324,15 +369,15 @@ pub(crate) fn row_sum(
     // SAFETY: `full` ≤ m vectors of both rows (asserted); the kernels only use features
     // isa() found.
     unsafe {
-        with_simd!(unsafe fn go(r: *const f64, b: Option<*const f64>, start: usize, full: usize, v: *mut f64) {
+        with_simd!(unsafe fn go(r: *const E, b: Option<*const E>, start: usize, full: usize, v: *mut E) {
             S => {
                 let mut acc = [S::zero(); 4];
-                let minus_one = S::load([-1.0; LANES].as_ptr());
+                let minus_one = S::splat(E::of(-1.0));
                 for j in start..full {
-                    let x = S::load(r.add(j * LANES));
+                    let x = S::load(r.add(j * E::LANES));
                     // a − b as a + (−1)·b: rounded once, so the bits of a − b.
                     let x = match b {
-                        Some(b) => S::fma(S::load(b.add(j * LANES)), minus_one, x),
+                        Some(b) => S::fma(S::load(b.add(j * E::LANES)), minus_one, x),
                         None => x,
                     };
                     acc[j % 4] = S::add(acc[j % 4], x);
@@ -341,33 +386,35 @@ pub(crate) fn row_sum(
             }
         })
     }
-    let mut total: f64 = vectors.iter().sum();
-    for l in 0..LANES {
+    // In f64: a row of f32 values is summed in f32 per lane only.
+    let mut total: f64 = vectors[..E::LANES].iter().map(|v| v.get()).sum();
+    for l in 0..E::LANES {
         // Lane l's columns of `cols` outside the vectors summed: before `start`, from `full`.
         let lo = cols.start.saturating_sub(l * m).min(m);
         let hi = cols.end.saturating_sub(l * m).min(m);
         for j in (lo..start.min(hi)).chain(full.max(lo)..hi) {
-            let i = j * LANES + l;
+            let i = j * E::LANES + l;
             total += match minus {
                 Some(b) => row[i] - b[i],
                 None => row[i],
-            };
+            }
+            .get();
         }
     }
     total
 }
 
 /// `dst` (m / 2 vectors) = the even columns of `src` (m vectors): its even vectors.
-pub(crate) fn decimate(src: &[f64], dst: &mut [f64]) {
-    assert!(dst.len().is_multiple_of(LANES) && src.len() >= 2 * dst.len());
-    let (n, s, d) = (dst.len() / LANES, src.as_ptr(), dst.as_mut_ptr());
+pub(crate) fn decimate<E: Real>(src: &[E], dst: &mut [E]) {
+    assert!(dst.len().is_multiple_of(E::LANES) && src.len() >= 2 * dst.len());
+    let (n, s, d) = (dst.len() / E::LANES, src.as_ptr(), dst.as_mut_ptr());
     // SAFETY: n vectors of `dst` and 2n of `src` (asserted); the kernels only use features
     // isa() found (whole vectors: a plain copy is compiled for SSE2, ~1.4% of a frame).
     unsafe {
-        with_simd!(unsafe fn go(n: usize, s: *const f64, d: *mut f64) {
+        with_simd!(unsafe fn go(n: usize, s: *const E, d: *mut E) {
             S => {
                 for i in 0..n {
-                    S::store(d.add(i * LANES), S::load(s.add(2 * i * LANES)));
+                    S::store(d.add(i * E::LANES), S::load(s.add(2 * i * E::LANES)));
                 }
             }
         })
@@ -380,47 +427,46 @@ pub(crate) fn decimate(src: &[f64], dst: &mut [f64]) {
 /// `s[i−1] + 6 s[i] + s[i+1]`, column 2i + 1 is `4 (s[i] + s[i+1])`, with `s[−1] = s[1]`
 /// (reflect-101) and `s[n] = s[n−1]` (the last sample repeated). `t` (a [`MarginRow`] of at
 /// least `full.m` vectors) holds the half row and its margins.
-pub(crate) fn expand_row(full: Lanes, row: &[f64], t: &mut MarginRow, out: &mut [f64]) {
+pub(crate) fn expand_row<E: Real>(full: Lanes<E>, row: &[E], t: &mut MarginRow<E>, out: &mut [E]) {
     let half = full.half();
     let (n, mh) = (half.w, half.m);
     assert!(row.len() >= full.len() && out.len() >= full.len());
-    assert!(t.data.len() >= MarginRow::len_for(full.m));
+    assert!(t.data.len() >= MarginRow::<E>::len_for(full.m));
     let p = t.origin();
     // SAFETY: `t` holds vectors −MARGIN .. mh + MARGIN from `p` (len_for(full.m) ≥
     // len_for(mh)); `row` has 2·mh vectors and `out` as many (asserted); the kernels only use
     // features isa() found.
     unsafe {
-        decimate(row, std::slice::from_raw_parts_mut(p, mh * LANES));
+        decimate(row, std::slice::from_raw_parts_mut(p, mh * E::LANES));
         let col = |c: usize| *p.add(half.at(c));
         // The filler column n (when the row has one) is the repeated last sample.
-        if n < LANES * mh {
+        if n < E::LANES * mh {
             *p.add(half.at(n)) = col(n - 1);
         }
-        for l in 0..LANES {
+        for l in 0..E::LANES {
             // Vector −1 in lane l is column l·mh − 1; vector mh is column (l + 1)·mh.
-            *p.sub(LANES).add(l) = match l {
+            *p.sub(E::LANES).add(l) = match l {
                 0 => col(if n > 1 { 1 } else { 0 }),
                 _ => col(l * mh - 1),
             };
             let c = (l + 1) * mh;
-            *p.add(mh * LANES + l) = match (c < LANES * mh, c == n) {
+            *p.add(mh * E::LANES + l) = match (c < E::LANES * mh, c == n) {
                 (true, _) => col(c),
                 (false, true) => col(n - 1),
-                (false, false) => 0.0,
+                (false, false) => E::ZERO,
             };
         }
         let o = out.as_mut_ptr();
-        with_simd!(unsafe fn go(p: *const f64, mh: usize, o: *mut f64) {
+        with_simd!(unsafe fn go(p: *const E, mh: usize, o: *mut E) {
             S => {
-                let six = S::load([6.0; LANES].as_ptr());
-                let four = S::load([4.0; LANES].as_ptr());
+                let (six, four) = (S::splat(E::of(6.0)), S::splat(E::of(4.0)));
                 for i in 0..mh {
-                    let prev = S::load(p.sub(LANES).add(i * LANES));
-                    let s = S::load(p.add(i * LANES));
-                    let next = S::load(p.add((i + 1) * LANES));
+                    let prev = S::load(p.sub(E::LANES).add(i * E::LANES));
+                    let s = S::load(p.add(i * E::LANES));
+                    let next = S::load(p.add((i + 1) * E::LANES));
                     // (prev + 6 s) + next and 4 (s + next): expand_line's operations.
-                    S::store(o.add(2 * i * LANES), S::add(S::add(prev, S::mul(six, s)), next));
-                    S::store(o.add((2 * i + 1) * LANES), S::mul(four, S::add(s, next)));
+                    S::store(o.add(2 * i * E::LANES), S::add(S::add(prev, S::mul(six, s)), next));
+                    S::store(o.add((2 * i + 1) * E::LANES), S::mul(four, S::add(s, next)));
                 }
             }
         })
@@ -430,25 +476,24 @@ pub(crate) fn expand_row(full: Lanes, row: &[f64], t: &mut MarginRow, out: &mut 
 /// One row of `pyrUp`'s vertical pass, in lanes: (prev + 6 cur + next) / 64 for an even output
 /// row, 4 (cur + next) / 64 for an odd one (`pyramid::pyr_up`'s operations), rows of expanded
 /// rows ([`expand_row`]).
-pub(crate) fn up_row(
-    lanes: Lanes,
-    prev: &[f64],
-    cur: &[f64],
-    next: &[f64],
+pub(crate) fn up_row<E: Real>(
+    lanes: Lanes<E>,
+    prev: &[E],
+    cur: &[E],
+    next: &[E],
     even: bool,
-    out: &mut [f64],
+    out: &mut [E],
 ) {
     let n = lanes.len();
     assert!(prev.len() >= n && cur.len() >= n && next.len() >= n && out.len() >= n);
     let (a, b, c, o) = (prev.as_ptr(), cur.as_ptr(), next.as_ptr(), out.as_mut_ptr());
     // SAFETY: n values of each row (asserted); the kernels only use features isa() found.
     unsafe {
-        with_simd!(unsafe fn go(a: *const f64, b: *const f64, c: *const f64, even: bool, n: usize, o: *mut f64) {
+        with_simd!(unsafe fn go(a: *const E, b: *const E, c: *const E, even: bool, n: usize, o: *mut E) {
             S => {
-                let six = S::load([6.0; LANES].as_ptr());
-                let four = S::load([4.0; LANES].as_ptr());
-                let scale = S::load([1.0 / 64.0; LANES].as_ptr());
-                for j in (0..n).step_by(LANES) {
+                let (six, four) = (S::splat(E::of(6.0)), S::splat(E::of(4.0)));
+                let scale = S::splat(E::of(1.0 / 64.0));
+                for j in (0..n).step_by(E::LANES) {
                     let (cur, next) = (S::load(b.add(j)), S::load(c.add(j)));
                     let v = match even {
                         true => S::add(S::add(S::load(a.add(j)), S::mul(six, cur)), next),
@@ -462,21 +507,21 @@ pub(crate) fn up_row(
 }
 
 /// Values of the scratch row [`decimate_row_major`] needs for `lanes`.
-pub(crate) fn half_len(lanes: Lanes) -> usize {
-    LANES * (lanes.m / 2).next_multiple_of(LANES)
+pub(crate) fn half_len<E: Real>(lanes: Lanes<E>) -> usize {
+    E::LANES * (lanes.m / 2).next_multiple_of(E::LANES)
 }
 
 /// Decimation into a row-major row: `dst[(x0 + c) / 2]` = column c of `row` (in `lanes`, m
 /// even), for the even columns c of `own` (x0 and own.start even). The even vectors are the
-/// even columns in half-width lanes ([`decimate`]); 8x8 transposes of them give the half row
+/// even columns in half-width lanes ([`decimate`]); L x L transposes of them give the half row
 /// row-major in `half` ([`half_len`] values), whose columns of `own` are then copied.
-pub(crate) fn decimate_row_major(
-    lanes: Lanes,
-    row: &[f64],
+pub(crate) fn decimate_row_major<E: Real>(
+    lanes: Lanes<E>,
+    row: &[E],
     own: std::ops::Range<usize>,
     x0: usize,
-    half: &mut [f64],
-    dst: &mut [f64],
+    half: &mut [E],
+    dst: &mut [E],
 ) {
     let (m, n) = (lanes.m, lanes.m / 2);
     assert!(m.is_multiple_of(2) && x0.is_multiple_of(2) && own.start.is_multiple_of(2));
@@ -488,17 +533,17 @@ pub(crate) fn decimate_row_major(
     // inside `half` (half_len: n rounded up to whole blocks, per lane), and the kernels only
     // use features isa() found.
     unsafe {
-        with_simd!(unsafe fn go(r: *const f64, n: usize, hp: *mut f64) {
+        with_simd!(unsafe fn go(r: *const E, n: usize, hp: *mut E) {
             S => {
-                let mut block = [0.0; LANES * LANES];
-                for j0 in (0..n).step_by(LANES) {
+                let mut block = [E::ZERO; MAX_LANES * MAX_LANES];
+                for j0 in (0..n).step_by(E::LANES) {
                     // Vector j0 + k of the half row (even vector 2(j0 + k) of the row) holds
-                    // column l·n + j0 + k in lane l: transposed, lane l's eight columns.
-                    let src = std::array::from_fn(|k| r.add(2 * (j0 + k).min(n - 1) * LANES));
-                    S::transpose8(src, None, block.as_mut_ptr());
-                    let k = (n - j0).min(LANES);
-                    for l in 0..LANES {
-                        std::ptr::copy_nonoverlapping(block.as_ptr().add(l * LANES), hp.add(l * n + j0), k);
+                    // column l·n + j0 + k in lane l: transposed, lane l's L columns.
+                    let src = std::array::from_fn(|k| r.add(2 * (j0 + k).min(n - 1) * E::LANES));
+                    S::transpose(&src, None, block.as_mut_ptr());
+                    let k = (n - j0).min(E::LANES);
+                    for l in 0..E::LANES {
+                        std::ptr::copy_nonoverlapping(block.as_ptr().add(l * E::LANES), hp.add(l * n + j0), k);
                     }
                 }
             }
@@ -508,25 +553,25 @@ pub(crate) fn decimate_row_major(
 }
 
 /// A row-major row (`lanes.w` values) into `out` (`lanes.len()` values) in `lanes`: copied
-/// into `flat` ([`flat_len`] values, zero from column w on), then 8x8 transposes into `t` (whole
+/// into `flat` ([`flat_len`] values, zero from column w on), then L x L transposes into `t` (whole
 /// blocks) and the row into `out`.
-pub(crate) fn copy_image_row(
-    lanes: Lanes,
-    row: &[f64],
-    flat: &mut [f64],
-    t: &mut MarginRow,
-    out: &mut [f64],
+pub(crate) fn copy_image_row<E: Real>(
+    lanes: Lanes<E>,
+    row: &[E],
+    flat: &mut [E],
+    t: &mut MarginRow<E>,
+    out: &mut [E],
 ) {
     let (w, m) = (lanes.w, lanes.m);
     assert!(row.len() == w && flat.len() >= flat_len(lanes) && out.len() >= lanes.len());
-    assert!(t.data.len() >= MarginRow::len_for(m));
+    assert!(t.data.len() >= MarginRow::<E>::len_for(m));
     flat[..w].copy_from_slice(row);
     let (f, tp) = (flat.as_ptr(), t.origin());
     // SAFETY: `flat` holds whole blocks of every lane (flat_len), `t` whole blocks of m
     // vectors; the kernels only use features isa() found.
     unsafe {
-        with_simd!(unsafe fn go(f: *const f64, m: usize, tp: *mut f64) {
-            S => into_lanes::<S>(f, m, tp)
+        with_simd!(unsafe fn go(f: *const E, m: usize, tp: *mut E) {
+            S => into_lanes::<E, S>(f, m, tp)
         });
         out[..lanes.len()].copy_from_slice(std::slice::from_raw_parts(tp, lanes.len()));
     }
@@ -534,15 +579,15 @@ pub(crate) fn copy_image_row(
 
 /// `row` (`lanes.len()` values) in row-major order: the columns below w.
 #[cfg(test)]
-pub(crate) fn to_row_major(lanes: Lanes, row: &[f64]) -> Vec<f64> {
+pub(crate) fn to_row_major<E: Real>(lanes: Lanes<E>, row: &[E]) -> Vec<E> {
     (0..lanes.w).map(|c| row[lanes.at(c)]).collect()
 }
 
 /// A row-major row in `lanes` (filler zero).
 #[cfg(test)]
-pub(crate) fn from_row_major(lanes: Lanes, row: &[f64]) -> Vec<f64> {
+pub(crate) fn from_row_major<E: Real>(lanes: Lanes<E>, row: &[E]) -> Vec<E> {
     assert_eq!(row.len(), lanes.w);
-    let mut out = vec![0.0; lanes.len()];
+    let mut out = vec![E::ZERO; lanes.len()];
     for (c, v) in row.iter().enumerate() {
         out[lanes.at(c)] = *v;
     }
@@ -553,6 +598,10 @@ pub(crate) fn from_row_major(lanes: Lanes, row: &[f64]) -> Vec<f64> {
 mod tests {
     use super::*;
     use crate::cpu::pyramid::{blur_output_row, reflect101};
+    use crate::cpu::simd::LANES;
+
+    type Lanes = super::Lanes<f64>;
+    type MarginRow = super::MarginRow<f64>;
 
     fn noise(n: usize, seed: u64) -> Vec<f64> {
         let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;

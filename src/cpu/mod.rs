@@ -19,6 +19,7 @@ pub(crate) mod simd;
 pub(crate) mod stream;
 pub(crate) mod team;
 
+use crate::config::Precision;
 use crate::config::{FeatureConfig, Stereo};
 use crate::error::{Error, Result};
 use crate::frame::{AsFrame, Frame};
@@ -44,10 +45,12 @@ struct FramePlan {
 }
 
 /// The two engines, one result: the streamed one for the configurations it covers
-/// ([`Streamed::supports`]), the planar one for the rest.
+/// ([`stream::supports`]), in f64 or (`precision = "f32"`) f32, the planar one (f64) for the
+/// rest.
 #[derive(Debug, Clone)]
 enum Engine {
-    Streamed(Streamed),
+    Streamed(Streamed<f64>),
+    Streamed32(Streamed<f32>),
     /// Boxed: its buffers and plans are several times the streamed engine's handle.
     Planar(Box<Planar>),
 }
@@ -55,10 +58,12 @@ enum Engine {
 impl FramePlan {
     fn new(spec: FeatureSpec, masks: &MaskPlan) -> FramePlan {
         let cfg = &spec.config;
-        let engine = if Streamed::supports(cfg, spec.base.0) {
-            let streamed = Streamed::new(cfg, spec.base.0, spec.base.1, masks);
-            debug_assert_eq!(streamed.band_sizes(), spec.bands);
-            Engine::Streamed(streamed)
+        let (w, h) = spec.base;
+        let engine = if stream::supports(cfg, w) {
+            match cfg.precision {
+                Precision::F64 => Engine::Streamed(Streamed::new(cfg, w, h, masks)),
+                Precision::F32 => Engine::Streamed32(Streamed::new(cfg, w, h, masks)),
+            }
         } else {
             Engine::Planar(Box::new(Planar::new(&spec)))
         };
@@ -102,14 +107,18 @@ impl FramePlan {
         let halvings = cfg.subsample as usize;
         let team = workers.map(|w| &w.team);
         let sums = &mut self.band_sums;
-        if let (Engine::Streamed(streamed), 0) = (&mut self.engine, halvings) {
+        if halvings == 0 {
             // The crop is an offset: the engine reads (or converts) the rows where they are.
             let at = Image {
                 frame: *image,
                 x0: cl,
                 y0: ct,
             };
-            return streamed.run(at, masks, sums, team);
+            match &mut self.engine {
+                Engine::Streamed(streamed) => return streamed.run(at, masks, sums, team),
+                Engine::Streamed32(streamed) => return streamed.run(at, masks, sums, team),
+                Engine::Planar(_) => {}
+            }
         }
         let mut base: &Plane = match plane {
             Some(p) if cfg.crop == [0; 4] => p,
@@ -131,15 +140,14 @@ impl FramePlan {
         if halvings > 0 {
             base = &self.sub[(halvings - 1) % 2];
         }
+        let at = Image {
+            frame: Frame::from(base),
+            x0: 0,
+            y0: 0,
+        };
         match &mut self.engine {
-            Engine::Streamed(streamed) => {
-                let at = Image {
-                    frame: Frame::from(base),
-                    x0: 0,
-                    y0: 0,
-                };
-                streamed.run(at, masks, sums, team)
-            }
+            Engine::Streamed(streamed) => streamed.run(at, masks, sums, team),
+            Engine::Streamed32(streamed) => streamed.run(at, masks, sums, team),
             Engine::Planar(planar) => planar.run(cfg, base, masks, workers.map(|w| &w.pool), sums),
         }
     }

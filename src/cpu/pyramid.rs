@@ -12,6 +12,7 @@
 //! per frame.
 
 use crate::config::{Filter, ScaleDist};
+use crate::cpu::simd::Real;
 use crate::plane::Plane;
 use rayon::prelude::*;
 
@@ -45,8 +46,9 @@ const TAPS: [f64; 5] = [
 
 /// 16 · (B applied at the centre sample c of a, b, c, d, e).
 #[inline(always)]
-fn tap5(a: f64, b: f64, c: f64, d: f64, e: f64) -> f64 {
-    c.mul_add(TAPS[2], (b + d).mul_add(TAPS[1], (a + e) * TAPS[0]))
+fn tap5<E: Real>(a: E, b: E, c: E, d: E, e: E) -> E {
+    let k = |i: usize| E::of(TAPS[i]);
+    c.mul_add(k(2), (b + d).mul_add(k(1), (a + e) * k(0)))
 }
 
 /// 16 · (one 5-tap binomial sum of `s` at x) with reflect-101 beyond the ends.
@@ -60,7 +62,7 @@ fn tap5_reflect(s: &[f64], x: isize) -> f64 {
 /// Vertical binomial pass, unnormalised: `out` = 16 · (B applied to the source rows
 /// y − 2 ..= y + 2, border rows already reflected). The first half of every blur.
 #[inline(always)]
-pub(crate) fn blur_column(rows: [&[f64]; 5], out: &mut [f64]) {
+pub(crate) fn blur_column<E: Real>(rows: [&[E]; 5], out: &mut [E]) {
     let [rm2, rm1, r0, rp1, rp2] = rows;
     for (((o, (a, e)), (b, d)), c) in out
         .iter_mut()

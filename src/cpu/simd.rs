@@ -1,66 +1,167 @@
-//! The few vector operations the CPU kernels need, on [`LANES`] f64 values at once, and one
-//! implementation per instruction set: [`Portable`] (plain arrays, what LLVM makes of them
-//! with SSE2) and, on x86-64, AVX2 + FMA and AVX-512 ([`x86`]). Kernels are written once,
-//! generic over [`Simd`], and instantiated per ISA behind a `#[target_feature]` function that
+//! The few vector operations the CPU kernels need, on [`Real::LANES`] values at once (8 f64
+//! or 16 f32: one AVX-512 register), and one implementation per instruction set and element
+//! type: [`Portable`] / [`Portable32`] (plain arrays, what LLVM makes of them with SSE2) and, on
+//! x86-64, AVX2 + FMA and AVX-512 ([`x86`]). Kernels are written once, generic over [`Simd`],
+//! and instantiated per ISA behind a `#[target_feature]` function that
 //! [`crate::cpu::isa::isa`] picks at run time.
 
 /// f64 lanes per accumulator and of the interleaved layout: one AVX-512 register, two AVX2.
 pub(crate) const LANES: usize = 8;
 
-/// Pairwise sum of the lane accumulators.
-#[inline(always)]
-pub(crate) fn hsum(a: &[f64; LANES]) -> f64 {
-    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+/// The most lanes of any element type (f32's), for fixed-size scratch arrays.
+pub(crate) const MAX_LANES: usize = 16;
+
+/// The element type of the streamed engine's rows: f64 (the reference) or f32 (twice the lanes
+/// per register, `[features] precision = "f32"`), with its vector types per ISA.
+pub(crate) trait Real:
+    Copy
+    + Default
+    + PartialEq
+    + PartialOrd
+    + Send
+    + Sync
+    + std::fmt::Debug
+    + 'static
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::AddAssign
+{
+    /// Values per vector of the interleaved layout (one AVX-512 register).
+    const LANES: usize;
+    const ZERO: Self;
+    /// Whether sums accumulate in this type across rows (f64), or per reference row and are
+    /// then added into f64 (f32: a row's sums keep SPEC §3's tolerance at any frame size).
+    const WIDE: bool;
+    /// `x` rounded to this type.
+    fn of(x: f64) -> Self;
+    fn get(self) -> f64;
+    /// a·b + c rounded once.
+    fn mul_add(self, b: Self, c: Self) -> Self;
+    type Portable: Simd<E = Self>;
+    #[cfg(target_arch = "x86_64")]
+    type Avx2: Simd<E = Self>;
+    #[cfg(target_arch = "x86_64")]
+    type Avx512: Simd<E = Self>;
 }
 
-/// The few vector operations the sums need, on `LANES` f64 values at once.
+impl Real for f64 {
+    const LANES: usize = LANES;
+    const ZERO: f64 = 0.0;
+    const WIDE: bool = true;
+    #[inline(always)]
+    fn of(x: f64) -> f64 {
+        x
+    }
+    #[inline(always)]
+    fn get(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn mul_add(self, b: f64, c: f64) -> f64 {
+        f64::mul_add(self, b, c)
+    }
+    type Portable = Portable;
+    #[cfg(target_arch = "x86_64")]
+    type Avx2 = x86::Avx2;
+    #[cfg(target_arch = "x86_64")]
+    type Avx512 = x86::Avx512;
+}
+
+impl Real for f32 {
+    const LANES: usize = 16;
+    const ZERO: f32 = 0.0;
+    const WIDE: bool = false;
+    #[inline(always)]
+    fn of(x: f64) -> f32 {
+        x as f32
+    }
+    #[inline(always)]
+    fn get(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn mul_add(self, b: f32, c: f32) -> f32 {
+        f32::mul_add(self, b, c)
+    }
+    type Portable = Portable32;
+    #[cfg(target_arch = "x86_64")]
+    type Avx2 = x86::Avx2F32;
+    #[cfg(target_arch = "x86_64")]
+    type Avx512 = x86::Avx512F32;
+}
+
+/// Pairwise sum of the lane accumulators (8 or 16 values), in f64.
+#[inline(always)]
+pub(crate) fn hsum<E: Real>(a: &[E]) -> f64 {
+    debug_assert!(a.len() == 8 || a.len() == 16);
+    let v = |l: usize| match a.len() {
+        16 => a[l].get() + a[l + 8].get(),
+        _ => a[l].get(),
+    };
+    ((v(0) + v(4)) + (v(2) + v(6))) + ((v(1) + v(5)) + (v(3) + v(7)))
+}
+
+/// The few vector operations the sums need, on `E::LANES` values at once.
 pub(crate) trait Simd {
+    type E: Real;
     type V: Copy;
+    /// `E::LANES`.
+    const L: usize = <Self::E as Real>::LANES;
     /// Registers one `V` occupies, and the size of the register file (for group sizes).
     const REGS: usize;
     const FILE: usize;
     unsafe fn zero() -> Self::V;
-    unsafe fn load(p: *const f64) -> Self::V;
-    unsafe fn store(p: *mut f64, v: Self::V);
+    unsafe fn load(p: *const Self::E) -> Self::V;
+    unsafe fn store(p: *mut Self::E, v: Self::V);
+    /// Every lane `x`.
+    #[inline(always)]
+    unsafe fn splat(x: Self::E) -> Self::V {
+        Self::load([x; MAX_LANES].as_ptr())
+    }
     unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
     unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
     /// a·b + c (fused where the CPU has FMA).
     unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
-    /// a·b + c rounded once, as `f64::mul_add` (the blurs' bits must be the planar engine's).
+    /// a·b + c rounded once, as `mul_add` (the blurs' bits must be the planar engine's).
     #[inline(always)]
     unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
         Self::fma(a, b, c)
     }
     /// The lanes moved up one: lane l + 1 gets lane l, lane 0 gets `fill`.
     #[inline(always)]
-    unsafe fn up(v: Self::V, fill: f64) -> Self::V {
-        let mut a = [0.0; LANES];
+    unsafe fn up(v: Self::V, fill: Self::E) -> Self::V {
+        let n = Self::E::LANES;
+        let mut a = [Self::E::ZERO; MAX_LANES];
         Self::store(a.as_mut_ptr(), v);
-        a.copy_within(0..LANES - 1, 1);
+        a.copy_within(0..n - 1, 1);
         a[0] = fill;
         Self::load(a.as_ptr())
     }
-    /// The lanes moved down one: lane l gets lane l + 1, lane 7 gets `fill`.
+    /// The lanes moved down one: lane l gets lane l + 1, the last lane gets `fill`.
     #[inline(always)]
-    unsafe fn down(v: Self::V, fill: f64) -> Self::V {
-        let mut a = [0.0; LANES];
+    unsafe fn down(v: Self::V, fill: Self::E) -> Self::V {
+        let n = Self::E::LANES;
+        let mut a = [Self::E::ZERO; MAX_LANES];
         Self::store(a.as_mut_ptr(), v);
-        a.copy_within(1..LANES, 0);
-        a[LANES - 1] = fill;
+        a.copy_within(1..n, 0);
+        a[n - 1] = fill;
         Self::load(a.as_ptr())
     }
-    /// Writes the 8x8 block `src[l][j]` (8 rows of 8 values) transposed: `dst[j * 8 + l]`;
-    /// with `minus` (8 rows to subtract), src − minus.
+    /// Writes the L x L block `src[l][j]` (L = `E::LANES` rows of L values; `src` and `minus`
+    /// hold at least L pointers) transposed: `dst[j * L + l]`; with `minus` (L rows to
+    /// subtract), src − minus.
     #[inline(always)]
-    unsafe fn transpose8(
-        src: [*const f64; LANES],
-        minus: Option<[*const f64; LANES]>,
-        dst: *mut f64,
+    unsafe fn transpose(
+        src: &[*const Self::E; MAX_LANES],
+        minus: Option<&[*const Self::E; MAX_LANES]>,
+        dst: *mut Self::E,
     ) {
-        for j in 0..LANES {
-            for l in 0..LANES {
+        let n = Self::E::LANES;
+        for j in 0..n {
+            for l in 0..n {
                 let v = *src[l].add(j);
-                *dst.add(j * LANES + l) = match minus {
+                *dst.add(j * n + l) = match minus {
                     Some(b) => v - *b[l].add(j),
                     None => v,
                 };
@@ -73,6 +174,7 @@ pub(crate) trait Simd {
 pub(crate) struct Portable;
 
 impl Simd for Portable {
+    type E = f64;
     type V = [f64; LANES];
     const REGS: usize = 4;
     const FILE: usize = 16;
@@ -107,10 +209,48 @@ impl Simd for Portable {
     }
 }
 
+/// [`Portable`] for f32: 16 lanes.
+pub(crate) struct Portable32;
+
+impl Simd for Portable32 {
+    type E = f32;
+    type V = [f32; 16];
+    const REGS: usize = 4;
+    const FILE: usize = 16;
+    #[inline(always)]
+    unsafe fn zero() -> Self::V {
+        [0.0; 16]
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self::V {
+        *(p as *const [f32; 16])
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: Self::V) {
+        *(p as *mut [f32; 16]) = v;
+    }
+    #[inline(always)]
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l] + b[l])
+    }
+    #[inline(always)]
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l] * b[l])
+    }
+    #[inline(always)]
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l] * b[l] + c[l])
+    }
+    #[inline(always)]
+    unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        std::array::from_fn(|l| a[l].mul_add(b[l], c[l]))
+    }
+}
+
 /// Offset of the first 64-byte aligned element of `v` (taken from the pointer, so a clone, in
 /// another allocation, is laid out aligned too).
-pub(crate) fn align64(v: &[f64]) -> usize {
-    v.as_ptr().align_offset(64).min(LANES)
+pub(crate) fn align64<E: Real>(v: &[E]) -> usize {
+    v.as_ptr().align_offset(64).min(E::LANES)
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -124,7 +124,7 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
 
 /// Runs `st` on `img` and checks every band's sums against the planar pyramid and block sums
 /// for `cfg` (acf to 1e-13; acv to 1e-12 of the products its sums cancel from).
-fn check_against_planar(cfg: &FeatureConfig, plan: &MaskPlan, st: &mut Streamed, img: &Plane) {
+fn check_against_planar(cfg: &FeatureConfig, plan: &MaskPlan, st: &mut Streamed<f64>, img: &Plane) {
     let (grid, filter, features, border, scales) =
         (cfg.grid, cfg.filter, cfg.features, cfg.border, cfg.scales);
     let (w, h, r) = (img.width, img.height, grid.radius());
@@ -238,7 +238,7 @@ fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
         let (w, h) = (mw + next(360), mh + next(240));
         let strip = 8 + next(120);
         let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
-        if !Streamed::supports(&cfg, w) {
+        if !super::stream::supports(&cfg, w) {
             continue;
         }
         let img = random_plane(w, h, 7000 + case);

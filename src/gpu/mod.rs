@@ -17,7 +17,8 @@
 mod plan;
 mod shaders;
 mod submit;
-pub mod tolerance;
+/// Moved to the crate root (the f32 CPU engine is held to the same tolerance).
+pub use crate::tolerance;
 mod uniforms;
 
 #[cfg(test)]

@@ -26,5 +26,6 @@ mod window3;
 mod window5;
 
 pub use blocks::{block_sum_squares, block_sums, row_blocks, RowBlock};
+pub(crate) use dispatch::Kernels;
 pub use plan::MaskPlan;
 pub use rows::RowSums;

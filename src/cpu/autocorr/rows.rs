@@ -2,17 +2,17 @@
 //! 2r + 1 rows in the interleaved layout once, and every reference row is summed by the
 //! kernels of its [`MaskPlan`] as soon as its window is complete.
 
-use super::dispatch::Window5;
+use super::dispatch::{Kernels, Window5};
 use super::kernels::{pair_sums, sum0, sums};
 use super::plan::{Group, MaskPlan};
 use super::window3::window3;
-use crate::cpu::simd::{align64, hsum, Portable, Simd, LANES};
+use crate::cpu::simd::{align64, hsum, Real, Simd, MAX_LANES};
 use crate::masks::Disp;
 
 /// Vectors per interleaved ring row: the m + 2r the kernels read, rounded up to whole 8x8
 /// blocks so that every row is transposed by blocks (the vectors past m + 2r are never read).
-pub(super) fn ring_cols(m: usize, r: usize) -> usize {
-    (m + 2 * r).next_multiple_of(LANES)
+pub(super) fn ring_cols<E: Real>(m: usize, r: usize) -> usize {
+    (m + 2 * r).next_multiple_of(E::LANES)
 }
 
 /// Copies columns of band row `row` into the interleaved layout: lane l of vector j holds
@@ -22,25 +22,25 @@ pub(super) fn ring_cols(m: usize, r: usize) -> usize {
 /// lanes that reach past x0 + nx + r, so every block is a whole 8x8 transpose.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn interleave<S: Simd>(
-    row: &[f64],
-    minus: Option<&[f64]>,
+unsafe fn interleave<E: Real, S: Simd<E = E>>(
+    row: &[E],
+    minus: Option<&[E]>,
     x0: usize,
     nx: usize,
     r: usize,
     m: usize,
-    dst: &mut [f64],
-    pad: &mut [f64],
+    dst: &mut [E],
+    pad: &mut [E],
 ) {
-    let cols = ring_cols(m, r);
-    assert!(dst.len() >= cols * LANES && pad.len() >= 2 * LANES * cols);
+    let cols = ring_cols::<E>(m, r);
+    assert!(dst.len() >= cols * E::LANES && pad.len() >= 2 * E::LANES * cols);
     assert!(minus.is_none_or(|b| b.len() == row.len()));
     let end = x0 + nx + r;
     assert!(end <= row.len() && x0 >= r);
-    let (pad_row, pad_minus) = pad.split_at_mut(LANES * cols);
-    let mut src = [row.as_ptr(); LANES];
-    let mut sub = [row.as_ptr(); LANES];
-    for l in 0..LANES {
+    let (pad_row, pad_minus) = pad.split_at_mut(E::LANES * cols);
+    let mut src = [row.as_ptr(); MAX_LANES];
+    let mut sub = [row.as_ptr(); MAX_LANES];
+    for l in 0..E::LANES {
         let s = x0 + l * m - r;
         if s + cols <= end {
             src[l] = row.as_ptr().add(s);
@@ -54,23 +54,27 @@ unsafe fn interleave<S: Simd>(
         if a > 0 {
             dr[..a].copy_from_slice(&row[s..end]);
         }
-        dr[a..].fill(0.0);
+        dr[a..].fill(E::ZERO);
         src[l] = dr.as_ptr();
         if let Some(b) = minus {
             let dm = &mut pad_minus[l * cols..(l + 1) * cols];
             if a > 0 {
                 dm[..a].copy_from_slice(&b[s..end]);
             }
-            dm[a..].fill(0.0);
+            dm[a..].fill(E::ZERO);
             sub[l] = dm.as_ptr();
         }
     }
-    for j0 in (0..cols).step_by(LANES) {
-        let minus = minus.map(|_| sub.map(|p| p.add(j0)));
-        S::transpose8(
-            src.map(|p| p.add(j0)),
-            minus,
-            dst.as_mut_ptr().add(j0 * LANES),
+    for j0 in (0..cols).step_by(E::LANES) {
+        // The pointers past E::LANES are never read (kept in bounds all the same).
+        let at = |v: &[*const E; MAX_LANES]| -> [*const E; MAX_LANES] {
+            std::array::from_fn(|l| v[l.min(E::LANES - 1)].add(j0))
+        };
+        let minus = minus.map(|_| at(&sub));
+        S::transpose(
+            &at(&src),
+            minus.as_ref(),
+            dst.as_mut_ptr().add(j0 * E::LANES),
         );
     }
 }
@@ -82,20 +86,20 @@ unsafe fn interleave<S: Simd>(
 /// in `uref`, scratch for m vectors).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn reference_row<S: Window5>(
+unsafe fn reference_row<E: Real, S: Window5<E = E>>(
     plan: &MaskPlan,
-    ring: &[f64],
+    ring: &[E],
     slot: &[usize],
     m: usize,
     valid: std::ops::Range<usize>,
-    uref: &mut [f64],
-    acc: &mut [f64],
+    uref: &mut [E],
+    acc: &mut [E],
     squares: bool,
 ) {
     let r = plan.radius;
     let cols = m + 2 * r;
-    assert!(slot.len() == 2 * r + 1 && slot.iter().all(|&s| s + cols * LANES <= ring.len()));
-    assert!(uref.len() >= m * LANES && acc.len() >= (plan.len + squares as usize) * LANES);
+    assert!(slot.len() == 2 * r + 1 && slot.iter().all(|&s| s + cols * E::LANES <= ring.len()));
+    assert!(uref.len() >= m * E::LANES && acc.len() >= (plan.len + squares as usize) * E::LANES);
     // Lane l's valid vectors: lo(l) .. hi(l).
     let lo = |l: usize| valid.start.saturating_sub(l * m).min(m);
     let hi = |l: usize| valid.end.saturating_sub(l * m).min(m);
@@ -103,15 +107,16 @@ unsafe fn reference_row<S: Window5>(
     // valid ones, and the last lanes after). The window kernel reads u from the ring where
     // every lane is valid, so only the vectors outside that are copied for it.
     let (head, tail) = match (&plan.window3, squares) {
-        (Some(_), false) => (lo(0), hi(LANES - 1).max(lo(0))),
+        (Some(_), false) => (lo(0), hi(E::LANES - 1).max(lo(0))),
         _ => (0, 0),
     };
-    let s = slot[r] + r * LANES;
-    uref[..head * LANES].copy_from_slice(&ring[s..s + head * LANES]);
-    uref[tail * LANES..m * LANES].copy_from_slice(&ring[s + tail * LANES..s + m * LANES]);
-    for l in 0..LANES {
+    let s = slot[r] + r * E::LANES;
+    uref[..head * E::LANES].copy_from_slice(&ring[s..s + head * E::LANES]);
+    uref[tail * E::LANES..m * E::LANES]
+        .copy_from_slice(&ring[s + tail * E::LANES..s + m * E::LANES]);
+    for l in 0..E::LANES {
         for j in (0..lo(l)).chain(hi(l).max(lo(l))..m) {
-            uref[j * LANES + l] = 0.0;
+            uref[j * E::LANES + l] = E::ZERO;
         }
     }
     let ring = ring.as_ptr();
@@ -119,10 +124,10 @@ unsafe fn reference_row<S: Window5>(
     let accp = acc.as_mut_ptr();
     let at = |d: Disp| {
         let row = slot[(r as isize + d.0 as isize) as usize];
-        ring.add(row + (r as isize + d.1 as isize) as usize * LANES)
+        ring.add(row + (r as isize + d.1 as isize) as usize * E::LANES)
     };
     if squares {
-        sums::<S, 1>(up, None, [up], m, [accp.add(plan.len * LANES)]);
+        sums::<S, 1>(up, None, [up], m, [accp.add(plan.len * E::LANES)]);
     }
     if let Some(out) = &plan.window3 {
         let rows = [at((-1, -1)), at((0, -1)), at((1, -1))];
@@ -159,14 +164,14 @@ unsafe fn reference_row<S: Window5>(
             };
         }
         match g {
-            Group::Order0(i) => sum0::<S>(up, m, accp.add(i * LANES)),
+            Group::Order0(i) => sum0::<S>(up, m, accp.add(i * E::LANES)),
             Group::Shared { first, seconds } => {
                 let v = first.map(at);
                 macro_rules! run {
                     ($n:literal) => {{
-                        let q: [*const f64; $n] = std::array::from_fn(|k| at(seconds[k].1));
-                        let o: [*mut f64; $n] =
-                            std::array::from_fn(|k| accp.add(seconds[k].0 * LANES));
+                        let q: [*const E; $n] = std::array::from_fn(|k| at(seconds[k].1));
+                        let o: [*mut E; $n] =
+                            std::array::from_fn(|k| accp.add(seconds[k].0 * E::LANES));
                         sums::<S, $n>(up, v, q, m, o)
                     }};
                 }
@@ -175,10 +180,10 @@ unsafe fn reference_row<S: Window5>(
             Group::Pairs(pairs) => {
                 macro_rules! run {
                     ($n:literal) => {{
-                        let v: [*const f64; $n] = std::array::from_fn(|k| at(pairs[k].1));
-                        let q: [*const f64; $n] = std::array::from_fn(|k| at(pairs[k].2));
-                        let o: [*mut f64; $n] =
-                            std::array::from_fn(|k| accp.add(pairs[k].0 * LANES));
+                        let v: [*const E; $n] = std::array::from_fn(|k| at(pairs[k].1));
+                        let q: [*const E; $n] = std::array::from_fn(|k| at(pairs[k].2));
+                        let o: [*mut E; $n] =
+                            std::array::from_fn(|k| accp.add(pairs[k].0 * E::LANES));
                         pair_sums::<S, $n>(up, v, q, m, o)
                     }};
                 }
@@ -193,7 +198,7 @@ unsafe fn reference_row<S: Window5>(
 /// [r, h − r) x [r, w − r) is summed as soon as its window is complete. Rows come row-major
 /// ([`RowSums::push`]) or already in the streamed engine's lanes ([`RowSums::push_lanes`]).
 #[derive(Clone, Debug)]
-pub struct RowSums {
+pub struct RowSums<E = f64> {
     width: usize,
     /// The window radius and mask count of the plan the buffer is laid out for.
     radius: usize,
@@ -202,27 +207,29 @@ pub struct RowSums {
     /// The ring's layout: lane l of vector j (after the r margin vectors) is the reference
     /// point p = l·m + j, column r + p of a row-major row (m = ceil((w − 2r) / 8)) or column p
     /// of a row in `lanes`; the points `valid` are summed.
-    lanes: Option<crate::cpu::lanes::Lanes>,
+    lanes: Option<crate::cpu::lanes::Lanes<E>>,
     valid: std::ops::Range<usize>,
     /// Rows in lanes are zero-padded (`border = "zero"`), not reflected, past their ends.
     zero: bool,
     /// Subtracted from the row being pushed (see [`Self::push_lanes`]).
-    mean: f64,
+    mean: E,
     /// Rows received so far, the band row of the first, and the reference rows to sum.
     rows: usize,
     first: usize,
     refs: std::ops::Range<usize>,
     squares: bool,
     /// Ring, reference row and accumulators, 64-byte aligned from `base`; the accumulators
-    /// start at `acc_at`.
-    buf: Vec<f64>,
+    /// start at `acc_at`. In f32 ([`Real::WIDE`] false) they hold one reference row's sums,
+    /// added into `wide` (f64) after each row.
+    buf: Vec<E>,
     base: usize,
     acc_at: usize,
+    wide: Vec<f64>,
 }
 
-impl RowSums {
+impl<E: Kernels> RowSums<E> {
     /// Sums for rows `width` wide (at least 2r + 1), with Σ b² when `squares`.
-    pub fn new(plan: &MaskPlan, width: usize, squares: bool) -> RowSums {
+    pub fn new(plan: &MaskPlan, width: usize, squares: bool) -> RowSums<E> {
         let mut sums = RowSums {
             width: 0,
             radius: 0,
@@ -231,7 +238,7 @@ impl RowSums {
             lanes: None,
             valid: 0..0,
             zero: false,
-            mean: 0.0,
+            mean: E::ZERO,
             rows: 0,
             first: 0,
             refs: 0..usize::MAX,
@@ -239,6 +246,7 @@ impl RowSums {
             buf: Vec::new(),
             base: 0,
             acc_at: 0,
+            wide: Vec::new(),
         };
         sums.shape(plan, width, squares);
         sums
@@ -249,7 +257,7 @@ impl RowSums {
     pub fn shape(&mut self, plan: &MaskPlan, width: usize, squares: bool) {
         let r = plan.radius;
         assert!(width > 2 * r, "band narrower than the window");
-        self.lay_out(plan, width, (width - 2 * r).div_ceil(LANES), squares);
+        self.lay_out(plan, width, (width - 2 * r).div_ceil(E::LANES), squares);
         (self.lanes, self.valid) = (None, 0..width - 2 * r);
     }
 
@@ -258,10 +266,10 @@ impl RowSums {
     /// the row are zero; the caller pushes the r zero rows above and below the band.
     pub(crate) fn for_lanes(
         plan: &MaskPlan,
-        lanes: crate::cpu::lanes::Lanes,
+        lanes: crate::cpu::lanes::Lanes<E>,
         squares: bool,
         zero: bool,
-    ) -> RowSums {
+    ) -> RowSums<E> {
         let r = plan.radius;
         assert!(
             lanes.w > 2 * r && lanes.m >= r,
@@ -288,10 +296,12 @@ impl RowSums {
     fn lay_out(&mut self, plan: &MaskPlan, width: usize, m: usize, squares: bool) {
         let r = plan.radius;
         // Ring rows, the reference row, the lanes' padding, then the accumulators.
-        let acc = (2 * r + 1) * ring_cols(m, r) * LANES + m * LANES + 2 * LANES * ring_cols(m, r);
-        let need = acc + (plan.len + 1) * LANES + LANES;
+        let acc = (2 * r + 1) * ring_cols::<E>(m, r) * E::LANES
+            + m * E::LANES
+            + 2 * E::LANES * ring_cols::<E>(m, r);
+        let need = acc + (plan.len + 1) * E::LANES + E::LANES;
         if self.buf.len() < need {
-            self.buf.resize(need, 0.0);
+            self.buf.resize(need, E::ZERO);
         }
         self.base = align64(&self.buf);
         self.acc_at = self.base + acc;
@@ -310,12 +320,14 @@ impl RowSums {
         self.rows = 0;
         self.refs = refs;
         // Only the accumulators: ring rows are written before they are read.
-        self.buf[self.acc_at..self.acc_at + (self.masks + 1) * LANES].fill(0.0);
+        self.buf[self.acc_at..self.acc_at + (self.masks + 1) * E::LANES].fill(E::ZERO);
+        self.wide.clear();
+        self.wide.resize((self.masks + 1) * E::LANES, 0.0);
     }
 
     /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
     /// first row. The difference is formed while the row is interleaved (no extra pass).
-    pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[f64], minus: Option<&[f64]>) {
+    pub fn push(&mut self, plan: &MaskPlan, y: usize, row: &[E], minus: Option<&[E]>) {
         assert!(self.lanes.is_none(), "rows in lanes go to push_lanes");
         self.push_any(plan, y, row, minus, self.width)
     }
@@ -329,23 +341,16 @@ impl RowSums {
         &mut self,
         plan: &MaskPlan,
         y: usize,
-        row: &[f64],
-        minus: Option<&[f64]>,
+        row: &[E],
+        minus: Option<&[E]>,
         mean: f64,
     ) {
         let lanes = self.lanes.expect("a RowSums made for lanes");
-        self.mean = mean;
+        self.mean = E::of(mean);
         self.push_any(plan, y, row, minus, lanes.len())
     }
 
-    fn push_any(
-        &mut self,
-        plan: &MaskPlan,
-        y: usize,
-        row: &[f64],
-        minus: Option<&[f64]>,
-        len: usize,
-    ) {
+    fn push_any(&mut self, plan: &MaskPlan, y: usize, row: &[E], minus: Option<&[E]>, len: usize) {
         assert_eq!(row.len(), len);
         assert!(minus.is_none_or(|b| b.len() == len));
         assert_eq!(
@@ -365,66 +370,66 @@ impl RowSums {
                 crate::cpu::isa::Isa::Avx512 => self.push_avx512(plan, row, minus),
                 #[cfg(target_arch = "x86_64")]
                 crate::cpu::isa::Isa::Avx2 => self.push_avx2(plan, row, minus),
-                _ => self.push_impl::<Portable>(plan, row, minus),
+                _ => self.push_impl::<E::Portable>(plan, row, minus),
             }
         }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn push_avx512(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
-        self.push_impl::<crate::cpu::simd::x86::Avx512>(plan, row, minus)
+    unsafe fn push_avx512(&mut self, plan: &MaskPlan, row: &[E], minus: Option<&[E]>) {
+        self.push_impl::<E::Avx512>(plan, row, minus)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn push_avx2(&mut self, plan: &MaskPlan, row: &[f64], minus: Option<&[f64]>) {
-        self.push_impl::<crate::cpu::simd::x86::Avx2>(plan, row, minus)
+    unsafe fn push_avx2(&mut self, plan: &MaskPlan, row: &[E], minus: Option<&[E]>) {
+        self.push_impl::<E::Avx2>(plan, row, minus)
     }
 
     #[inline(always)]
-    unsafe fn push_impl<S: Window5>(
+    unsafe fn push_impl<S: Window5<E = E>>(
         &mut self,
         plan: &MaskPlan,
-        row: &[f64],
-        minus: Option<&[f64]>,
+        row: &[E],
+        minus: Option<&[E]>,
     ) {
         let r = plan.radius;
         let (m, slots) = (self.m, 2 * r + 1);
-        let cols = ring_cols(m, r);
-        let ring_len = slots * cols * LANES;
+        let cols = ring_cols::<E>(m, r);
+        let ring_len = slots * cols * E::LANES;
         let valid = self.valid.clone();
         let (ring, rest) = self.buf[self.base..].split_at_mut(ring_len);
-        let (uref, rest) = rest.split_at_mut(m * LANES);
-        let (pad, acc) = rest.split_at_mut(2 * LANES * cols);
+        let (uref, rest) = rest.split_at_mut(m * E::LANES);
+        let (pad, acc) = rest.split_at_mut(2 * E::LANES * cols);
         let y = self.rows;
-        let s = (y % slots) * cols * LANES;
-        let dst = &mut ring[s..s + cols * LANES];
+        let s = (y % slots) * cols * E::LANES;
+        let dst = &mut ring[s..s + cols * E::LANES];
         match self.lanes {
-            None => interleave::<S>(row, minus, r, self.width - 2 * r, r, m, dst, pad),
+            None => interleave::<E, S>(row, minus, r, self.width - 2 * r, r, m, dst, pad),
             Some(lanes) => {
-                let body = &mut dst[r * LANES..(r + m) * LANES];
+                let body = &mut dst[r * E::LANES..(r + m) * E::LANES];
                 let mean = self.mean;
-                match (minus, mean != 0.0) {
+                match (minus, mean != E::ZERO) {
                     (Some(b), false) => {
                         for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
-                            *d = a - b;
+                            *d = *a - *b;
                         }
                     }
                     (Some(b), true) => {
                         for ((d, a), b) in body.iter_mut().zip(row).zip(b) {
-                            *d = (a - b) - mean;
+                            *d = (*a - *b) - mean;
                         }
                     }
                     (None, false) => body.copy_from_slice(row),
                     (None, true) => {
                         for (d, a) in body.iter_mut().zip(row) {
-                            *d = a - mean;
+                            *d = *a - mean;
                         }
                     }
                 }
                 // SAFETY: the slot holds the r margin vectors either side of the m (cols ≥ m + 2r).
-                let p = dst.as_mut_ptr().add(r * LANES);
+                let p = dst.as_mut_ptr().add(r * E::LANES);
                 if self.zero {
                     lanes.fill_zero_margins::<S>(p, r);
                 } else {
@@ -437,9 +442,9 @@ impl RowSums {
             // Reference row y − r: its window is rows y − 2r ..= y.
             let mut offs = [0usize; 5];
             for (d, o) in offs[..slots].iter_mut().enumerate() {
-                *o = ((y - 2 * r + d) % slots) * cols * LANES;
+                *o = ((y - 2 * r + d) % slots) * cols * E::LANES;
             }
-            reference_row::<S>(
+            reference_row::<E, S>(
                 plan,
                 ring,
                 &offs[..slots],
@@ -449,6 +454,14 @@ impl RowSums {
                 acc,
                 self.squares,
             );
+            if !E::WIDE {
+                // The row's sums into f64 (compiled for S's features: vector conversions).
+                let n = (self.masks + self.squares as usize) * E::LANES;
+                for (w, a) in self.wide[..n].iter_mut().zip(&mut acc[..n]) {
+                    *w += a.get();
+                    *a = E::ZERO;
+                }
+            }
         }
     }
 
@@ -462,9 +475,15 @@ impl RowSums {
         );
         let n = plan.len + self.squares as usize;
         assert_eq!(out.len(), n);
-        let acc = &self.buf[self.acc_at..self.acc_at + n * LANES];
-        for (o, a) in out.iter_mut().zip(acc.chunks_exact(LANES)) {
-            *o += hsum(a.try_into().expect("LANES values"));
+        if E::WIDE {
+            let acc = &self.buf[self.acc_at..self.acc_at + n * E::LANES];
+            for (o, a) in out.iter_mut().zip(acc.chunks_exact(E::LANES)) {
+                *o += hsum(a);
+            }
+        } else {
+            for (o, a) in out.iter_mut().zip(self.wide.chunks_exact(E::LANES)) {
+                *o += hsum(a);
+            }
         }
     }
 }

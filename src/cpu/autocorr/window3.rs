@@ -2,7 +2,7 @@
 //! keeping the 3x3 neighbourhood in registers, so a step loads 3 vectors instead of one per mask.
 
 use super::kernels::flush;
-use crate::cpu::simd::{Simd, LANES};
+use crate::cpu::simd::Simd;
 use crate::masks::Disp;
 
 /// The masks [`window3`] sums, in the order of its accumulators (the SPEC's 3x3 table).
@@ -52,26 +52,26 @@ pub(super) const WINDOW3: [&[Disp]; 35] = [
 /// elsewhere; `out[k]` is the accumulator of [`WINDOW3`]`[k]`.
 #[inline(always)]
 pub(super) unsafe fn window3<S: Simd>(
-    rows: [*const f64; 3],
-    u: *const f64,
+    rows: [*const S::E; 3],
+    u: *const S::E,
     centre: std::ops::Range<usize>,
     m: usize,
     out: &[usize; 35],
-    acc: *mut f64,
+    acc: *mut S::E,
 ) {
     // Window vectors: n = row −1, c = row 0, s = row +1; suffix 0, 1, 2 = dx −1, 0, +1.
     macro_rules! window {
         ($( $row:ident = $src:expr ),*;
          |$j:ident, $u:ident, $($w:ident),*| centre $c:ident $body:block) => {{
-            $( let mut $row = [S::load($src), S::load($src.add(LANES)), S::zero()]; )*
+            $( let mut $row = [S::load($src), S::load($src.add(S::L)), S::zero()]; )*
             for $j in 0..m {
-                let o = ($j + 2) * LANES;
+                let o = ($j + 2) * S::L;
                 $( $row[2] = S::load($src.add(o)); )*
                 let [$($w),*] = [$($row),*];
                 let $u = if centre.contains(&$j) {
                     $c[1]
                 } else {
-                    S::load(u.add($j * LANES))
+                    S::load(u.add($j * S::L))
                 };
                 $body
                 $( $row = [$row[1], $row[2], $row[2]]; )*

@@ -2,7 +2,7 @@
 //! The register-window kernel for the full 5x5 table (see `scripts/gen_window5.py`).
 
 use super::kernels::flush;
-use crate::cpu::simd::{Simd, LANES};
+use crate::cpu::simd::Simd;
 use crate::masks::Disp;
 
 /// The masks [`window5`] sums, in the order of its accumulators.
@@ -233,35 +233,35 @@ pub(super) const WINDOW5: [&[Disp]; 219] = [
 /// positions past the row zeroed, `out[k]` the accumulator of [`WINDOW5`]`[k]`.
 #[inline(always)]
 pub(super) unsafe fn window5<S: Simd>(
-    rows: [*const f64; 5],
-    up: *const f64,
+    rows: [*const S::E; 5],
+    up: *const S::E,
     m: usize,
     out: &[usize; 219],
-    acc: *mut f64,
+    acc: *mut S::E,
 ) {
     // Pass 0: 15 masks.
     {
         let mut a = [S::zero(); 15];
         let mut w0 = [
             S::load(rows[0]),
-            S::load(rows[0].add(LANES)),
-            S::load(rows[0].add(2 * LANES)),
-            S::load(rows[0].add(3 * LANES)),
+            S::load(rows[0].add(S::L)),
+            S::load(rows[0].add(2 * S::L)),
+            S::load(rows[0].add(3 * S::L)),
             S::zero(),
         ];
         let mut w1 = [
             S::load(rows[1]),
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
-        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(LANES)), S::zero()];
+        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(S::L)), S::zero()];
         for j in 0..m {
-            let o = j * LANES;
-            w0[4] = S::load(rows[0].add(o + 4 * LANES));
-            w1[4] = S::load(rows[1].add(o + 4 * LANES));
-            w2[2] = S::load(rows[2].add(o + 2 * LANES));
+            let o = j * S::L;
+            w0[4] = S::load(rows[0].add(o + 4 * S::L));
+            w1[4] = S::load(rows[1].add(o + 4 * S::L));
+            w2[2] = S::load(rows[2].add(o + 2 * S::L));
             let u = S::load(up.add(o));
             a[0] = S::add(a[0], u);
             a[1] = S::fma(u, w0[0], a[1]);
@@ -289,30 +289,30 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 14];
         let mut w0 = [
-            S::load(rows[0].add(LANES)),
-            S::load(rows[0].add(2 * LANES)),
-            S::load(rows[0].add(3 * LANES)),
+            S::load(rows[0].add(S::L)),
+            S::load(rows[0].add(2 * S::L)),
+            S::load(rows[0].add(3 * S::L)),
             S::zero(),
         ];
         let mut w1 = [
             S::load(rows[1]),
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
         let mut w2 = [
             S::load(rows[2]),
-            S::load(rows[2].add(LANES)),
-            S::load(rows[2].add(2 * LANES)),
-            S::load(rows[2].add(3 * LANES)),
+            S::load(rows[2].add(S::L)),
+            S::load(rows[2].add(2 * S::L)),
+            S::load(rows[2].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w0[3] = S::load(rows[0].add(o + 4 * LANES));
-            w1[4] = S::load(rows[1].add(o + 4 * LANES));
-            w2[4] = S::load(rows[2].add(o + 4 * LANES));
+            let o = j * S::L;
+            w0[3] = S::load(rows[0].add(o + 4 * S::L));
+            w1[4] = S::load(rows[1].add(o + 4 * S::L));
+            w2[4] = S::load(rows[2].add(o + 4 * S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, S::load(rows[0].add(o)));
             a[0] = S::fma(p0, w0[0], a[0]);
@@ -339,29 +339,29 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 13];
         let mut w0 = [
-            S::load(rows[0].add(LANES)),
-            S::load(rows[0].add(2 * LANES)),
+            S::load(rows[0].add(S::L)),
+            S::load(rows[0].add(2 * S::L)),
             S::zero(),
         ];
         let mut w3 = [
             S::load(rows[3]),
-            S::load(rows[3].add(LANES)),
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(S::L)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w0[2] = S::load(rows[0].add(o + 3 * LANES));
-            w3[4] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w0[2] = S::load(rows[0].add(o + 3 * S::L));
+            w3[4] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, S::load(rows[0].add(o)));
             a[0] = S::fma(p0, w3[0], a[0]);
@@ -390,27 +390,27 @@ pub(super) unsafe fn window5<S: Simd>(
         let mut w0 = [S::zero()];
         let mut w1 = [
             S::load(rows[1]),
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
         let mut w2 = [
             S::load(rows[2]),
-            S::load(rows[2].add(LANES)),
-            S::load(rows[2].add(2 * LANES)),
-            S::load(rows[2].add(3 * LANES)),
+            S::load(rows[2].add(S::L)),
+            S::load(rows[2].add(2 * S::L)),
+            S::load(rows[2].add(3 * S::L)),
             S::zero(),
         ];
-        let mut w3 = [S::load(rows[3]), S::load(rows[3].add(LANES)), S::zero()];
+        let mut w3 = [S::load(rows[3]), S::load(rows[3].add(S::L)), S::zero()];
         for j in 0..m {
-            let o = j * LANES;
-            w0[0] = S::load(rows[0].add(o + 4 * LANES));
-            w1[4] = S::load(rows[1].add(o + 4 * LANES));
-            w2[4] = S::load(rows[2].add(o + 4 * LANES));
-            w3[2] = S::load(rows[3].add(o + 2 * LANES));
+            let o = j * S::L;
+            w0[0] = S::load(rows[0].add(o + 4 * S::L));
+            w1[4] = S::load(rows[1].add(o + 4 * S::L));
+            w2[4] = S::load(rows[2].add(o + 4 * S::L));
+            w3[2] = S::load(rows[3].add(o + 2 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[0].add(o + LANES)));
+            let p0 = S::mul(u, S::load(rows[0].add(o + S::L)));
             a[0] = S::fma(p0, w0[0], a[0]);
             a[1] = S::fma(p0, w1[0], a[1]);
             a[2] = S::fma(p0, w1[1], a[2]);
@@ -434,27 +434,27 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 13];
         let mut w0 = [
-            S::load(rows[0].add(2 * LANES)),
-            S::load(rows[0].add(3 * LANES)),
+            S::load(rows[0].add(2 * S::L)),
+            S::load(rows[0].add(3 * S::L)),
             S::zero(),
         ];
-        let mut w1 = [S::load(rows[1]), S::load(rows[1].add(LANES)), S::zero()];
-        let mut w3 = [S::load(rows[3].add(3 * LANES)), S::zero()];
+        let mut w1 = [S::load(rows[1]), S::load(rows[1].add(S::L)), S::zero()];
+        let mut w3 = [S::load(rows[3].add(3 * S::L)), S::zero()];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w0[2] = S::load(rows[0].add(o + 4 * LANES));
-            w1[2] = S::load(rows[1].add(o + 2 * LANES));
-            w3[1] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w0[2] = S::load(rows[0].add(o + 4 * S::L));
+            w1[2] = S::load(rows[1].add(o + 2 * S::L));
+            w3[1] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[0].add(o + LANES)));
+            let p0 = S::mul(u, S::load(rows[0].add(o + S::L)));
             a[0] = S::fma(p0, w3[0], a[0]);
             a[1] = S::fma(p0, w3[1], a[1]);
             a[2] = S::fma(p0, w4[0], a[2]);
@@ -479,29 +479,29 @@ pub(super) unsafe fn window5<S: Simd>(
     // Pass 5: 14 masks.
     {
         let mut a = [S::zero(); 14];
-        let mut w1 = [S::load(rows[1].add(3 * LANES)), S::zero()];
-        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(LANES)), S::zero()];
+        let mut w1 = [S::load(rows[1].add(3 * S::L)), S::zero()];
+        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(S::L)), S::zero()];
         let mut w3 = [
             S::load(rows[3]),
-            S::load(rows[3].add(LANES)),
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(S::L)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w1[1] = S::load(rows[1].add(o + 4 * LANES));
-            w2[2] = S::load(rows[2].add(o + 2 * LANES));
-            w3[4] = S::load(rows[3].add(o + 4 * LANES));
-            w4[3] = S::load(rows[4].add(o + 3 * LANES));
+            let o = j * S::L;
+            w1[1] = S::load(rows[1].add(o + 4 * S::L));
+            w2[2] = S::load(rows[2].add(o + 2 * S::L));
+            w3[4] = S::load(rows[3].add(o + 4 * S::L));
+            w4[3] = S::load(rows[4].add(o + 3 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[0].add(o + 2 * LANES)));
+            let p0 = S::mul(u, S::load(rows[0].add(o + 2 * S::L)));
             a[0] = S::fma(p0, w1[0], a[0]);
             a[1] = S::fma(p0, w1[1], a[1]);
             a[2] = S::fma(p0, w2[0], a[2]);
@@ -526,26 +526,26 @@ pub(super) unsafe fn window5<S: Simd>(
     // Pass 6: 13 masks.
     {
         let mut a = [S::zero(); 13];
-        let mut w0 = [S::load(rows[0].add(3 * LANES)), S::zero()];
+        let mut w0 = [S::load(rows[0].add(3 * S::L)), S::zero()];
         let mut w1 = [
             S::load(rows[1]),
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
-        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(LANES)), S::zero()];
+        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(S::L)), S::zero()];
         let mut w3 = [S::load(rows[3]), S::zero()];
         let mut w4 = [S::zero()];
         for j in 0..m {
-            let o = j * LANES;
-            w0[1] = S::load(rows[0].add(o + 4 * LANES));
-            w1[4] = S::load(rows[1].add(o + 4 * LANES));
-            w2[2] = S::load(rows[2].add(o + 2 * LANES));
-            w3[1] = S::load(rows[3].add(o + LANES));
-            w4[0] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w0[1] = S::load(rows[0].add(o + 4 * S::L));
+            w1[4] = S::load(rows[1].add(o + 4 * S::L));
+            w2[2] = S::load(rows[2].add(o + 2 * S::L));
+            w3[1] = S::load(rows[3].add(o + S::L));
+            w4[0] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[0].add(o + 2 * LANES)));
+            let p0 = S::mul(u, S::load(rows[0].add(o + 2 * S::L)));
             a[0] = S::fma(p0, w4[0], a[0]);
             let p1 = S::mul(u, w0[0]);
             a[1] = S::fma(p1, w0[0], a[1]);
@@ -573,30 +573,30 @@ pub(super) unsafe fn window5<S: Simd>(
         let mut w0 = [S::zero()];
         let mut w1 = [
             S::load(rows[1]),
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
             S::zero(),
         ];
         let mut w3 = [
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w0[0] = S::load(rows[0].add(o + 4 * LANES));
-            w1[3] = S::load(rows[1].add(o + 3 * LANES));
-            w3[2] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w0[0] = S::load(rows[0].add(o + 4 * S::L));
+            w1[3] = S::load(rows[1].add(o + 3 * S::L));
+            w3[2] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[0].add(o + 3 * LANES)));
+            let p0 = S::mul(u, S::load(rows[0].add(o + 3 * S::L)));
             a[0] = S::fma(p0, w3[0], a[0]);
             a[1] = S::fma(p0, w3[1], a[1]);
             a[2] = S::fma(p0, w3[2], a[2]);
@@ -621,29 +621,29 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 14];
         let mut w1 = [S::zero()];
-        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(LANES)), S::zero()];
+        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(S::L)), S::zero()];
         let mut w3 = [
             S::load(rows[3]),
-            S::load(rows[3].add(LANES)),
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(S::L)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w1[0] = S::load(rows[1].add(o + 4 * LANES));
-            w2[2] = S::load(rows[2].add(o + 2 * LANES));
-            w3[4] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w1[0] = S::load(rows[1].add(o + 4 * S::L));
+            w2[2] = S::load(rows[2].add(o + 2 * S::L));
+            w3[4] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[0].add(o + 4 * LANES)));
+            let p0 = S::mul(u, S::load(rows[0].add(o + 4 * S::L)));
             a[0] = S::fma(p0, w1[0], a[0]);
             a[1] = S::fma(p0, w2[0], a[1]);
             a[2] = S::fma(p0, w2[1], a[2]);
@@ -669,26 +669,26 @@ pub(super) unsafe fn window5<S: Simd>(
         let mut a = [S::zero(); 14];
         let mut w1 = [
             S::load(rows[1]),
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
         let mut w2 = [
             S::load(rows[2]),
-            S::load(rows[2].add(LANES)),
-            S::load(rows[2].add(2 * LANES)),
-            S::load(rows[2].add(3 * LANES)),
+            S::load(rows[2].add(S::L)),
+            S::load(rows[2].add(2 * S::L)),
+            S::load(rows[2].add(3 * S::L)),
             S::zero(),
         ];
-        let mut w3 = [S::load(rows[3].add(3 * LANES)), S::zero()];
+        let mut w3 = [S::load(rows[3].add(3 * S::L)), S::zero()];
         let mut w4 = [S::load(rows[4]), S::zero()];
         for j in 0..m {
-            let o = j * LANES;
-            w1[4] = S::load(rows[1].add(o + 4 * LANES));
-            w2[4] = S::load(rows[2].add(o + 4 * LANES));
-            w3[1] = S::load(rows[3].add(o + 4 * LANES));
-            w4[1] = S::load(rows[4].add(o + LANES));
+            let o = j * S::L;
+            w1[4] = S::load(rows[1].add(o + 4 * S::L));
+            w2[4] = S::load(rows[2].add(o + 4 * S::L));
+            w3[1] = S::load(rows[3].add(o + 4 * S::L));
+            w4[1] = S::load(rows[4].add(o + S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, w1[0]);
             a[0] = S::fma(p0, w1[0], a[0]);
@@ -716,30 +716,30 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 12];
         let mut w1 = [
-            S::load(rows[1].add(LANES)),
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(S::L)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
         let mut w2 = [
             S::load(rows[2]),
-            S::load(rows[2].add(LANES)),
-            S::load(rows[2].add(2 * LANES)),
-            S::load(rows[2].add(3 * LANES)),
+            S::load(rows[2].add(S::L)),
+            S::load(rows[2].add(2 * S::L)),
+            S::load(rows[2].add(3 * S::L)),
             S::zero(),
         ];
         let mut w3 = [S::zero()];
         let mut w4 = [
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w1[3] = S::load(rows[1].add(o + 4 * LANES));
-            w2[4] = S::load(rows[2].add(o + 4 * LANES));
-            w3[0] = S::load(rows[3].add(o + 4 * LANES));
-            w4[2] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w1[3] = S::load(rows[1].add(o + 4 * S::L));
+            w2[4] = S::load(rows[2].add(o + 4 * S::L));
+            w3[0] = S::load(rows[3].add(o + 4 * S::L));
+            w4[2] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, S::load(rows[1].add(o)));
             a[0] = S::fma(p0, w4[0], a[0]);
@@ -765,25 +765,25 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 16];
         let mut w1 = [
-            S::load(rows[1].add(2 * LANES)),
-            S::load(rows[1].add(3 * LANES)),
+            S::load(rows[1].add(2 * S::L)),
+            S::load(rows[1].add(3 * S::L)),
             S::zero(),
         ];
-        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(LANES)), S::zero()];
+        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(S::L)), S::zero()];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w1[2] = S::load(rows[1].add(o + 4 * LANES));
-            w2[2] = S::load(rows[2].add(o + 2 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w1[2] = S::load(rows[1].add(o + 4 * S::L));
+            w2[2] = S::load(rows[2].add(o + 2 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[1].add(o + LANES)));
+            let p0 = S::mul(u, S::load(rows[1].add(o + S::L)));
             a[0] = S::fma(p0, w4[0], a[0]);
             a[1] = S::fma(p0, w4[1], a[1]);
             a[2] = S::fma(p0, w4[2], a[2]);
@@ -810,22 +810,22 @@ pub(super) unsafe fn window5<S: Simd>(
     // Pass 12: 16 masks.
     {
         let mut a = [S::zero(); 16];
-        let mut w1 = [S::load(rows[1].add(3 * LANES)), S::zero()];
-        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(LANES)), S::zero()];
+        let mut w1 = [S::load(rows[1].add(3 * S::L)), S::zero()];
+        let mut w2 = [S::load(rows[2]), S::load(rows[2].add(S::L)), S::zero()];
         let mut w3 = [S::zero()];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w1[1] = S::load(rows[1].add(o + 4 * LANES));
-            w2[2] = S::load(rows[2].add(o + 2 * LANES));
+            let o = j * S::L;
+            w1[1] = S::load(rows[1].add(o + 4 * S::L));
+            w2[2] = S::load(rows[2].add(o + 2 * S::L));
             w3[0] = S::load(rows[3].add(o));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, w1[0]);
             a[0] = S::fma(p0, w1[0], a[0]);
@@ -856,31 +856,31 @@ pub(super) unsafe fn window5<S: Simd>(
         let mut a = [S::zero(); 13];
         let mut w2 = [
             S::load(rows[2]),
-            S::load(rows[2].add(LANES)),
-            S::load(rows[2].add(2 * LANES)),
-            S::load(rows[2].add(3 * LANES)),
+            S::load(rows[2].add(S::L)),
+            S::load(rows[2].add(2 * S::L)),
+            S::load(rows[2].add(3 * S::L)),
             S::zero(),
         ];
         let mut w3 = [
-            S::load(rows[3].add(LANES)),
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(S::L)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w2[4] = S::load(rows[2].add(o + 4 * LANES));
-            w3[3] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w2[4] = S::load(rows[2].add(o + 4 * S::L));
+            w3[3] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[1].add(o + 4 * LANES)));
+            let p0 = S::mul(u, S::load(rows[1].add(o + 4 * S::L)));
             a[0] = S::fma(p0, w3[0], a[0]);
             a[1] = S::fma(p0, w4[0], a[1]);
             a[2] = S::fma(p0, w4[1], a[2]);
@@ -905,30 +905,30 @@ pub(super) unsafe fn window5<S: Simd>(
     {
         let mut a = [S::zero(); 10];
         let mut w2 = [
-            S::load(rows[2].add(LANES)),
-            S::load(rows[2].add(2 * LANES)),
-            S::load(rows[2].add(3 * LANES)),
+            S::load(rows[2].add(S::L)),
+            S::load(rows[2].add(2 * S::L)),
+            S::load(rows[2].add(3 * S::L)),
             S::zero(),
         ];
         let mut w3 = [
             S::load(rows[3]),
-            S::load(rows[3].add(LANES)),
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(S::L)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w2[3] = S::load(rows[2].add(o + 4 * LANES));
-            w3[4] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w2[3] = S::load(rows[2].add(o + 4 * S::L));
+            w3[4] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, S::load(rows[2].add(o)));
             a[0] = S::fma(p0, w4[3], a[0]);
@@ -955,24 +955,24 @@ pub(super) unsafe fn window5<S: Simd>(
         let mut a = [S::zero(); 13];
         let mut w3 = [
             S::load(rows[3]),
-            S::load(rows[3].add(LANES)),
-            S::load(rows[3].add(2 * LANES)),
-            S::load(rows[3].add(3 * LANES)),
+            S::load(rows[3].add(S::L)),
+            S::load(rows[3].add(2 * S::L)),
+            S::load(rows[3].add(3 * S::L)),
             S::zero(),
         ];
         let mut w4 = [
             S::load(rows[4]),
-            S::load(rows[4].add(LANES)),
-            S::load(rows[4].add(2 * LANES)),
-            S::load(rows[4].add(3 * LANES)),
+            S::load(rows[4].add(S::L)),
+            S::load(rows[4].add(2 * S::L)),
+            S::load(rows[4].add(3 * S::L)),
             S::zero(),
         ];
         for j in 0..m {
-            let o = j * LANES;
-            w3[4] = S::load(rows[3].add(o + 4 * LANES));
-            w4[4] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w3[4] = S::load(rows[3].add(o + 4 * S::L));
+            w4[4] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
-            let p0 = S::mul(u, S::load(rows[2].add(o + 4 * LANES)));
+            let p0 = S::mul(u, S::load(rows[2].add(o + 4 * S::L)));
             a[0] = S::fma(p0, w3[0], a[0]);
             a[1] = S::fma(p0, w3[1], a[1]);
             a[2] = S::fma(p0, w4[0], a[2]);
@@ -998,15 +998,15 @@ pub(super) unsafe fn window5<S: Simd>(
     // Pass 16: 3 masks.
     {
         let mut a = [S::zero(); 3];
-        let mut w4 = [S::load(rows[4].add(3 * LANES)), S::zero()];
+        let mut w4 = [S::load(rows[4].add(3 * S::L)), S::zero()];
         for j in 0..m {
-            let o = j * LANES;
-            w4[1] = S::load(rows[4].add(o + 4 * LANES));
+            let o = j * S::L;
+            w4[1] = S::load(rows[4].add(o + 4 * S::L));
             let u = S::load(up.add(o));
             let p0 = S::mul(u, S::load(rows[4].add(o)));
             a[0] = S::fma(p0, w4[0], a[0]);
             a[1] = S::fma(p0, w4[1], a[1]);
-            let p1 = S::mul(u, S::load(rows[4].add(o + LANES)));
+            let p1 = S::mul(u, S::load(rows[4].add(o + S::L)));
             a[2] = S::fma(p1, w4[1], a[2]);
             w4 = [w4[1], w4[1]];
         }

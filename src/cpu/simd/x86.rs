@@ -1,13 +1,14 @@
-//! The AVX2 + FMA and AVX-512 implementations of [`Simd`]: the same 8 lanes as two 256-bit
-//! registers or one 512-bit register.
+//! The AVX2 + FMA and AVX-512 implementations of [`Simd`]: the same 8 f64 lanes (16 f32) as
+//! two 256-bit registers or one 512-bit register.
 
-use super::{Simd, LANES};
+use super::{Simd, LANES, MAX_LANES};
 use core::arch::x86_64::*;
 
 pub struct Avx512;
 pub struct Avx2;
 
 impl Simd for Avx512 {
+    type E = f64;
     type V = __m512d;
     const REGS: usize = 1;
     const FILE: usize = 32;
@@ -53,9 +54,9 @@ impl Simd for Avx512 {
     }
     /// Three shuffle stages (24 shuffles) instead of 64 scalar moves.
     #[inline(always)]
-    unsafe fn transpose8(
-        src: [*const f64; LANES],
-        minus: Option<[*const f64; LANES]>,
+    unsafe fn transpose(
+        src: &[*const f64; MAX_LANES],
+        minus: Option<&[*const f64; MAX_LANES]>,
         dst: *mut f64,
     ) {
         let mut r = [_mm512_setzero_pd(); 8];
@@ -97,6 +98,7 @@ impl Simd for Avx512 {
 
 /// Two 4-lane registers per 8-lane value.
 impl Simd for Avx2 {
+    type E = f64;
     type V = (__m256d, __m256d);
     const REGS: usize = 2;
     const FILE: usize = 16;
@@ -130,9 +132,9 @@ impl Simd for Avx2 {
     }
     /// Four 4x4 transposes (unpack, then 128-bit permutes).
     #[inline(always)]
-    unsafe fn transpose8(
-        src: [*const f64; LANES],
-        minus: Option<[*const f64; LANES]>,
+    unsafe fn transpose(
+        src: &[*const f64; MAX_LANES],
+        minus: Option<&[*const f64; MAX_LANES]>,
         dst: *mut f64,
     ) {
         // Macros, not closures: a closure does not inherit the caller's target features.
@@ -166,5 +168,145 @@ impl Simd for Avx2 {
                 }
             }
         }
+    }
+}
+
+pub struct Avx512F32;
+pub struct Avx2F32;
+
+impl Simd for Avx512F32 {
+    type E = f32;
+    type V = __m512;
+    const REGS: usize = 1;
+    const FILE: usize = 32;
+    #[inline(always)]
+    unsafe fn zero() -> __m512 {
+        _mm512_setzero_ps()
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> __m512 {
+        _mm512_loadu_ps(p)
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m512) {
+        _mm512_storeu_ps(p, v)
+    }
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> __m512 {
+        _mm512_set1_ps(x)
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m512, b: __m512) -> __m512 {
+        _mm512_add_ps(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m512, b: __m512) -> __m512 {
+        _mm512_mul_ps(a, b)
+    }
+    #[inline(always)]
+    unsafe fn fma(a: __m512, b: __m512, c: __m512) -> __m512 {
+        _mm512_fmadd_ps(a, b, c)
+    }
+    #[inline(always)]
+    unsafe fn up(v: __m512, fill: f32) -> __m512 {
+        let (v, f) = (
+            _mm512_castps_si512(v),
+            _mm512_castps_si512(_mm512_set1_ps(fill)),
+        );
+        _mm512_castsi512_ps(_mm512_alignr_epi32::<15>(v, f))
+    }
+    #[inline(always)]
+    unsafe fn down(v: __m512, fill: f32) -> __m512 {
+        let (v, f) = (
+            _mm512_castps_si512(v),
+            _mm512_castps_si512(_mm512_set1_ps(fill)),
+        );
+        _mm512_castsi512_ps(_mm512_alignr_epi32::<1>(f, v))
+    }
+    /// Four shuffle stages (64 shuffles) instead of 256 scalar moves: pairs of rows
+    /// interleaved, then pairs of pairs (each 128-bit lane q then holds column 4q + c of four
+    /// rows), then a 4x4 transpose of 128-bit lanes.
+    #[inline(always)]
+    unsafe fn transpose(
+        src: &[*const f32; MAX_LANES],
+        minus: Option<&[*const f32; MAX_LANES]>,
+        dst: *mut f32,
+    ) {
+        let mut r = [_mm512_setzero_ps(); 16];
+        for l in 0..16 {
+            r[l] = match minus {
+                Some(b) => _mm512_sub_ps(_mm512_loadu_ps(src[l]), _mm512_loadu_ps(b[l])),
+                None => _mm512_loadu_ps(src[l]),
+            };
+        }
+        let mut t = [_mm512_setzero_ps(); 16];
+        for i in 0..8 {
+            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        // s[4g + c]: lane q holds column 4q + c of rows 4g .. 4g + 4.
+        let mut s = [_mm512_setzero_ps(); 16];
+        for g in 0..4 {
+            let (a, b) = (_mm512_castps_pd(t[4 * g]), _mm512_castps_pd(t[4 * g + 1]));
+            let (c, d) = (
+                _mm512_castps_pd(t[4 * g + 2]),
+                _mm512_castps_pd(t[4 * g + 3]),
+            );
+            s[4 * g] = _mm512_castpd_ps(_mm512_unpacklo_pd(a, c));
+            s[4 * g + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(a, c));
+            s[4 * g + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(b, d));
+            s[4 * g + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(b, d));
+        }
+        for c in 0..4 {
+            let (s0, s1, s2, s3) = (s[c], s[4 + c], s[8 + c], s[12 + c]);
+            let x0 = _mm512_shuffle_f32x4::<0x44>(s0, s1);
+            let x1 = _mm512_shuffle_f32x4::<0xEE>(s0, s1);
+            let y0 = _mm512_shuffle_f32x4::<0x44>(s2, s3);
+            let y1 = _mm512_shuffle_f32x4::<0xEE>(s2, s3);
+            _mm512_storeu_ps(dst.add(c * 16), _mm512_shuffle_f32x4::<0x88>(x0, y0));
+            _mm512_storeu_ps(dst.add((4 + c) * 16), _mm512_shuffle_f32x4::<0xDD>(x0, y0));
+            _mm512_storeu_ps(dst.add((8 + c) * 16), _mm512_shuffle_f32x4::<0x88>(x1, y1));
+            _mm512_storeu_ps(dst.add((12 + c) * 16), _mm512_shuffle_f32x4::<0xDD>(x1, y1));
+        }
+    }
+}
+
+/// Two 8-lane registers per 16-lane value (the transposes are the trait's scalar ones).
+impl Simd for Avx2F32 {
+    type E = f32;
+    type V = (__m256, __m256);
+    const REGS: usize = 2;
+    const FILE: usize = 16;
+    #[inline(always)]
+    unsafe fn zero() -> Self::V {
+        (_mm256_setzero_ps(), _mm256_setzero_ps())
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self::V {
+        (_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8)))
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: Self::V) {
+        _mm256_storeu_ps(p, v.0);
+        _mm256_storeu_ps(p.add(8), v.1)
+    }
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> Self::V {
+        (_mm256_set1_ps(x), _mm256_set1_ps(x))
+    }
+    #[inline(always)]
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+        (_mm256_add_ps(a.0, b.0), _mm256_add_ps(a.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+        (_mm256_mul_ps(a.0, b.0), _mm256_mul_ps(a.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        (
+            _mm256_fmadd_ps(a.0, b.0, c.0),
+            _mm256_fmadd_ps(a.1, b.1, c.1),
+        )
     }
 }

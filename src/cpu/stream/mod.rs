@@ -40,10 +40,9 @@
 //! ([`stage::Kind::Up`]); every level is handed on row-major.
 
 use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, ScaleDist};
-use crate::cpu::autocorr::{MaskPlan, RowSums};
+use crate::cpu::autocorr::{Kernels, MaskPlan, RowSums};
 use crate::cpu::lanes::{Lanes, MarginRow, MARGIN};
-use crate::cpu::simd::align64;
-use crate::cpu::simd::LANES;
+use crate::cpu::simd::{align64, Real};
 use crate::cpu::team::Team;
 use crate::frame::Frame;
 use stage::{Kind, Stage, LINE};
@@ -57,28 +56,86 @@ mod stripe;
 /// (see [`Stripe::run`]).
 const BLOCK: usize = 16;
 
+/// The element type the streamed engine computes in: f64 (the reference, bit-identical bands
+/// to the planar engine) or f32 (`[features] precision = "f32"`): how the image's rows reach it.
+pub(crate) trait Element: Kernels {
+    /// The image's rows read in place, when its pixels are this type's gray values.
+    fn in_place<'a>(image: Image<'a>, width: usize, height: usize) -> Option<Rows<'a, Self>>;
+    /// Row `y` of the base image (from column `x0`), converted: the f64 gray values
+    /// ([`Frame::gray_row`], into `gray` first where this type is not f64) rounded to this type.
+    fn gray_row(image: Image<'_>, y: usize, gray: &mut [f64], out: &mut [Self]);
+}
+
+impl Element for f64 {
+    fn in_place<'a>(image: Image<'a>, width: usize, height: usize) -> Option<Rows<'a, f64>> {
+        let (f, x0, y0) = (image.frame, image.x0, image.y0);
+        f.f64_row(y0, x0, width)?;
+        let (s, end) = (
+            y0 * f.stride() + x0,
+            (y0 + height - 1) * f.stride() + x0 + width,
+        );
+        let data = match f.pixels() {
+            crate::frame::Pixels::F64(p) => &p[s..end],
+            _ => unreachable!("f64_row is Some for f64 pixels only"),
+        };
+        Some(Rows {
+            data,
+            stride: f.stride(),
+            width,
+        })
+    }
+
+    #[inline(always)]
+    fn gray_row(image: Image<'_>, y: usize, _gray: &mut [f64], out: &mut [f64]) {
+        image.frame.gray_row(image.y0 + y, image.x0, out);
+    }
+}
+
+impl Element for f32 {
+    fn in_place<'a>(_: Image<'a>, _: usize, _: usize) -> Option<Rows<'a, f32>> {
+        None
+    }
+
+    /// A camera byte v becomes (v / 255 in f64) as f32, the GPU engine's value.
+    #[inline(always)]
+    fn gray_row(image: Image<'_>, y: usize, gray: &mut [f64], out: &mut [f32]) {
+        let gray = &mut gray[..out.len()];
+        image.frame.gray_row(image.y0 + y, image.x0, gray);
+        for (o, g) in out.iter_mut().zip(gray.iter()) {
+            *o = *g as f32;
+        }
+    }
+}
+
 /// An octave's input rows: the image, or E_{o+1} as the octave before wrote it.
-#[derive(Clone, Copy)]
-struct Rows<'a> {
-    data: &'a [f64],
+pub(crate) struct Rows<'a, E> {
+    data: &'a [E],
     stride: usize,
     width: usize,
 }
 
-impl<'a> Rows<'a> {
-    const EMPTY: Rows<'static> = Rows {
+impl<E> Clone for Rows<'_, E> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<E> Copy for Rows<'_, E> {}
+
+impl<'a, E: 'static> Rows<'a, E> {
+    const EMPTY: Rows<'static, E> = Rows {
         data: &[],
         stride: 0,
         width: 0,
     };
 
     #[inline(always)]
-    fn row(self, y: usize) -> &'a [f64] {
+    fn row(self, y: usize) -> &'a [E] {
         &self.data[y * self.stride..y * self.stride + self.width]
     }
 
     /// Columns `x0 .. x0 + width` of every row.
-    fn columns(self, x0: usize, width: usize) -> Rows<'a> {
+    fn columns(self, x0: usize, width: usize) -> Rows<'a, E> {
         assert!(x0 + width <= self.width);
         Rows {
             data: &self.data[x0..],
@@ -109,21 +166,21 @@ const CONVERTED: usize = 8;
 /// After an octave cut into column strips it is row-major (each strip writes its columns),
 /// and the next octave copies rows into its lanes ([`Kind::Copy`]).
 #[derive(Clone, Debug)]
-struct NextInput {
-    data: Vec<f64>,
+struct NextInput<E> {
+    data: Vec<E>,
     /// Values per row: the lanes' length, or the width.
     stride: usize,
     height: usize,
 }
 
-impl NextInput {
-    fn lanes(lanes: Lanes, height: usize) -> NextInput {
+impl<E: Real> NextInput<E> {
+    fn lanes(lanes: Lanes<E>, height: usize) -> NextInput<E> {
         Self::row_major(lanes.len(), height)
     }
 
-    fn row_major(stride: usize, height: usize) -> NextInput {
+    fn row_major(stride: usize, height: usize) -> NextInput<E> {
         NextInput {
-            data: vec![0.0; stride * height + LINE],
+            data: vec![E::ZERO; stride * height + LINE],
             stride,
             height,
         }
@@ -138,7 +195,7 @@ impl NextInput {
         align64(&self.data)
     }
 
-    fn rows(&self) -> Rows<'_> {
+    fn rows(&self) -> Rows<'_, E> {
         Rows {
             data: &self.data[self.start()..],
             stride: self.stride(),
@@ -146,7 +203,7 @@ impl NextInput {
         }
     }
 
-    fn rows_mut(&mut self) -> &mut [f64] {
+    fn rows_mut(&mut self) -> &mut [E] {
         let (s, len) = (self.start(), self.stride() * self.height);
         &mut self.data[s..s + len]
     }
@@ -190,6 +247,26 @@ pub fn stripe_count(height: usize) -> usize {
     }
 }
 
+/// Whether this engine computes a configuration for base images `width` wide: half-octave
+/// spacing at any size, octave spacing where every level is wide enough for its lanes.
+pub fn supports(cfg: &FeatureConfig, width: usize) -> bool {
+    match cfg.scale_dist {
+        ScaleDist::HalfOctave => true,
+        // Every level laplace expands must have a half row of 3 columns or more (the
+        // margins' reflections); smaller ones go to the planar engine.
+        ScaleDist::Octave => {
+            let levels = cfg.scales as usize;
+            let laplace = cfg.filter == Filter::Laplace;
+            let mut w = width;
+            (0..levels).all(|_| {
+                let ok = w >= 3 && (!laplace || w.div_ceil(2) >= 3);
+                w = w.div_ceil(2);
+                ok
+            })
+        }
+    }
+}
+
 /// A pass through the chain: the bands' sums, or (acv, first) only their totals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Pass {
@@ -211,7 +288,7 @@ struct Work<'a> {
 
 /// A stripe's work in one frame: the stripe's column strips, their partial sums and its rows
 /// of E_{o+1} (taken by the member of the team that runs it).
-type StripeJob<'a> = Option<(&'a mut [Stripe], &'a mut [f64], &'a mut [f64])>;
+type StripeJob<'a, E> = Option<(&'a mut [Stripe<E>], &'a mut [f64], &'a mut [E])>;
 
 /// One octave o of the chain: stages E_o, O_o, T_o, H_o (as many as the bands need), bands 2o
 /// and 2o + 1 (octave spacing: level G_o's stages and its one band, see the module docs), and
@@ -220,7 +297,7 @@ type StripeJob<'a> = Option<(&'a mut [Stripe], &'a mut [f64], &'a mut [f64])>;
 /// stripes run in parallel, each with a halo of only ~10 rows (a stripe of the whole chain would
 /// need ~50 at six scales).
 #[derive(Clone, Debug)]
-struct Octave {
+struct Octave<E> {
     /// The octave's size, and its column strips.
     size: (usize, usize),
     columns: usize,
@@ -230,21 +307,21 @@ struct Octave {
     /// Per local stage: the (local) bands whose rows it completes.
     triggers: Vec<Vec<usize>>,
     /// Per stripe, its column strips, left to right.
-    stripes: Vec<Stripe>,
+    stripes: Vec<Stripe<E>>,
     /// The stage whose even rows, decimated, are E_{o+1}: H_o (3), or B ∗ G_k (1).
     sink_stage: usize,
     /// E_{o+1}, when a further octave is needed.
-    next: Option<NextInput>,
+    next: Option<NextInput<E>>,
     /// Per stripe and band: its sums (the stripes are added in order).
     partial: Vec<f64>,
 }
 
-/// The streamed pyramid + sums for one base size.
+/// The streamed pyramid + sums for one base size, computing in `E` (f64 or f32).
 #[derive(Clone, Debug)]
-pub struct Streamed {
+pub struct Streamed<E> {
     width: usize,
     height: usize,
-    octaves: Vec<Octave>,
+    octaves: Vec<Octave<E>>,
     /// `features = "acv"`: a first pass through the chain takes each band's mean, a second
     /// sums the centred bands (the pyramid is made twice; nothing full-size is stored).
     acv: bool,
@@ -253,11 +330,11 @@ pub struct Streamed {
     pixels: Vec<usize>,
 }
 
-impl Streamed {
+impl<E: Element> Streamed<E> {
     /// The engine for `scales` bands (half-octave or octave spacing, see [`Self::supports`]) of
     /// `width` x `height` base images (sizes are checked by [`crate::FeatureSpec`]: every band
     /// is wider and taller than the window).
-    pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed {
+    pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed<E> {
         Self::with_strips(cfg, width, height, plan, STRIP)
     }
 
@@ -269,10 +346,10 @@ impl Streamed {
         height: usize,
         plan: &MaskPlan,
         strip: usize,
-    ) -> Streamed {
+    ) -> Streamed<E> {
         let (filter, scales, border) = (cfg.filter, cfg.scales as usize, cfg.border);
         let squares = cfg.intensity == Intensity::Rms;
-        assert!(Self::supports(cfg, width) && scales >= 1);
+        assert!(supports(cfg, width) && scales >= 1);
         let r = plan.radius();
         // The sums' row index is the band row + pad: with the zero border, r zero rows come
         // first (and r after), and every band row is a reference row.
@@ -287,7 +364,7 @@ impl Streamed {
         let count = if octave { scales } else { scales.div_ceil(2) };
         // The layout of an octave streamed whole, when the octave before it was too (E_o in
         // lanes, every other vector of H_{o−1}).
-        let mut whole: Option<Lanes> = None;
+        let mut whole: Option<Lanes<E>> = None;
         let (mut w, mut h) = (width, height);
         let mut octaves = Vec::with_capacity(count);
         for o in 0..count {
@@ -343,9 +420,9 @@ impl Streamed {
             // octave starts a layout of its own; so does every octave-spacing level, whose m is
             // only even (and at least 4, for the half row's margins).
             let lanes_whole = (columns == 1).then(|| match (octave, whole) {
-                (true, _) => Lanes::new(w, w.div_ceil(LANES).max(4).next_multiple_of(2)),
+                (true, _) => Lanes::new(w, w.div_ceil(E::LANES).max(4).next_multiple_of(2)),
                 (false, Some(lanes)) => lanes,
-                (false, None) => Lanes::new(w, Lanes::first_octave(w, count - o)),
+                (false, None) => Lanes::new(w, Lanes::<E>::first_octave(w, count - o)),
             });
             let row_major_sink = columns > 1 || octave;
             let mut triggers = vec![Vec::new(); used];
@@ -375,7 +452,7 @@ impl Streamed {
                 // for octave spacing's half rows).
                 let lanes = lanes_whole.unwrap_or_else(|| {
                     let least = if octave { 4 } else { MARGIN };
-                    let m = (end - x0).div_ceil(LANES).max(least).next_multiple_of(2);
+                    let m = (end - x0).div_ceil(E::LANES).max(least).next_multiple_of(2);
                     Lanes::new(end - x0, m)
                 });
                 (own, x0, lanes)
@@ -431,7 +508,7 @@ impl Streamed {
                         0 => widest,
                         _ => 0,
                     };
-                    let stages: Vec<Stage> = kinds
+                    let stages: Vec<Stage<E>> = kinds
                         .iter()
                         .map(|&kind| match kind {
                             Kind::Expand => Stage::new(kind, lanes, nh, len),
@@ -449,10 +526,14 @@ impl Streamed {
                         margin: MarginRow::new(lanes.m),
                         flat: match first {
                             Kind::Source => Vec::new(),
-                            _ => vec![0.0; crate::cpu::lanes::flat_len(lanes)],
+                            _ => vec![E::ZERO; crate::cpu::lanes::flat_len(lanes)],
                         },
                         converted: match o {
-                            0 => vec![0.0; CONVERTED * lanes.w],
+                            0 => vec![E::ZERO; CONVERTED * lanes.w],
+                            _ => Vec::new(),
+                        },
+                        gray: match (o, E::WIDE) {
+                            (0, false) => vec![0.0; lanes.w],
                             _ => Vec::new(),
                         },
                         sums: taps
@@ -464,7 +545,7 @@ impl Streamed {
                             })
                             .collect(),
                         zeros: match zero {
-                            true => vec![0.0; lanes.len()],
+                            true => vec![E::ZERO; lanes.len()],
                             false => Vec::new(),
                         },
                         pad,
@@ -478,7 +559,7 @@ impl Streamed {
                         own: own.start - x0..own.end - x0,
                         sink_stride: row_major_sink.then_some(nw),
                         half: match row_major_sink && more {
-                            true => vec![0.0; crate::cpu::lanes::half_len(lanes)],
+                            true => vec![E::ZERO; crate::cpu::lanes::half_len(lanes)],
                             false => Vec::new(),
                         },
                     });
@@ -514,26 +595,6 @@ impl Streamed {
         };
         streamed.pixels = streamed.band_sizes().iter().map(|(w, h)| w * h).collect();
         streamed
-    }
-
-    /// Whether this engine computes a configuration for base images `width` wide: half-octave
-    /// spacing at any size, octave spacing where every level is wide enough for its lanes.
-    pub fn supports(cfg: &FeatureConfig, width: usize) -> bool {
-        match cfg.scale_dist {
-            ScaleDist::HalfOctave => true,
-            // Every level laplace expands must have a half row of 3 columns or more (the
-            // margins' reflections); smaller ones go to the planar engine.
-            ScaleDist::Octave => {
-                let levels = cfg.scales as usize;
-                let laplace = cfg.filter == Filter::Laplace;
-                let mut w = width;
-                (0..levels).all(|_| {
-                    let ok = w >= 3 && (!laplace || w.div_ceil(2) >= 3);
-                    w = w.div_ceil(2);
-                    ok
-                })
-            }
-        }
     }
 
     /// Band sizes, finest first.
@@ -601,30 +662,10 @@ impl Streamed {
             // Octave 0 reads the image (in place when its rows are f64, else converted by each
             // stripe), the later ones E_o as the octave before wrote it.
             let (input, convert) = match o {
-                0 => {
-                    let (f, x0, y0) = (image.frame, image.x0, image.y0);
-                    match f.f64_row(y0, x0, self.width) {
-                        Some(_) => {
-                            let (s, end) = (
-                                y0 * f.stride() + x0,
-                                (y0 + self.height - 1) * f.stride() + x0 + self.width,
-                            );
-                            let data = match f.pixels() {
-                                crate::frame::Pixels::F64(p) => &p[s..end],
-                                _ => unreachable!("f64_row is Some for f64 pixels only"),
-                            };
-                            (
-                                Rows {
-                                    data,
-                                    stride: f.stride(),
-                                    width: self.width,
-                                },
-                                None,
-                            )
-                        }
-                        None => (Rows::EMPTY, Some(image)),
-                    }
-                }
+                0 => match E::in_place(image, self.width, self.height) {
+                    Some(rows) => (rows, None),
+                    None => (Rows::EMPTY, Some(image)),
+                },
                 _ => (
                     done[o - 1]
                         .next
@@ -639,11 +680,11 @@ impl Streamed {
             // the stripes write them in parallel (an array, not a Vec: nothing is allocated per
             // frame).
             let next_stride = oct.next.as_ref().map_or(0, |p| p.stride());
-            let mut rest: &mut [f64] = oct.next.as_mut().map_or(&mut [], |p| p.rows_mut());
+            let mut rest: &mut [E] = oct.next.as_mut().map_or(&mut [], |p| p.rows_mut());
             let columns = oct.columns;
             let n = oct.stripes.len() / columns;
             let mut parts = oct.partial.chunks_mut(per * columns);
-            let mut jobs: [StripeJob; MAX_STRIPES] = std::array::from_fn(|_| None);
+            let mut jobs: [StripeJob<E>; MAX_STRIPES] = std::array::from_fn(|_| None);
             for (job, strips) in jobs.iter_mut().zip(oct.stripes.chunks_mut(columns)) {
                 let len = strips[0].sink.len() * next_stride;
                 let (sink, after) = std::mem::take(&mut rest).split_at_mut(len);
@@ -657,7 +698,7 @@ impl Streamed {
                 (Pass::Sums, true) => Some(&self.means[oct.bands.clone()]),
                 _ => None,
             };
-            let job = |job: &mut StripeJob| {
+            let job = |job: &mut StripeJob<E>| {
                 let (strips, out, sink) = job.take().expect("each stripe runs once");
                 let work = Work {
                     plan,

@@ -4,7 +4,7 @@
 use super::BLOCK;
 use crate::cpu::lanes::{Lanes, MarginRow};
 use crate::cpu::pyramid::reflect101;
-use crate::cpu::simd::align64;
+use crate::cpu::simd::{align64, Real};
 use std::ops::Range;
 
 /// Output rows a stage keeps. A later stage lags its input by 2 rows (a blur's window), so H_o
@@ -15,9 +15,10 @@ use std::ops::Range;
 pub(super) const CAP: usize = 32;
 const _: () = assert!(CAP.is_power_of_two() && CAP >= BLOCK + 12);
 
-/// f64 values per 64-byte cache line (a row in lanes is whole lines, so every row of an
-/// aligned buffer is aligned: a misaligned 64-byte load spans two lines and costs two).
-pub(super) const LINE: usize = 8;
+/// The most values per 64-byte cache line (16 f32; a row in lanes is whole lines, so every
+/// row of an aligned buffer is aligned: a misaligned 64-byte load spans two lines and costs
+/// two).
+pub(super) const LINE: usize = 16;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Kind {
@@ -42,21 +43,21 @@ pub(super) enum Kind {
 /// ring, or the image): vertical pass first, then horizontal ([`crate::cpu::lanes`]), so it keeps
 /// no ring of its own input.
 #[derive(Clone, Debug)]
-pub(super) struct Stage {
+pub(super) struct Stage<E> {
     pub(super) kind: Kind,
-    pub(super) lanes: Lanes,
+    pub(super) lanes: Lanes<E>,
     pub(super) h: usize,
     /// The last `CAP` output rows, slot = row % CAP, each starting on a 64-byte line (see
     /// [`Stage::slot`]); empty for a source stage, whose rows are its input's.
-    pub(super) out: Vec<f64>,
+    pub(super) out: Vec<E>,
     /// The next row to make (`usize::MAX` before the first input row).
     pub(super) next: usize,
 }
 
-impl Stage {
+impl<E: Real> Stage<E> {
     /// A stage whose ring has room for rows of `len` values (at least `lanes.len()`; column
     /// strips lend one ring to each other, see [`Self::lend`]), or none (`len` 0).
-    pub(super) fn new(kind: Kind, lanes: Lanes, h: usize, len: usize) -> Stage {
+    pub(super) fn new(kind: Kind, lanes: Lanes<E>, h: usize, len: usize) -> Stage<E> {
         assert!(len == 0 || len >= lanes.len());
         Stage {
             kind,
@@ -64,7 +65,7 @@ impl Stage {
             h,
             out: match (kind, len) {
                 (Kind::Source, _) | (_, 0) => Vec::new(),
-                _ => vec![0.0; CAP * len + LINE],
+                _ => vec![E::ZERO; CAP * len + LINE],
             },
             next: usize::MAX,
         }
@@ -73,7 +74,7 @@ impl Stage {
     /// Swaps rings with `other` (of the same chain position in another column strip): the
     /// strips of a stripe run one after the other, and one ring in cache for all of them
     /// beats one per strip (~170 KB each at 640 columns; a 1920x1080 frame had 48).
-    pub(super) fn lend(&mut self, other: &mut Stage) {
+    pub(super) fn lend(&mut self, other: &mut Stage<E>) {
         std::mem::swap(&mut self.out, &mut other.out);
     }
 
@@ -84,7 +85,7 @@ impl Stage {
     }
 
     #[inline(always)]
-    pub(super) fn row(&self, y: usize) -> &[f64] {
+    pub(super) fn row(&self, y: usize) -> &[E] {
         debug_assert_ne!(
             self.kind,
             Kind::Source,
@@ -157,11 +158,7 @@ impl Stage {
 
     /// The input rows y − 2 ..= y + 2 of output row `y` (reflected here).
     #[inline(always)]
-    pub(super) fn inputs<'a>(
-        &self,
-        y: usize,
-        input: impl Fn(usize) -> &'a [f64],
-    ) -> [&'a [f64]; 5] {
+    pub(super) fn inputs<'a>(&self, y: usize, input: impl Fn(usize) -> &'a [E]) -> [&'a [E]; 5] {
         debug_assert_eq!(self.kind, Kind::Blur);
         let h = self.h;
         // A macro: `array::map`, or a closure called five times, was left out of line (~2% of
@@ -179,8 +176,8 @@ impl Stage {
     pub(super) fn make<'a>(
         &mut self,
         y: usize,
-        input: impl Fn(usize) -> &'a [f64],
-        margin: &mut MarginRow,
+        input: impl Fn(usize) -> &'a [E],
+        margin: &mut MarginRow<E>,
     ) {
         let rows = self.inputs(y, input);
         let (lanes, s) = (self.lanes, self.slot(y));
@@ -197,9 +194,9 @@ impl Stage {
     pub(super) fn make_copy(
         &mut self,
         y: usize,
-        row: &[f64],
-        flat: &mut [f64],
-        margin: &mut MarginRow,
+        row: &[E],
+        flat: &mut [E],
+        margin: &mut MarginRow<E>,
     ) {
         debug_assert_eq!(self.kind, Kind::Copy);
         let (lanes, s) = (self.lanes, self.slot(y));
@@ -209,19 +206,14 @@ impl Stage {
 
     /// Makes expanded row `i` of an expand stage from the blur's row 2i (`row`), with
     /// `margin` for the half row.
-    pub(super) fn make_expand(&mut self, i: usize, row: &[f64], margin: &mut MarginRow) {
+    pub(super) fn make_expand(&mut self, i: usize, row: &[E], margin: &mut MarginRow<E>) {
         let (lanes, s) = (self.lanes, self.slot(i));
         let out = &mut self.out[s..s + lanes.len()];
         crate::cpu::lanes::expand_row(lanes, row, margin, out);
     }
 
     /// Makes row `y` of an up stage from the expanded rows `input(i)` (`half` of them).
-    pub(super) fn make_up<'a>(
-        &mut self,
-        y: usize,
-        half: usize,
-        input: impl Fn(usize) -> &'a [f64],
-    ) {
+    pub(super) fn make_up<'a>(&mut self, y: usize, half: usize, input: impl Fn(usize) -> &'a [E]) {
         let j = y / 2;
         let prev = match (j, half) {
             (0, 1) => 0,
@@ -240,9 +232,9 @@ impl Stage {
     pub(super) fn make_from_image<'a>(
         &mut self,
         y: usize,
-        input: impl Fn(usize) -> &'a [f64],
-        flat: &mut [f64],
-        margin: &mut MarginRow,
+        input: impl Fn(usize) -> &'a [E],
+        flat: &mut [E],
+        margin: &mut MarginRow<E>,
     ) {
         let rows = self.inputs(y, input);
         let (lanes, s) = (self.lanes, self.slot(y));

@@ -3,9 +3,11 @@
 //! [`super`]).
 
 use super::stage::{Kind, Stage};
+use super::Element;
 use super::{Image, Pass, Rows, Tap, Work, BLOCK, CONVERTED};
 use crate::cpu::autocorr::RowSums;
 use crate::cpu::lanes::MarginRow;
+use crate::cpu::simd::Real;
 use std::ops::Range;
 
 /// One piece of an octave, a horizontal stripe (of one column strip, for a wide octave): its
@@ -13,18 +15,20 @@ use std::ops::Range;
 /// sums, and the rows of the next octave's input it writes (the pieces partition each band's
 /// valid rows and columns and the next input's rows and columns).
 #[derive(Clone, Debug)]
-pub(super) struct Stripe {
-    pub(super) stages: Vec<Stage>,
+pub(super) struct Stripe<E> {
+    pub(super) stages: Vec<Stage<E>>,
     /// The blurs' vertical pass: in lanes with margins, and (octave 0, whose input is the
     /// image) row-major first.
-    pub(super) margin: MarginRow,
-    pub(super) flat: Vec<f64>,
-    /// Octave 0, an image whose rows are converted: the last [`CONVERTED`] rows, row-major.
-    pub(super) converted: Vec<f64>,
-    pub(super) sums: Vec<RowSums>,
+    pub(super) margin: MarginRow<E>,
+    pub(super) flat: Vec<E>,
+    /// Octave 0, an image whose rows are converted: the last [`CONVERTED`] rows, row-major
+    /// (and, in f32, one row in f64 first: the gray values as the f64 engine takes them).
+    pub(super) converted: Vec<E>,
+    pub(super) gray: Vec<f64>,
+    pub(super) sums: Vec<RowSums<E>>,
     /// A zero row (zero border only), the sums' row index of band row 0, and per band the
     /// sums' zero rows above and below the band that this stripe's windows reach.
-    pub(super) zeros: Vec<f64>,
+    pub(super) zeros: Vec<E>,
     pub(super) pad: usize,
     pub(super) lead: Vec<Range<usize>>,
     pub(super) trail: Vec<Range<usize>>,
@@ -41,12 +45,17 @@ pub(super) struct Stripe {
     /// E_{o+1} row-major, `sink_stride` values per row (a striped octave), or in lanes (None),
     /// and scratch for its rows ([`crate::cpu::lanes::decimate_row_major`]).
     pub(super) sink_stride: Option<usize>,
-    pub(super) half: Vec<f64>,
+    pub(super) half: Vec<E>,
 }
 
 /// Stage `i`'s row `y`: its ring's, or for a source stage the octave's input row.
 #[inline(always)]
-fn stage_row<'a>(stages: &'a [Stage], input: Rows<'a>, i: usize, y: usize) -> &'a [f64] {
+fn stage_row<'a, E: Real>(
+    stages: &'a [Stage<E>],
+    input: Rows<'a, E>,
+    i: usize,
+    y: usize,
+) -> &'a [E] {
     match stages[i].kind {
         Kind::Source => input.row(y),
         _ => stages[i].row(y),
@@ -139,9 +148,9 @@ fn join(a: Range<usize>, b: Range<usize>) -> Range<usize> {
     }
 }
 
-impl Stripe {
+impl<E: Element> Stripe<E> {
     /// Swaps the stages' rings with `other`'s (see [`Stage::lend`]).
-    pub(super) fn lend(&mut self, other: &mut Stripe) {
+    pub(super) fn lend(&mut self, other: &mut Stripe<E>) {
         for (a, b) in self.stages.iter_mut().zip(&mut other.stages) {
             a.lend(b);
         }
@@ -152,11 +161,11 @@ impl Stripe {
     /// [`Stripe::mean_rows`] (in `out`'s first value per band); and its rows of E_{o+1}.
     pub(super) fn run(
         &mut self,
-        input: Rows,
+        input: Rows<E>,
         convert: Option<Image<'_>>,
         work: &Work,
         out: &mut [f64],
-        sink: &mut [f64],
+        sink: &mut [E],
         stride: usize,
     ) {
         let plan = work.plan;
@@ -199,13 +208,12 @@ impl Stripe {
             for i in 0..self.stages.len() {
                 // Stage 0 reads the octave's input, every later stage the one before it.
                 let (lo, hi) = self.stages.split_at_mut(i);
-                let lo: &[Stage] = lo;
+                let lo: &[Stage<E>] = lo;
                 let mut next = 0..0;
                 for y in made {
                     if let (0, Some(im)) = (i, convert) {
                         let slot = converted_slot(hi[0].lanes.w, y);
-                        im.frame
-                            .gray_row(im.y0 + y, im.x0, &mut self.converted[slot]);
+                        E::gray_row(im, y, &mut self.gray, &mut self.converted[slot]);
                     }
                     let rows = hi[0].accept(y);
                     match hi[0].kind {
@@ -289,11 +297,11 @@ impl Stripe {
         &mut self,
         i: usize,
         y: usize,
-        input: Rows,
+        input: Rows<E>,
         work: &Work,
         out: &mut [f64],
         stride: usize,
-        sink: &mut [f64],
+        sink: &mut [E],
     ) {
         for &b in &work.triggers[i] {
             let tap = work.taps[b];

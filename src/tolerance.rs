@@ -1,5 +1,5 @@
-//! The SPEC §3 tolerance of the GPU engine's features against the CPU reference: what the
-//! GPU tests and `vctx verify-gpu` hold the device to.
+//! The SPEC §3 tolerance of f32 features against the f64 reference: what the GPU tests,
+//! `vctx verify-gpu` and the f32 CPU engine's tests (`precision = "f32"`) hold them to.
 
 use crate::config::{Border, Combine, FeatureConfig, FeatureKind, Intensity, Normalize};
 use crate::error::Result;
@@ -94,7 +94,7 @@ pub fn tolerance(cfg: &FeatureConfig, img: &Plane) -> Result<Vec<f64>> {
     Ok(out)
 }
 
-/// The worst feature of a GPU/CPU pair: its index, |gpu − cpu| and the tolerance.
+/// The worst feature of an f32/f64 (GPU/CPU) pair: its index, |gpu − cpu| and the tolerance.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Worst {
     /// Index in the feature vector.
