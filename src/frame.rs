@@ -295,6 +295,35 @@ impl<'a> Frame<'a> {
         }
     }
 
+    /// [`Self::gray_row`] rounded to f32 (the f32 engine's input): mono8 and f32 pixels
+    /// directly, the others through `scratch` (at least `out.len()` values) in f64.
+    #[inline]
+    pub(crate) fn gray_row_f32(&self, y: usize, x0: usize, out: &mut [f32], scratch: &mut [f64]) {
+        let n = out.len();
+        assert!(y < self.height && x0 + n <= self.width);
+        let start = y * self.stride + x0 * self.encoding.channels();
+        match (self.pixels, self.encoding) {
+            // v / 255 in f32 is (v / 255 in f64) rounded to f32 for all 256 values (no double
+            // rounding differs; checked by a test), and vectorises where a table does not.
+            (Pixels::U8(p), Encoding::Mono8) => {
+                let row = &p[start..start + n];
+                crate::cpu::isa::dispatch!(fn(row: &[u8], out: &mut [f32]) {
+                    for (o, &v) in out.iter_mut().zip(row) {
+                        *o = v as f32 / 255.0;
+                    }
+                })
+            }
+            (Pixels::F32(p), _) => out.copy_from_slice(&p[start..start + n]),
+            _ => {
+                let scratch = &mut scratch[..n];
+                self.gray_row(y, x0, scratch);
+                for (o, g) in out.iter_mut().zip(scratch.iter()) {
+                    *o = *g as f32;
+                }
+            }
+        }
+    }
+
     /// Row `y`, columns `x0 .. x0 + n`, where it lies when the frame holds f64 gray values
     /// (64FC1): the engines then read it in place.
     #[inline]

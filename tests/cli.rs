@@ -217,6 +217,7 @@ fn bench_reports_json() {
     assert_eq!(v["features"], 35);
     assert_eq!(v["backend"], "cpu");
     assert_eq!(v["threads"], 1);
+    assert_eq!(v["precision"], "f64");
     assert!(v["fps"].as_f64().unwrap() > 0.0);
     assert!(
         (v["ms_per_frame"].as_f64().unwrap() * v["fps"].as_f64().unwrap() - 1000.0).abs() < 1e-6
@@ -227,6 +228,66 @@ fn bench_reports_json() {
     assert!(f("ms_min") <= f("ms_per_frame") * (1.0 + 1e-9), "{last}");
     let (ok, _, err) = vctx(&["bench", "--width", "8", "--height", "8", "--frames", "1"]);
     assert!(!ok && err.contains("9x9"), "{err}");
+    let (ok, out, err) = vctx(&[
+        "bench",
+        "--width",
+        "96",
+        "--height",
+        "64",
+        "--frames",
+        "2",
+        "--precision",
+        "f32",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    assert_eq!(v["precision"], "f32");
+}
+
+#[test]
+fn models_record_their_precision_and_classify_says_when_it_differs() {
+    let dir = common::tempdir("precision");
+    let (cfg, model) = (dir.join("f32.toml"), dir.join("m.vctx"));
+    std::fs::write(&cfg, "[features]\nprecision = \"f32\"\n").unwrap();
+    let labels = textures("train");
+    let m = model.to_str().unwrap();
+    let c = cfg.to_str().unwrap();
+    let (ok, _, err) = vctx(&["train", "--config", c, "--labels", &labels, "--model", m]);
+    assert!(ok, "{err}");
+    let image = common::texture("test", "brick", 0);
+    // The model's precision by default: no note, and the f32 engine's features.
+    let (ok, same, err) = vctx(&["classify", "--model", m, &image]);
+    assert!(ok && !err.contains("trained with"), "{err}");
+    let (ok, other, err) = vctx(&["classify", "--model", m, "--precision", "f64", &image]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("trained with f32 features; classifying with f64"),
+        "{err}"
+    );
+    // Same class; distances within the features' tolerance, not bit for bit.
+    let row = |t: &str| {
+        t.lines()
+            .nth(1)
+            .unwrap()
+            .split(',')
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (row(&same), row(&other));
+    assert_eq!(a[1], b[1]);
+    let (da, db): (f64, f64) = (a[2].parse().unwrap(), b[2].parse().unwrap());
+    assert!(
+        da != db && (da - db).abs() < 1e-3 * da.abs(),
+        "{da} vs {db}"
+    );
+    // The other precision of the same name is a clear error in a configuration.
+    std::fs::write(&cfg, "[features]\nprecision = \"f16\"\n").unwrap();
+    let (ok, _, err) = vctx(&["features", "--config", c, &image]);
+    assert!(
+        !ok && err.contains("precision") && err.contains("f32"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -760,7 +760,10 @@ fn assert_f32_agrees(cfg: &FeatureConfig, img: &Plane, what: &str) -> f64 {
     );
     // Not the f64 engine's bits: the f32 engine did run (but octave frames too small for the
     // streamed engine's lanes go to the planar one, in f64).
-    let base = vctx::FeatureSpec::new(cfg, img.width, img.height).unwrap().base.0;
+    let base = vctx::FeatureSpec::new(cfg, img.width, img.height)
+        .unwrap()
+        .base
+        .0;
     let planar = cfg.scale_dist == ScaleDist::Octave && base < 4 << cfg.scales;
     assert!(
         planar || got != want,
@@ -794,7 +797,7 @@ fn f32_features_agree_with_f64_within_the_spec_tolerance_over_every_option() {
                             orders: [vec![0, 1, 2], vec![2], vec![1, 2]][(k % 3) as usize].clone(),
                             scales: [3, 4, 5][(k % 3) as usize],
                             crop: [[0; 4], [1, 2, 0, 3]][j as usize],
-                            subsample: (k % 5 == 0) as u32,
+                            subsample: k.is_multiple_of(5) as u32,
                             ..FeatureConfig::default()
                         };
                         // Odd sizes; the frame one pixel above the minimum the scales allow.

@@ -111,6 +111,8 @@ pub struct BenchReport {
     pub pixels: Pixel,
     /// The CPU kernels in use (avx512, avx2, baseline; null on the GPU).
     pub kernels: Option<String>,
+    /// The engine's arithmetic: `"f64"` or `"f32"` (`[features] precision`; the GPU's is f32).
+    pub precision: String,
     /// GPU: batches per call in flight (0: one submission per call).
     pub stream: usize,
     /// Sets of distinct frames the calls cycled through.
@@ -162,7 +164,10 @@ impl BenchReport {
             self.height,
             self.features,
             self.backend,
-            self.kernels.as_ref().map_or(String::new(), |k| format!(" ({k})")),
+            match &self.kernels {
+                Some(k) => format!(" ({k}, {})", self.precision),
+                None => format!(" ({})", self.precision),
+            },
             self.threads,
             self.batch,
             match self.stream {
@@ -279,6 +284,11 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
             Extractor::Cpu(c) => Some(c.kernels().to_string()),
             #[cfg(feature = "gpu")]
             _ => None,
+        },
+        precision: match extractor {
+            Extractor::Cpu(c) => c.config().precision.to_string(),
+            #[cfg(feature = "gpu")]
+            _ => "f32".to_string(),
         },
         stream,
         distinct: sets,

@@ -765,6 +765,92 @@ mod tests {
         }
     }
 
+    /// The transpose of the ISA in use.
+    unsafe fn transpose_here<E: Real>(
+        src: &[*const E; MAX_LANES],
+        minus: Option<&[*const E; MAX_LANES]>,
+        d: *mut E,
+    ) {
+        with_simd!(unsafe fn go(src: &[*const E; MAX_LANES], minus: Option<&[*const E; MAX_LANES]>, d: *mut E) {
+            S => S::transpose(src, minus, d)
+        })
+    }
+
+    /// The f32 instantiation (16 lanes): the L x L transpose against the scalar one, both
+    /// blurs against the row-major blur in f32 (the same operations, so the same bits), the
+    /// copy, the decimation and the ranged sum.
+    #[test]
+    fn f32_lanes_equal_the_row_major_operations() {
+        type L32 = super::Lanes<f32>;
+        let f32s = |n: usize, seed: u64| -> Vec<f32> {
+            noise(n, seed).iter().map(|&v| v as f32).collect()
+        };
+        // Transpose: the ISA's against the trait's scalar default (Portable32).
+        let block = f32s(16 * 16 + 16, 1);
+        let minus = f32s(16 * 16 + 16, 2);
+        let src: [*const f32; MAX_LANES] = std::array::from_fn(|l| block[l * 17..].as_ptr());
+        let sub: [*const f32; MAX_LANES] = std::array::from_fn(|l| minus[l * 17..].as_ptr());
+        for m in [None, Some(&sub)] {
+            let (mut got, mut want) = ([0f32; 256], [0f32; 256]);
+            unsafe {
+                transpose_here(&src, m, got.as_mut_ptr());
+                <crate::cpu::simd::Portable32 as Simd>::transpose(&src, m, want.as_mut_ptr());
+            }
+            assert_eq!(got, want, "transpose, minus {}", m.is_some());
+        }
+        for (i, &(w, m8)) in SHAPES.iter().enumerate() {
+            let m = m8.div_ceil(2).max(MARGIN);
+            if 16 * m < w {
+                continue;
+            }
+            let lanes = L32::new(w, m);
+            let rows: Vec<Vec<f32>> = (0..5).map(|k| f32s(w, 10 * i as u64 + k)).collect();
+            let rm: [&[f32]; 5] = std::array::from_fn(|k| &rows[k][..]);
+            let mut vertical = vec![0f32; w];
+            crate::cpu::pyramid::blur_column::<f32>(rm, &mut vertical);
+            let want: Vec<f32> = (0..w)
+                .map(|x| crate::cpu::pyramid::tap5_reflect(&vertical, x as isize) * (1.0 / 256.0))
+                .collect();
+            let il: Vec<Vec<f32>> = rows.iter().map(|r| from_row_major(lanes, r)).collect();
+            let mut t = super::MarginRow::<f32>::new(m);
+            let mut got = vec![f32::NAN; lanes.len()];
+            unsafe {
+                blur(
+                    lanes,
+                    std::array::from_fn(|k| il[k].as_ptr()),
+                    &mut t,
+                    got.as_mut_ptr(),
+                )
+            };
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&to_row_major(lanes, &got)), bits(&want), "{w} in {m}");
+            let mut flat = vec![0f32; flat_len(lanes)];
+            let mut got2 = vec![f32::NAN; lanes.len()];
+            blur_image(lanes, rm, &mut flat, &mut t, &mut got2);
+            assert_eq!(
+                bits(&to_row_major(lanes, &got2)),
+                bits(&want),
+                "{w} in {m}, image rows"
+            );
+
+            let row = f32s(w, 7 * w as u64);
+            let mut copied = vec![f32::NAN; lanes.len()];
+            copy_image_row(lanes, &row, &mut flat, &mut t, &mut copied);
+            assert_eq!(to_row_major(lanes, &copied), row, "{w} in {m}: copy");
+            let cols = w / 3..w;
+            let want_sum: f64 = cols.clone().map(|c| copied[lanes.at(c)] as f64).sum();
+            let sum = row_sum(lanes, &copied, None, cols);
+            assert!((sum - want_sum).abs() <= 1e-5 * w as f64, "{w} in {m}: sum");
+            if m % 2 == 0 && w >= 5 {
+                let mut half = vec![0f32; half_len(lanes)];
+                let mut dst = vec![f32::NAN; w.div_ceil(2)];
+                decimate_row_major(lanes, &copied, 0..w, 0, &mut half, &mut dst);
+                let even: Vec<f32> = row.iter().step_by(2).copied().collect();
+                assert_eq!(dst, even, "{w} in {m}: decimation");
+            }
+        }
+    }
+
     #[test]
     fn every_octave_has_an_even_vector_count_and_room() {
         for w in [3usize, 7, 24, 160, 333, 640, 1280] {

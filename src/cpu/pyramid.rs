@@ -53,7 +53,7 @@ fn tap5<E: Real>(a: E, b: E, c: E, d: E, e: E) -> E {
 
 /// 16 · (one 5-tap binomial sum of `s` at x) with reflect-101 beyond the ends.
 #[inline(always)]
-fn tap5_reflect(s: &[f64], x: isize) -> f64 {
+pub(crate) fn tap5_reflect<E: Real>(s: &[E], x: isize) -> E {
     let n = s.len();
     let v = |d: isize| s[reflect101(x + d, n)];
     tap5(v(-2), v(-1), v(0), v(1), v(2))

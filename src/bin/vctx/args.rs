@@ -3,7 +3,7 @@
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
-use vctx::config::{ClusterBorder, Grid, Mode, Update};
+use vctx::config::{ClusterBorder, Grid, Mode, Precision, Update};
 use vctx::Backend;
 
 #[derive(Parser)]
@@ -47,6 +47,9 @@ pub enum Command {
         /// The right image of a stereo pair; once per left image, in the same order.
         #[arg(long, value_name = "IMAGE", num_args = 1, action = clap::ArgAction::Append)]
         right: Vec<PathBuf>,
+        /// The CPU engine's arithmetic (default: the configuration's `[features] precision`).
+        #[arg(long, value_enum)]
+        precision: Option<Precision>,
         /// A file with one image path per line, read after IMAGES (`-`: stdin).
         #[arg(long, value_name = "FILE")]
         list: Option<PathBuf>,
@@ -101,6 +104,11 @@ pub enum Command {
         /// Low-pass gain 0 < beta <= 1 of the stream filter (default: the model's [stabilize]).
         #[arg(long, requires = "stream")]
         beta: Option<f64>,
+        /// The CPU engine's arithmetic (default: the precision the model was trained with; the
+        /// other one is allowed, its features agree within SPEC §3's tolerance, and said on
+        /// stderr).
+        #[arg(long, value_enum)]
+        precision: Option<Precision>,
         /// A file with one image path per line, read after IMAGES (`-`: stdin).
         #[arg(long, value_name = "FILE")]
         list: Option<PathBuf>,
@@ -335,6 +343,9 @@ pub enum Command {
         /// The frame's pixel type: u8 (a camera's mono8) or f64 (a decoded plane).
         #[arg(long, value_enum, default_value_t = vctx::app::bench::Pixel::F64)]
         pixels: vctx::app::bench::Pixel,
+        /// The CPU engine's arithmetic (default: the configuration's `[features] precision`).
+        #[arg(long, value_enum)]
+        precision: Option<Precision>,
         /// Cycle through N sets of distinct frames (1: the same frames every call; they stay
         /// in cache when small, which a camera's frames do not).
         #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]

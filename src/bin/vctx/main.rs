@@ -99,12 +99,16 @@ fn run(cli: Cli) -> Result<()> {
             config,
             backend,
             right,
+            precision,
             list,
             output,
             threads,
             images,
         } => {
-            let cfg = load_config(config.config.as_deref())?;
+            let mut cfg = load_config(config.config.as_deref())?;
+            if let Some(p) = precision {
+                cfg.features.precision = p;
+            }
             let images = gather_images(images, list.as_deref())?;
             let stereo = cfg.features.stereo;
             if (stereo != Stereo::Mono || !right.is_empty()) && right.len() != images.len() {
@@ -162,6 +166,7 @@ fn run(cli: Cli) -> Result<()> {
             false_alarm,
             stream,
             beta,
+            precision,
             list,
             output,
             threads,
@@ -185,7 +190,16 @@ fn run(cli: Cli) -> Result<()> {
                     .map_err(|_| Error::invalid("--false-alarm", fa, "a rate 0 < RATE < 1"))?;
             }
             let images = gather_images(images, list.as_deref())?;
-            let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
+            let mut features = m.config.features.clone();
+            if let Some(p) = precision.filter(|&p| p != features.precision) {
+                eprintln!(
+                    "vctx: {} was trained with {} features; classifying with {p} (the two agree within SPEC §3's tolerance, not bit for bit)",
+                    model.display(),
+                    features.precision
+                );
+                features.precision = p;
+            }
+            let mut ex = Extractor::new(&features, Backend::Cpu, threads)?;
             let feats = extract_one_each(&mut ex, &images, "classify")?;
             let names = m.class_names();
             let mut out = Output::new(output.as_deref());
@@ -486,11 +500,15 @@ fn run(cli: Cli) -> Result<()> {
             backend,
             stream,
             pixels,
+            precision,
             distinct,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
             let mut features = cfg.features.clone();
+            if let Some(p) = precision {
+                features.precision = p;
+            }
             // The synthetic frame is mono; a stereo setting would only double the work.
             features.stereo = Stereo::Mono;
             let mut ex = Extractor::new(&features, backend, threads)?;

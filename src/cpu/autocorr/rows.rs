@@ -219,13 +219,22 @@ pub struct RowSums<E = f64> {
     refs: std::ops::Range<usize>,
     squares: bool,
     /// Ring, reference row and accumulators, 64-byte aligned from `base`; the accumulators
-    /// start at `acc_at`. In f32 ([`Real::WIDE`] false) they hold one reference row's sums,
-    /// added into `wide` (f64) after each row.
+    /// start at `acc_at`. In f32 ([`Real::WIDE`] false) they hold the sums of a block of
+    /// `every` reference rows (about [`F32_TERMS`] products per lane), then are added into
+    /// `wide` (f64); `since` counts the block's rows so far.
     buf: Vec<E>,
     base: usize,
     acc_at: usize,
     wide: Vec<f64>,
+    every: usize,
+    since: usize,
 }
+
+/// Products an f32 lane accumulator takes before it is added into f64: its rounding error
+/// stays ~256 · 2⁻²⁴ ≈ 1.5e-5 of the sum of |products| at worst (SPEC §3's tolerance is 1e-4)
+/// at every frame size, while the adds into f64 (which cost ~13% of the sums when done after
+/// every 640-column row) are amortised over several rows.
+const F32_TERMS: usize = 256;
 
 impl<E: Kernels> RowSums<E> {
     /// Sums for rows `width` wide (at least 2r + 1), with Σ b² when `squares`.
@@ -247,6 +256,8 @@ impl<E: Kernels> RowSums<E> {
             base: 0,
             acc_at: 0,
             wide: Vec::new(),
+            every: 1,
+            since: 0,
         };
         sums.shape(plan, width, squares);
         sums
@@ -306,6 +317,7 @@ impl<E: Kernels> RowSums<E> {
         self.base = align64(&self.buf);
         self.acc_at = self.base + acc;
         (self.width, self.radius, self.masks, self.m) = (width, r, plan.len, m);
+        self.every = (F32_TERMS / m).max(1);
         self.squares = squares;
     }
 
@@ -323,6 +335,7 @@ impl<E: Kernels> RowSums<E> {
         self.buf[self.acc_at..self.acc_at + (self.masks + 1) * E::LANES].fill(E::ZERO);
         self.wide.clear();
         self.wide.resize((self.masks + 1) * E::LANES, 0.0);
+        self.since = 0;
     }
 
     /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
@@ -454,13 +467,15 @@ impl<E: Kernels> RowSums<E> {
                 acc,
                 self.squares,
             );
-            if !E::WIDE {
-                // The row's sums into f64 (compiled for S's features: vector conversions).
+            self.since += 1;
+            if !E::WIDE && self.since == self.every {
+                // The block's sums into f64 (compiled for S's features: vector conversions).
                 let n = (self.masks + self.squares as usize) * E::LANES;
                 for (w, a) in self.wide[..n].iter_mut().zip(&mut acc[..n]) {
                     *w += a.get();
                     *a = E::ZERO;
                 }
+                self.since = 0;
             }
         }
     }
@@ -481,8 +496,18 @@ impl<E: Kernels> RowSums<E> {
                 *o += hsum(a);
             }
         } else {
-            for (o, a) in out.iter_mut().zip(self.wide.chunks_exact(E::LANES)) {
-                *o += hsum(a);
+            // The added blocks, and the rows since.
+            let acc = &self.buf[self.acc_at..self.acc_at + n * E::LANES];
+            let mut lanes = [0.0; MAX_LANES];
+            for ((o, w), a) in out
+                .iter_mut()
+                .zip(self.wide.chunks_exact(E::LANES))
+                .zip(acc.chunks_exact(E::LANES))
+            {
+                for ((l, w), a) in lanes.iter_mut().zip(w).zip(a) {
+                    *l = w + a.get();
+                }
+                *o += hsum(&lanes[..E::LANES]);
             }
         }
     }

@@ -99,11 +99,7 @@ impl Element for f32 {
     /// A camera byte v becomes (v / 255 in f64) as f32, the GPU engine's value.
     #[inline(always)]
     fn gray_row(image: Image<'_>, y: usize, gray: &mut [f64], out: &mut [f32]) {
-        let gray = &mut gray[..out.len()];
-        image.frame.gray_row(image.y0 + y, image.x0, gray);
-        for (o, g) in out.iter_mut().zip(gray.iter()) {
-            *o = *g as f32;
-        }
+        image.frame.gray_row_f32(image.y0 + y, image.x0, out, gray);
     }
 }
 
