@@ -303,13 +303,14 @@ impl<'a> Frame<'a> {
         assert!(y < self.height && x0 + n <= self.width);
         let start = y * self.stride + x0 * self.encoding.channels();
         match (self.pixels, self.encoding) {
-            // v / 255 in f32 is (v / 255 in f64) rounded to f32 for all 256 values (no double
-            // rounding differs; checked by a test), and vectorises where a table does not.
+            // v · (1/255) in f64, rounded to f32, is (v / 255 in f64) rounded to f32 for all
+            // 256 values (the f64 products differ in 24 of them, never across an f32 rounding
+            // boundary; a test checks all), and vectorises where a table or a division does not.
             (Pixels::U8(p), Encoding::Mono8) => {
                 let row = &p[start..start + n];
                 crate::cpu::isa::dispatch!(fn(row: &[u8], out: &mut [f32]) {
                     for (o, &v) in out.iter_mut().zip(row) {
-                        *o = v as f32 / 255.0;
+                        *o = u8_to_f32(v);
                     }
                 })
             }
@@ -406,6 +407,12 @@ impl<'a> Frame<'a> {
 static U8_GRAY: std::sync::LazyLock<[f64; 256]> =
     std::sync::LazyLock::new(|| std::array::from_fn(|v| v as f64 / 255.0));
 
+/// A byte as the f32 engine takes it: (v / 255 in f64) as f32, computed as a product.
+#[inline(always)]
+fn u8_to_f32(v: u8) -> f32 {
+    (v as f64 * (1.0 / 255.0)) as f32
+}
+
 /// Per channel (red, green, blue), the f32 product (c / 255) · k_c the image crate forms for
 /// every 8-bit value c, with its BT.709 coefficients k (the Y row of the primaries' RGB → XYZ
 /// matrix for D65).
@@ -463,5 +470,17 @@ impl AsFrame for Plane {
 impl AsFrame for Frame<'_> {
     fn as_frame(&self) -> Frame<'_> {
         *self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn bytes_become_the_f32_of_their_f64_gray_value() {
+        for v in 0..=255u8 {
+            let want = (v as f64 / 255.0) as f32;
+            assert_eq!(super::u8_to_f32(v).to_bits(), want.to_bits(), "{v}");
+            assert_eq!(super::U8_GRAY[v as usize] as f32, want, "{v}");
+        }
     }
 }

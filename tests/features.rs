@@ -844,7 +844,7 @@ fn f32_features_agree_with_f64_on_wide_and_large_frames() {
 
 #[test]
 fn f32_features_do_not_depend_on_threads_or_pixel_type() {
-    let (w, h) = (1291, 203);
+    let (w, h) = (1703, 203);
     let plane = faint(w, h, 9);
     let px: Vec<u8> = plane.data.iter().map(|v| (v * 255.0) as u8).collect();
     let frame = vctx::Frame::mono8(w, h, w, &px).unwrap();

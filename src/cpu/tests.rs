@@ -263,6 +263,73 @@ fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
     );
 }
 
+/// The f32 streamed engine (`precision = "f32"`) against the f64 one with the same column
+/// strips (8 to 127 columns: halos wider than a strip, strips at every octave), random sizes and
+/// options, both spacings (seeded): every feature within SPEC §3's tolerance.
+#[test]
+fn f32_streamed_engine_agrees_with_f64_at_random_sizes_and_strips() {
+    let mut s = 0xF32_u64;
+    let mut next = |n: usize| {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 33) % n as u64) as usize
+    };
+    let (mut striped, mut worst) = (0, 0.0f64);
+    for case in 0..80 {
+        let grid = [Grid::G3x3, Grid::G5x5][next(2)];
+        let cfg = FeatureConfig {
+            grid,
+            filter: [Filter::Laplace, Filter::Gauss][next(2)],
+            features: [FeatureKind::Acf, FeatureKind::Acv][next(2)],
+            border: [Border::Valid, Border::Zero][next(2)],
+            intensity: [Intensity::Rms, Intensity::None][next(2)],
+            scales: 1 + next(7) as u32,
+            scale_dist: [ScaleDist::HalfOctave, ScaleDist::Octave][next(2)],
+            ..FeatureConfig::default()
+        };
+        let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
+        let (w, h) = (mw + next(360), mh + next(240));
+        let strip = 8 + next(120);
+        if !super::stream::supports(&cfg, w) {
+            continue;
+        }
+        let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
+        let spec = crate::FeatureSpec::new(&cfg, w, h).unwrap();
+        let img = random_plane(w, h, 9000 + case);
+        let at = Image {
+            frame: Frame::from(&img),
+            x0: 0,
+            y0: 0,
+        };
+        let n = cfg.scales as usize * (plan.len() + 1);
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        Streamed::<f64>::with_strips(&cfg, w, h, &plan, strip).run(at, &plan, &mut a, None);
+        let mut st = Streamed::<f32>::with_strips(&cfg, w, h, &plan, strip);
+        striped += (st.columns()[0] > 1) as usize;
+        st.run(at, &plan, &mut b, None);
+        let (mut fa, mut fb) = (vec![0.0; spec.image_len()], vec![0.0; spec.image_len()]);
+        spec.finish(&a, plan.orders(), &mut fa).unwrap();
+        spec.finish(&b, plan.orders(), &mut fb).unwrap();
+        let tol = crate::tolerance::tolerance(&cfg, &img).unwrap();
+        let w5 = crate::tolerance::worst(&fb, &fa, &tol).unwrap();
+        assert!(
+            w5.ratio() <= 1.0 && fa != fb,
+            "case {case} {}x{} strips of {strip} ({}): feature {} f32 {} f64 {} (tolerance {})",
+            w,
+            h,
+            cfg.summary(),
+            w5.index,
+            fb[w5.index],
+            fa[w5.index],
+            w5.tolerance
+        );
+        worst = worst.max(w5.ratio());
+    }
+    assert!(striped >= 20, "{striped} cases striped");
+    assert!(worst > 0.0);
+}
+
 /// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask
 /// wherever the table lists it: a reversed table gives the reversed sums, bit for bit (to 1e-13
 /// where the mask groups sum it). A table one mask short is summed by the mask groups instead,

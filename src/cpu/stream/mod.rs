@@ -215,10 +215,12 @@ struct Tap {
 /// Most stripes an octave is cut into.
 const MAX_STRIPES: usize = 16;
 
-/// Columns of a column strip: an octave wider than 5/4 of this is cut into strips of about
-/// this many columns ([`column_strips`]), so that a blur's five input rows and a band's
+/// Columns of a column strip in f64: an octave wider than 5/4 of this is cut into strips of
+/// about this many columns ([`column_strips`]), so that a blur's five input rows and a band's
 /// window rows stay in L1 (48 KB here): at 1280 and 1920 columns they did not, and a pixel
-/// cost 1.3–1.7 times one of a 640-wide frame.
+/// cost 1.3–1.7 times one of a 640-wide frame. f32 rows of the same bytes hold twice the
+/// columns: its strips are 1280 columns (1.15–1.2x the 640-column ones at 1280x960 and
+/// 1920x1080, which repeated their halos twice as often).
 pub(crate) const STRIP: usize = 640;
 
 /// Column strips for an octave `width` columns wide, with strips of about `strip` columns:
@@ -331,7 +333,7 @@ impl<E: Element> Streamed<E> {
     /// `width` x `height` base images (sizes are checked by [`crate::FeatureSpec`]: every band
     /// is wider and taller than the window).
     pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed<E> {
-        Self::with_strips(cfg, width, height, plan, STRIP)
+        Self::with_strips(cfg, width, height, plan, STRIP * E::LANES / f64::LANES)
     }
 
     /// [`Self::new`] with column strips of about `strip` columns ([`column_strips`]; the tests
