@@ -50,6 +50,23 @@ def test_a_numpy_frame_gives_the_features_of_the_same_pixels_as_a_png(tmp_path):
     np.testing.assert_array_equal(ex.extract(f32), ex.extract(f32.astype(np.float64)))
 
 
+def test_f32_precision_agrees_with_f64_and_the_command_line(tmp_path):
+    f = frame(3, 120, 160)
+    p = str(tmp_path / "f.png")
+    cv2.imwrite(p, f)
+    cfg = tmp_path / "f32.toml"
+    cfg.write_text('[features]\nprecision = "f32"\n')
+    fast = vctx.Extractor(vctx.Config(cfg.read_text()))
+    want = vctx.Extractor().extract(f)
+    got = fast.extract(f)
+    # The f32 engine's own features (not the f64 bits), the same as the command line's.
+    assert not np.array_equal(got, want)
+    # (SPEC §3's tolerance is absolute, on the scale of the products: cancelling features
+    # near zero are held to the scale of the largest.)
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5 * np.abs(want).max())
+    np.testing.assert_array_equal(got, cli_features(p, str(cfg)))
+
+
 def test_opencv_bgr_and_rgb_frames_match_the_png_of_the_same_colour_pixels(tmp_path):
     bgr = cv2.imread(os.path.join(DATA, "coffee.png"), cv2.IMREAD_COLOR)[:120, :160]
     p = str(tmp_path / "c.png")

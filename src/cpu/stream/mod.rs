@@ -329,7 +329,7 @@ pub struct Streamed<E> {
 }
 
 impl<E: Element> Streamed<E> {
-    /// The engine for `scales` bands (half-octave or octave spacing, see [`Self::supports`]) of
+    /// The engine for `scales` bands (half-octave or octave spacing, see [`supports`]) of
     /// `width` x `height` base images (sizes are checked by [`crate::FeatureSpec`]: every band
     /// is wider and taller than the window).
     pub fn new(cfg: &FeatureConfig, width: usize, height: usize, plan: &MaskPlan) -> Streamed<E> {
