@@ -278,6 +278,7 @@ fn serve_answers_every_request_and_keeps_going() {
         json!(std::fs::canonicalize(&root).unwrap().display().to_string())
     );
     assert_eq!(resp[4]["limits"]["max_pixels"], json!(4096 * 4096));
+    assert_eq!(resp[4]["precision"], json!("f64"));
 }
 
 #[test]

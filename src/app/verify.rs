@@ -53,7 +53,11 @@ pub fn run(
 ) -> Result<Vec<Check>> {
     let ctx = Arc::new(GpuContext::new()?);
     let mut gpu = GpuExtractor::with_context(Arc::clone(&ctx), cfg)?;
-    let mut cpu = CpuExtractor::new(cfg)?;
+    // The reference is the f64 engine, whatever the configuration's CPU precision.
+    let mut cpu = CpuExtractor::new(&FeatureConfig {
+        precision: crate::config::Precision::F64,
+        ..cfg.clone()
+    })?;
     let sources: Vec<(String, Option<Plane>)> = std::iter::once(Ok(("synthetic".into(), None)))
         .chain(
             images

@@ -1,5 +1,6 @@
 //! The CPU feature engine: crop → subsample → pyramid → per-band autocorrelation sums →
-//! normalisation → combination (SPEC §1-§3), in f64, with all scratch owned by a per-size plan.
+//! normalisation → combination (SPEC §1-§3), in f64 (or, `precision = "f32"`, the pyramid and
+//! products in f32), with all scratch owned by a per-size plan.
 //!
 //! Two engines compute the pyramid and sums: the streamed one ([`crate::cpu::stream`], both
 //! scale spacings), which stores only each octave's quarter-size input, and the planar one

@@ -337,6 +337,7 @@ impl Service {
             "samples": s.model.stats().total(),
             "features": s.model.dim(),
             "config": s.model.config.features.summary(),
+            "precision": s.model.config.features.precision.to_string(),
             "mode": s.mode.as_str(),
             "border": s.cluster.border.as_str(),
             "model": s.save_path.display().to_string(),

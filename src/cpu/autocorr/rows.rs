@@ -9,7 +9,7 @@ use super::window3::window3;
 use crate::cpu::simd::{align64, hsum, Real, Simd, MAX_LANES};
 use crate::masks::Disp;
 
-/// Vectors per interleaved ring row: the m + 2r the kernels read, rounded up to whole 8x8
+/// Vectors per interleaved ring row: the m + 2r the kernels read, rounded up to whole L x L
 /// blocks so that every row is transposed by blocks (the vectors past m + 2r are never read).
 pub(super) fn ring_cols<E: Real>(m: usize, r: usize) -> usize {
     (m + 2 * r).next_multiple_of(E::LANES)
@@ -19,7 +19,7 @@ pub(super) fn ring_cols<E: Real>(m: usize, r: usize) -> usize {
 /// x = x0 + l·m + j − r, so every displacement dx is the aligned vector j + dx. Columns past
 /// x0 + nx + r (only reachable from reference points that do not exist) are zero. `dst` holds
 /// [`ring_cols`] vectors; `pad` (2 · 8 · ring_cols values) takes zero-padded copies of the
-/// lanes that reach past x0 + nx + r, so every block is a whole 8x8 transpose.
+/// lanes that reach past x0 + nx + r, so every block is a whole L x L transpose.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn interleave<E: Real, S: Simd<E = E>>(
@@ -205,7 +205,7 @@ pub struct RowSums<E = f64> {
     masks: usize,
     m: usize,
     /// The ring's layout: lane l of vector j (after the r margin vectors) is the reference
-    /// point p = l·m + j, column r + p of a row-major row (m = ceil((w − 2r) / 8)) or column p
+    /// point p = l·m + j, column r + p of a row-major row (m = ceil((w − 2r) / L)) or column p
     /// of a row in `lanes`; the points `valid` are summed.
     lanes: Option<crate::cpu::lanes::Lanes<E>>,
     valid: std::ops::Range<usize>,
