@@ -170,82 +170,63 @@ pub(crate) trait Simd {
     }
 }
 
-/// Plain arrays: what LLVM makes of them with SSE2 (CPUs without AVX2).
-pub(crate) struct Portable;
+/// A [`Simd`] of plain arrays of `$lanes` `$e` values: what LLVM makes of them with SSE2 (CPUs
+/// without AVX2).
+macro_rules! portable {
+    ($(#[$doc:meta])* $name:ident, $e:ty, $lanes:expr) => {
+        $(#[$doc])*
+        pub(crate) struct $name;
 
-impl Simd for Portable {
-    type E = f64;
-    type V = [f64; LANES];
-    const REGS: usize = 4;
-    const FILE: usize = 16;
-    #[inline(always)]
-    unsafe fn zero() -> Self::V {
-        [0.0; LANES]
-    }
-    #[inline(always)]
-    unsafe fn load(p: *const f64) -> Self::V {
-        *(p as *const [f64; LANES])
-    }
-    #[inline(always)]
-    unsafe fn store(p: *mut f64, v: Self::V) {
-        *(p as *mut [f64; LANES]) = v;
-    }
-    #[inline(always)]
-    unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l] + b[l])
-    }
-    #[inline(always)]
-    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l] * b[l])
-    }
-    #[inline(always)]
-    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-        // Unfused: without FMA hardware `mul_add` is a libm call.
-        std::array::from_fn(|l| a[l] * b[l] + c[l])
-    }
-    #[inline(always)]
-    unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l].mul_add(b[l], c[l]))
-    }
+        impl Simd for $name {
+            type E = $e;
+            type V = [$e; $lanes];
+            const REGS: usize = 4;
+            const FILE: usize = 16;
+            #[inline(always)]
+            unsafe fn zero() -> Self::V {
+                [0.0; $lanes]
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const $e) -> Self::V {
+                *(p as *const [$e; $lanes])
+            }
+            #[inline(always)]
+            unsafe fn store(p: *mut $e, v: Self::V) {
+                *(p as *mut [$e; $lanes]) = v;
+            }
+            #[inline(always)]
+            unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+                std::array::from_fn(|l| a[l] + b[l])
+            }
+            #[inline(always)]
+            unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+                std::array::from_fn(|l| a[l] * b[l])
+            }
+            #[inline(always)]
+            unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+                // Unfused: without FMA hardware `mul_add` is a libm call.
+                std::array::from_fn(|l| a[l] * b[l] + c[l])
+            }
+            #[inline(always)]
+            unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+                std::array::from_fn(|l| a[l].mul_add(b[l], c[l]))
+            }
+        }
+    };
 }
 
-/// [`Portable`] for f32: 16 lanes.
-pub(crate) struct Portable32;
-
-impl Simd for Portable32 {
-    type E = f32;
-    type V = [f32; 16];
-    const REGS: usize = 4;
-    const FILE: usize = 16;
-    #[inline(always)]
-    unsafe fn zero() -> Self::V {
-        [0.0; 16]
-    }
-    #[inline(always)]
-    unsafe fn load(p: *const f32) -> Self::V {
-        *(p as *const [f32; 16])
-    }
-    #[inline(always)]
-    unsafe fn store(p: *mut f32, v: Self::V) {
-        *(p as *mut [f32; 16]) = v;
-    }
-    #[inline(always)]
-    unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l] + b[l])
-    }
-    #[inline(always)]
-    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l] * b[l])
-    }
-    #[inline(always)]
-    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l] * b[l] + c[l])
-    }
-    #[inline(always)]
-    unsafe fn fused(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-        std::array::from_fn(|l| a[l].mul_add(b[l], c[l]))
-    }
-}
+portable!(
+    /// Plain arrays of 8 f64.
+    Portable,
+    f64,
+    LANES
+);
+portable!(
+    /// Plain arrays of 16 f32.
+    Portable32,
+    f32,
+    16
+);
 
 /// Offset of the first 64-byte aligned element of `v` (taken from the pointer, so a clone, in
 /// another allocation, is laid out aligned too).

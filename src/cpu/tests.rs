@@ -208,35 +208,48 @@ fn check_against_planar(cfg: &FeatureConfig, plan: &MaskPlan, st: &mut Streamed<
     }
 }
 
+/// Seeded random cases for the sweeps below (an LCG).
+struct Cases(u64);
+
+impl Cases {
+    fn next(&mut self, n: usize) -> usize {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 33) % n as u64) as usize
+    }
+
+    /// A configuration (grid, filter, features, border, 1–7 scales, either spacing; intensity
+    /// rms), a size from its smallest to 360 columns and 240 rows beyond (1 or 2 stripes at the
+    /// first level), and a strip width of 8 to 127 columns.
+    fn case(&mut self) -> (FeatureConfig, usize, usize, usize) {
+        let cfg = FeatureConfig {
+            grid: [Grid::G3x3, Grid::G5x5][self.next(2)],
+            filter: [Filter::Laplace, Filter::Gauss][self.next(2)],
+            features: [FeatureKind::Acf, FeatureKind::Acv][self.next(2)],
+            border: [Border::Valid, Border::Zero][self.next(2)],
+            intensity: Intensity::Rms,
+            scales: 1 + self.next(7) as u32,
+            scale_dist: [ScaleDist::HalfOctave, ScaleDist::Octave][self.next(2)],
+            ..FeatureConfig::default()
+        };
+        let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
+        let (w, h) = (mw + self.next(360), mh + self.next(240));
+        (cfg, w, h, 8 + self.next(120))
+    }
+}
+
 /// Random sizes, strip widths (8 to 127 columns) and options, both scale spacings (seeded): the
 /// streamed engine equals the planar one wherever the cuts fall (halos wider than a strip, odd
 /// sizes, stripes of octave spacing's longer chain).
 #[test]
 fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
-    let mut s = 0x5EED_u64;
-    let mut next = |n: usize| {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((s >> 33) % n as u64) as usize
-    };
+    let mut cases = Cases(0x5EED);
     let (mut striped, mut octave, mut octave_stripes, mut octave_strips) = (0, 0, 0, 0);
     for case in 0..200 {
-        let grid = [Grid::G3x3, Grid::G5x5][next(2)];
-        let cfg = FeatureConfig {
-            grid,
-            filter: [Filter::Laplace, Filter::Gauss][next(2)],
-            features: [FeatureKind::Acf, FeatureKind::Acv][next(2)],
-            border: [Border::Valid, Border::Zero][next(2)],
-            intensity: Intensity::Rms,
-            scales: 1 + next(7) as u32,
-            scale_dist: [ScaleDist::HalfOctave, ScaleDist::Octave][next(2)],
-            ..FeatureConfig::default()
-        };
-        let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
-        // Heights to 240 rows beyond the smallest: 1 or 2 stripes at the first level.
-        let (w, h) = (mw + next(360), mh + next(240));
-        let strip = 8 + next(120);
+        let (cfg, w, h, strip) = cases.case();
+        let grid = cfg.grid;
         let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
         if !super::stream::supports(&cfg, w) {
             continue;
@@ -268,29 +281,15 @@ fn streamed_engine_equals_planar_at_random_sizes_and_strips() {
 /// options, both spacings (seeded): every feature within SPEC §3's tolerance.
 #[test]
 fn f32_streamed_engine_agrees_with_f64_at_random_sizes_and_strips() {
-    let mut s = 0xF32_u64;
-    let mut next = |n: usize| {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((s >> 33) % n as u64) as usize
-    };
+    let mut cases = Cases(0xF32);
     let (mut striped, mut worst) = (0, 0.0f64);
     for case in 0..80 {
-        let grid = [Grid::G3x3, Grid::G5x5][next(2)];
+        let (cfg, w, h, strip) = cases.case();
         let cfg = FeatureConfig {
-            grid,
-            filter: [Filter::Laplace, Filter::Gauss][next(2)],
-            features: [FeatureKind::Acf, FeatureKind::Acv][next(2)],
-            border: [Border::Valid, Border::Zero][next(2)],
-            intensity: [Intensity::Rms, Intensity::None][next(2)],
-            scales: 1 + next(7) as u32,
-            scale_dist: [ScaleDist::HalfOctave, ScaleDist::Octave][next(2)],
-            ..FeatureConfig::default()
+            intensity: [Intensity::Rms, Intensity::None][cases.next(2)],
+            ..cfg
         };
-        let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
-        let (w, h) = (mw + next(360), mh + next(240));
-        let strip = 8 + next(120);
+        let grid = cfg.grid;
         if !super::stream::supports(&cfg, w) {
             continue;
         }
