@@ -333,9 +333,11 @@ impl<E: Kernels> RowSums<E> {
         self.refs = refs;
         // Only the accumulators: ring rows are written before they are read.
         self.buf[self.acc_at..self.acc_at + (self.masks + 1) * E::LANES].fill(E::ZERO);
-        self.wide.clear();
-        self.wide.resize((self.masks + 1) * E::LANES, 0.0);
-        self.since = 0;
+        if !E::WIDE {
+            self.wide.clear();
+            self.wide.resize((self.masks + 1) * E::LANES, 0.0);
+            self.since = 0;
+        }
     }
 
     /// Adds band row `y` = `row` − `minus` (when given): rows arrive consecutively, from any
@@ -467,15 +469,17 @@ impl<E: Kernels> RowSums<E> {
                 acc,
                 self.squares,
             );
-            self.since += 1;
-            if !E::WIDE && self.since == self.every {
-                // The block's sums into f64 (compiled for S's features: vector conversions).
-                let n = (self.masks + self.squares as usize) * E::LANES;
-                for (w, a) in self.wide[..n].iter_mut().zip(&mut acc[..n]) {
-                    *w += a.get();
-                    *a = E::ZERO;
+            if !E::WIDE {
+                self.since += 1;
+                if self.since == self.every {
+                    // The block's sums into f64 (compiled for S's features: vector conversions).
+                    let n = (self.masks + self.squares as usize) * E::LANES;
+                    for (w, a) in self.wide[..n].iter_mut().zip(&mut acc[..n]) {
+                        *w += a.get();
+                        *a = E::ZERO;
+                    }
+                    self.since = 0;
                 }
-                self.since = 0;
             }
         }
     }
