@@ -25,6 +25,10 @@ impl Simd for Avx512 {
         _mm512_storeu_pd(p, v)
     }
     #[inline(always)]
+    unsafe fn splat(x: f64) -> __m512d {
+        _mm512_set1_pd(x)
+    }
+    #[inline(always)]
     unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
         _mm512_add_pd(a, b)
     }
@@ -114,6 +118,10 @@ impl Simd for Avx2 {
     unsafe fn store(p: *mut f64, v: Self::V) {
         _mm256_storeu_pd(p, v.0);
         _mm256_storeu_pd(p.add(LANES / 2), v.1)
+    }
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> Self::V {
+        (_mm256_set1_pd(x), _mm256_set1_pd(x))
     }
     #[inline(always)]
     unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
