@@ -52,11 +52,12 @@ mod x86 {
             out: &[usize; 219],
             acc: *mut f64,
         ) {
-            window5_avx512(rows, up, m, out, acc)
+            window5_avx512::<Avx512>(rows, up, m, out, acc)
         }
     }
 
     impl Window5 for Avx512F32 {
+        /// As [`Avx512`]'s.
         unsafe fn window5(
             rows: [*const f32; 5],
             up: *const f32,
@@ -64,31 +65,20 @@ mod x86 {
             out: &[usize; 219],
             acc: *mut f32,
         ) {
-            window5_avx512_f32(rows, up, m, out, acc)
+            window5_avx512::<Avx512F32>(rows, up, m, out, acc)
         }
     }
 
+    /// The kernel for either AVX-512 vector type (f64, f32), compiled for AVX-512 only.
     #[target_feature(enable = "avx512f,avx2,fma")]
     #[inline(never)]
-    unsafe fn window5_avx512(
-        rows: [*const f64; 5],
-        up: *const f64,
+    unsafe fn window5_avx512<S: crate::cpu::simd::Simd>(
+        rows: [*const S::E; 5],
+        up: *const S::E,
         m: usize,
         out: &[usize; 219],
-        acc: *mut f64,
+        acc: *mut S::E,
     ) {
-        super::super::window5::window5::<Avx512>(rows, up, m, out, acc)
-    }
-
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    #[inline(never)]
-    unsafe fn window5_avx512_f32(
-        rows: [*const f32; 5],
-        up: *const f32,
-        m: usize,
-        out: &[usize; 219],
-        acc: *mut f32,
-    ) {
-        super::super::window5::window5::<Avx512F32>(rows, up, m, out, acc)
+        super::super::window5::window5::<S>(rows, up, m, out, acc)
     }
 }
