@@ -1,9 +1,11 @@
 // Autocorrelation sums (SPEC §3.2) of every band of every frame, in f32, without atomics:
-// `tile_sums` gives one partial sum per (tile, mask) — each invocation adds its share of the
-// tile's reference points, then a fixed-order tree in workgroup memory — and the host reads the
-// partials back and adds each band's tiles in tile order in f64, so results are deterministic
-// and a frame gives the same numbers alone or in any batch. Band means for ACV come from
-// `tile_means` + `reduce_means` (a pairwise tree over the mean tiles) before the sums.
+// `tile_sums` gives one partial sum per (tile, mask). A tile is a block of the band's reference
+// region, WG columns by up to TILE_ROWS rows: each invocation walks down one column with the
+// (2r+1)² window in registers, reading one new window row per point (2r + 1 loads, not
+// (2r + 1)²), then the workgroup adds its invocations' sums by a fixed pairwise order. The host
+// reads the partials back and adds each band's tiles in tile order in f64, so results are
+// deterministic and a frame gives the same numbers alone or in any batch. Band means for ACV
+// come from `tile_means` + `reduce_means` (a pairwise tree over the mean tiles) before the sums.
 //
 // A band is read as planes[a] − planes[b] (b = NONE: planes[a] alone; laplace bands are the
 // difference of two pyramid planes), minus its mean when ACV asks, and 0 outside (zero border).
@@ -44,11 +46,13 @@ struct Band {
     num_mtiles: u32,
 }
 
+// A mask tile: columns [x, x + WG) of the band's reference region (those inside it), rows
+// [y, y + n). A mean tile: pixels [x, x + n) of the whole band, row-major (y unused).
 struct Tile {
     band: u32,
-    start: u32,
-    count: u32,
-    pad: u32,
+    x: u32,
+    y: u32,
+    n: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -59,7 +63,10 @@ struct Tile {
 @group(0) @binding(5) var<storage, read_write> means: array<f32>;
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
 
-var<workgroup> shared_sums: array<f32, 2560>; // CHUNK * WG
+// The invocations' sums, WG rows of CHUNK + 1 (the odd stride keeps a row's stores and a mask's
+// reads on distinct banks).
+const SUMS_STRIDE: u32 = 41u;
+var<workgroup> shared_sums: array<f32, 2624>; // WG * SUMS_STRIDE
 
 // What the configuration makes of a band read, fixed when the pipeline is made (the branches
 // not taken are compiled out): zero outside the band (`border = "zero"`; the valid border never
@@ -68,6 +75,10 @@ var<workgroup> shared_sums: array<f32, 2560>; // CHUNK * WG
 override ZERO_BORDER: bool = true;
 override DIFFERENCE: bool = true;
 override CENTRED: bool = true;
+// The mask chunk this pipeline sums; NONE: the workgroup's z (one pipeline for all chunks). The
+// host gives each chunk of the specialised kernel a pipeline of its own, so the chunk `switch`
+// folds to one case (lavapipe runs every case of a switch it cannot fold as masked vector code).
+override CHUNK_ID: u32 = 0xffffffffu;
 
 fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
     if ZERO_BORDER && (y < 0 || x < 0 || y >= i32(bd.h) || x >= i32(bd.w)) {
@@ -85,8 +96,8 @@ fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
     return v;
 }
 
-// The (2r+1)² window around (y, x), row-major (the host may replace the loop by straight-line
-// loads for its radius, like `accumulate`).
+// The window's rows 1 ..= 2r for the centre (y − 1, x): band rows y − r .. y + r − 1, row-major
+// (the host may replace the loop by straight-line loads for its radius, like `accumulate`).
 fn load_window(
     win: ptr<function, array<f32, 25>>,
     bd: Band,
@@ -98,12 +109,34 @@ fn load_window(
 ) {
     // BEGIN GENERIC WINDOW
     let side = 2 * r + 1;
-    for (var dy = -r; dy <= r; dy++) {
+    for (var dy = -r; dy < r; dy++) {
         for (var dx = -r; dx <= r; dx++) {
-            (*win)[(dy + r) * side + dx + r] = band_value(bd, frame, y + dy, x + dx, mean);
+            (*win)[(dy + r + 1) * side + dx + r] = band_value(bd, frame, y + dy, x + dx, mean);
         }
     }
     // END GENERIC WINDOW
+}
+
+// Moves the window down one row to the centre (y, x): rows 1 ..= 2r up by one, band row y + r
+// loaded as the last.
+fn slide_window(
+    win: ptr<function, array<f32, 25>>,
+    bd: Band,
+    frame: u32,
+    y: i32,
+    x: i32,
+    mean: f32,
+    r: i32,
+) {
+    // BEGIN GENERIC SLIDE
+    let side = 2 * r + 1;
+    for (var i = 0; i < 2 * r * side; i++) {
+        (*win)[i] = (*win)[i + side];
+    }
+    for (var dx = -r; dx <= r; dx++) {
+        (*win)[2 * r * side + dx + r] = band_value(bd, frame, y + r, x + dx, mean);
+    }
+    // END GENERIC SLIDE
 }
 
 // The products of one reference point for the masks m0 .. m0 + mcount (chunk `chunk`) of the
@@ -148,42 +181,40 @@ fn tile_sums(
     if p.use_mean != 0u {
         mean = means[frame * p.num_bands + tile.band];
     }
-    let m0 = wid.z * CHUNK;
+    let chunk = select(CHUNK_ID, wid.z, CHUNK_ID == NONE);
+    let m0 = chunk * CHUNK;
     let mcount = min(CHUNK, p.masks - m0);
     let r = p.radius;
     let centre = r * (2 * r + 1) + r;
     var acc: array<f32, CHUNK>;
-    // Consecutive invocations on consecutive reference points (row-major), so a step's loads
-    // are contiguous; the point's (row, column) advances by WG without a division.
-    if lid < tile.count {
-        let t = tile.start + lid;
-        var ry = t / bd.rw;
-        var rx = t % bd.rw;
-        for (var q = lid; q < tile.count; q += WG) {
-            var win: array<f32, 25>;
-            load_window(&win, bd, frame, i32(bd.y0 + ry), i32(bd.x0 + rx), mean, r);
-            accumulate(&win, &acc, wid.z, m0, mcount, centre);
-            rx += WG;
-            while rx >= bd.rw {
-                rx -= bd.rw;
-                ry += 1u;
-            }
+    // Consecutive invocations on consecutive columns, so a row's loads are contiguous.
+    if tile.x + lid < bd.rw {
+        let x = i32(bd.x0 + tile.x + lid);
+        let y = i32(bd.y0 + tile.y);
+        var win: array<f32, 25>;
+        load_window(&win, bd, frame, y, x, mean, r);
+        for (var k = 0; k < i32(tile.n); k++) {
+            slide_window(&win, bd, frame, y + k, x, mean, r);
+            accumulate(&win, &acc, chunk, m0, mcount, centre);
         }
     }
     for (var m = 0u; m < CHUNK; m++) {
-        shared_sums[m * WG + lid] = acc[m];
+        shared_sums[lid * SUMS_STRIDE + m] = acc[m];
     }
     workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if lid < s {
-            for (var m = 0u; m < CHUNK; m++) {
-                shared_sums[m * WG + lid] += shared_sums[m * WG + lid + s];
-            }
-        }
-        workgroupBarrier();
-    }
+    // Invocation m adds mask m's WG sums: eight runs of eight, pairwise within and across runs.
     if lid < mcount {
-        partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = shared_sums[lid * WG];
+        var runs: array<f32, 8>;
+        for (var g = 0u; g < 8u; g++) {
+            var v: array<f32, 8>;
+            for (var j = 0u; j < 8u; j++) {
+                v[j] = shared_sums[(g * 8u + j) * SUMS_STRIDE + lid];
+            }
+            runs[g] = ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]));
+        }
+        let total = ((runs[0] + runs[1]) + (runs[2] + runs[3]))
+            + ((runs[4] + runs[5]) + (runs[6] + runs[7]));
+        partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = total;
     }
 }
 
@@ -197,8 +228,8 @@ fn tile_means(
     let frame = wid.y;
     let bd = bands[tile.band];
     var acc = 0.0;
-    for (var q = lid; q < tile.count; q += WG) {
-        let t = tile.start + q;
+    for (var q = lid; q < tile.n; q += WG) {
+        let t = tile.x + q;
         acc += band_value(bd, frame, i32(t / bd.w), i32(t % bd.w), 0.0);
     }
     shared_sums[lid] = acc;

@@ -98,55 +98,132 @@ fn source(frame: u32, x: i32, y: i32) -> f32 {
 
 // One blur of a square stage of side `side` into the stage of side − 4: the vertical pass into
 // `tmp`, then the horizontal pass, with the integer taps and one exact 1/256 at the end (the
-// CPU's form). A macro-like trio (no branch on the buffers inside the loops: on devices that
-// run a workgroup's invocations as vector lanes a switch costs every case): buf_a → buf_b,
-// buf_b → buf_a, buf_b → buf_c. Every invocation does a share; the barriers are in uniform
-// control flow.
+// CPU's form). Each pass is a walk: an invocation takes a run of about (side − 4) / 5 outputs
+// along one column (vertical) or one row (horizontal) and slides its five taps in registers,
+// so each input is read about 1.5 times instead of five (on lavapipe every workgroup-memory
+// access is a per-lane scalar load; on a GPU, consecutive invocations take consecutive columns
+// or rows). A macro-like set (no branch on the buffers inside the loops: on devices that run a
+// workgroup's invocations as vector lanes a switch costs every case): buf_a → buf_b,
+// buf_b → buf_a, buf_b → buf_c. The barriers are in uniform control flow.
+
+// The run of invocation `lid` among `lines` lines of `len` outputs: (line, first, end).
+fn run_of(lines: i32, len: i32, lid: i32) -> vec3<i32> {
+    let runs = 256 / lines;
+    let per = (len + runs - 1) / runs;
+    let line = lid % lines;
+    let first = min((lid / lines) * per, len);
+    let end = select(first, min(first + per, len), lid / lines < runs);
+    return vec3<i32>(line, first, end);
+}
+
 fn vertical_from_a(side: i32, lid: i32) {
-    for (var i = lid; i < (side - 4) * side; i += 256) {
-        let r = i;
-        tmp[r] = buf_a[r] + buf_a[r + 4 * side]
-            + 4.0 * (buf_a[r + side] + buf_a[r + 3 * side]) + 6.0 * buf_a[r + 2 * side];
+    let run = run_of(side, side - 4, lid);
+    if run.y < run.z {
+        let c = run.x;
+        var v0 = buf_a[run.y * side + c];
+        var v1 = buf_a[(run.y + 1) * side + c];
+        var v2 = buf_a[(run.y + 2) * side + c];
+        var v3 = buf_a[(run.y + 3) * side + c];
+        for (var r = run.y; r < run.z; r++) {
+            let v4 = buf_a[(r + 4) * side + c];
+            tmp[r * side + c] = v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2;
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+        }
     }
     workgroupBarrier();
 }
 
 fn vertical_from_b(side: i32, lid: i32) {
-    for (var i = lid; i < (side - 4) * side; i += 256) {
-        let r = i;
-        tmp[r] = buf_b[r] + buf_b[r + 4 * side]
-            + 4.0 * (buf_b[r + side] + buf_b[r + 3 * side]) + 6.0 * buf_b[r + 2 * side];
+    let run = run_of(side, side - 4, lid);
+    if run.y < run.z {
+        let c = run.x;
+        var v0 = buf_b[run.y * side + c];
+        var v1 = buf_b[(run.y + 1) * side + c];
+        var v2 = buf_b[(run.y + 2) * side + c];
+        var v3 = buf_b[(run.y + 3) * side + c];
+        for (var r = run.y; r < run.z; r++) {
+            let v4 = buf_b[(r + 4) * side + c];
+            tmp[r * side + c] = v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2;
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+        }
     }
     workgroupBarrier();
 }
 
-fn horizontal(side: i32, i: i32) -> f32 {
-    let out = side - 4;
-    let r = (i / out) * side + i % out;
-    return (tmp[r] + tmp[r + 4] + 4.0 * (tmp[r + 1] + tmp[r + 3]) + 6.0 * tmp[r + 2])
-        * (1.0 / 256.0);
+// The horizontal pass over tmp (side − 4 rows of `side`) of invocation `lid`'s run: its row,
+// first output column and end, and the five taps at the run's start.
+fn horizontal_run(side: i32, lid: i32) -> vec3<i32> {
+    return run_of(side - 4, side - 4, lid);
 }
 
 fn blur_a_to_b(side: i32, lid: i32) {
     vertical_from_a(side, lid);
-    for (var i = lid; i < (side - 4) * (side - 4); i += 256) {
-        buf_b[i] = horizontal(side, i);
+    let out = side - 4;
+    let run = horizontal_run(side, lid);
+    if run.y < run.z {
+        let t = run.x * side;
+        var v0 = tmp[t + run.y];
+        var v1 = tmp[t + run.y + 1];
+        var v2 = tmp[t + run.y + 2];
+        var v3 = tmp[t + run.y + 3];
+        for (var c = run.y; c < run.z; c++) {
+            let v4 = tmp[t + c + 4];
+            buf_b[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+        }
     }
     workgroupBarrier();
 }
 
 fn blur_b_to_a(side: i32, lid: i32) {
     vertical_from_b(side, lid);
-    for (var i = lid; i < (side - 4) * (side - 4); i += 256) {
-        buf_a[i] = horizontal(side, i);
+    let out = side - 4;
+    let run = horizontal_run(side, lid);
+    if run.y < run.z {
+        let t = run.x * side;
+        var v0 = tmp[t + run.y];
+        var v1 = tmp[t + run.y + 1];
+        var v2 = tmp[t + run.y + 2];
+        var v3 = tmp[t + run.y + 3];
+        for (var c = run.y; c < run.z; c++) {
+            let v4 = tmp[t + c + 4];
+            buf_a[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+        }
     }
     workgroupBarrier();
 }
 
 fn blur_b_to_c(side: i32, lid: i32) {
     vertical_from_b(side, lid);
-    for (var i = lid; i < (side - 4) * (side - 4); i += 256) {
-        buf_c[i] = horizontal(side, i);
+    let out = side - 4;
+    let run = horizontal_run(side, lid);
+    if run.y < run.z {
+        let t = run.x * side;
+        var v0 = tmp[t + run.y];
+        var v1 = tmp[t + run.y + 1];
+        var v2 = tmp[t + run.y + 2];
+        var v3 = tmp[t + run.y + 3];
+        for (var c = run.y; c < run.z; c++) {
+            let v4 = tmp[t + c + 4];
+            buf_c[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+        }
     }
     workgroupBarrier();
 }

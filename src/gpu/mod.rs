@@ -34,7 +34,7 @@ pub use submit::HostTimes;
 use uniforms::CHUNK;
 
 /// Compiled sums pipelines by (mask table, band reads); an empty table is the generic kernel.
-type SumsCache = Vec<((Vec<[i32; 4]>, plan::BandReads), wgpu::ComputePipeline)>;
+type SumsCache = Vec<((Vec<[i32; 4]>, plan::BandReads), Vec<wgpu::ComputePipeline>)>;
 
 /// Largest batch one plan takes; longer batches are processed in chunks of this size.
 pub const DEFAULT_MAX_BATCH: usize = 64;
@@ -142,14 +142,14 @@ impl GpuContext {
             .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))
     }
 
-    /// The `tile_sums` pipeline for a mask table, compiled once per table; `None` for the
-    /// generic, table-driven kernel.
-    fn sums_pipeline(
+    /// The `tile_sums` pipelines for a mask table, one per chunk of CHUNK masks, compiled once
+    /// per table; `None` for the generic, table-driven kernel (one pipeline for every chunk).
+    fn sums_pipelines(
         &self,
         masks: Option<&[[i32; 4]]>,
         radius: usize,
         reads: plan::BandReads,
-    ) -> wgpu::ComputePipeline {
+    ) -> Vec<wgpu::ComputePipeline> {
         let key = (
             match masks {
                 Some(m) => m.to_vec(),
@@ -175,25 +175,35 @@ impl GpuContext {
                 label: Some("autocorr.wgsl (specialised)"),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             });
-        let p = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("tile_sums"),
-                layout: None,
-                module: &module,
-                entry_point: Some("tile_sums"),
-                compilation_options: wgpu::PipelineCompilationOptions {
-                    constants: &[
-                        ("ZERO_BORDER", reads.zero_border as u8 as f64),
-                        ("DIFFERENCE", reads.difference as u8 as f64),
-                        ("CENTRED", reads.centred as u8 as f64),
-                    ],
-                    zero_initialize_workgroup_memory: true,
-                },
-                cache: None,
-            });
-        cache.push((key, p.clone()));
-        p
+        // The generic kernel takes the chunk from the dispatch (CHUNK_ID = NONE).
+        let chunks: Vec<u32> = match masks {
+            Some(m) => (0..(m.len() as u32).div_ceil(CHUNK)).collect(),
+            None => vec![uniforms::NONE],
+        };
+        let pipelines: Vec<_> = chunks
+            .iter()
+            .map(|&chunk| {
+                self.device
+                    .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                        label: Some("tile_sums"),
+                        layout: None,
+                        module: &module,
+                        entry_point: Some("tile_sums"),
+                        compilation_options: wgpu::PipelineCompilationOptions {
+                            constants: &[
+                                ("ZERO_BORDER", reads.zero_border as u8 as f64),
+                                ("DIFFERENCE", reads.difference as u8 as f64),
+                                ("CENTRED", reads.centred as u8 as f64),
+                                ("CHUNK_ID", chunk as f64),
+                            ],
+                            zero_initialize_workgroup_memory: true,
+                        },
+                        cache: None,
+                    })
+            })
+            .collect();
+        cache.push((key, pipelines.clone()));
+        pipelines
     }
 
     fn pipelines(&self) -> Arc<Pipelines> {
@@ -396,7 +406,8 @@ pub(crate) fn check_size(device: &wgpu::Device, what: &str, bytes: u64) -> Resul
 pub struct GpuExtractor {
     ctx: Arc<GpuContext>,
     pipelines: Arc<Pipelines>,
-    tile_sums: wgpu::ComputePipeline,
+    /// One per mask chunk (specialised) or one for all (generic).
+    tile_sums: Vec<wgpu::ComputePipeline>,
     specialised: bool,
     config: FeatureConfig,
     max_batch: usize,
@@ -433,7 +444,7 @@ impl GpuExtractor {
         check_limits(&ctx.device)?;
         let pipelines = ctx.pipelines();
         let rows = plan::mask_rows(config);
-        let tile_sums = ctx.sums_pipeline(
+        let tile_sums = ctx.sums_pipelines(
             specialised.then_some(&rows[..]),
             config.grid.radius(),
             plan::BandReads::of(config),

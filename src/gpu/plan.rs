@@ -7,9 +7,13 @@ use crate::config::{Border, FeatureConfig, FeatureKind, Filter, Intensity, Scale
 use crate::masks::window_index;
 use crate::spec::FeatureSpec;
 
-/// Pixels per workgroup of the sums: 64 per invocation (each adds its share in f32, the
+/// Pixels per mean tile of the sums: 64 per invocation (each adds its share in f32, the
 /// workgroup's tree adds the shares, the host adds the tiles in f64).
 pub const TILE_PIXELS: u32 = WG * 64;
+
+/// Rows of a mask tile (WG columns): each invocation walks this many reference points down its
+/// column, the window's first 2r rows loaded once per walk.
+pub const TILE_ROWS: u32 = 64;
 
 /// Side of an octave kernel's tile (`shaders/octave.wgsl`'s `T`).
 pub const OCTAVE_TILE: u32 = 32;
@@ -247,10 +251,10 @@ impl Layout {
                 Border::Zero => (0, 0, w, h),
             };
             let first_tile = tiles.len() as u32;
-            push_tiles(&mut tiles, i as u32, (rw * rh) as u32);
+            push_mask_tiles(&mut tiles, i as u32, rw as u32, rh as u32);
             let first_mtile = mtiles.len() as u32;
             if use_mean {
-                push_tiles(&mut mtiles, i as u32, (w * h) as u32);
+                push_mean_tiles(&mut mtiles, i as u32, (w * h) as u32);
             }
             bands.push(Band {
                 a,
@@ -293,17 +297,21 @@ impl Layout {
     }
 }
 
-fn push_tiles(tiles: &mut Vec<Tile>, band: u32, count: u32) {
-    let mut start = 0;
-    while start < count {
-        let n = TILE_PIXELS.min(count - start);
-        tiles.push(Tile {
-            band,
-            start,
-            count: n,
-            pad: 0,
-        });
-        start += n;
+/// Blocks of WG columns by up to TILE_ROWS rows covering a reference region of rw x rh.
+fn push_mask_tiles(tiles: &mut Vec<Tile>, band: u32, rw: u32, rh: u32) {
+    for y in (0..rh).step_by(TILE_ROWS as usize) {
+        for x in (0..rw).step_by(WG as usize) {
+            let n = TILE_ROWS.min(rh - y);
+            tiles.push(Tile { band, x, y, n });
+        }
+    }
+}
+
+/// Runs of TILE_PIXELS pixels covering a band of `count` pixels.
+fn push_mean_tiles(tiles: &mut Vec<Tile>, band: u32, count: u32) {
+    for x in (0..count).step_by(TILE_PIXELS as usize) {
+        let n = TILE_PIXELS.min(count - x);
+        tiles.push(Tile { band, x, y: 0, n });
     }
 }
 

@@ -45,22 +45,34 @@ fn replace_block(src: &str, marker: &str, code: &str) -> String {
 }
 
 /// `autocorr.wgsl` specialised for one mask table (rows of (order, i1, i2, 0) as the plan
-/// builds them) and window radius: the window loads and the products of every chunk become
+/// builds them) and window radius: the window loads and slides and the products of every chunk become
 /// straight-line code with constant indices, the form GPUs keep in registers. The generic
 /// loops it replaces compute the same sums (the GPU tests run the specialised form).
 pub fn autocorr_for(masks: &[[i32; 4]], radius: usize) -> String {
     use std::fmt::Write;
     let r = radius as i32;
     let side = 2 * r + 1;
+    // The window's first 2r rows (for the centre one row up), then the slide to the next row.
     let mut window = String::new();
-    for dy in -r..=r {
+    for dy in -r..r {
         for dx in -r..=r {
             let _ = writeln!(
                 window,
                 "    (*win)[{}] = band_value(bd, frame, y + ({dy}), x + ({dx}), mean);",
-                (dy + r) * side + dx + r
+                (dy + r + 1) * side + dx + r
             );
         }
+    }
+    let mut slide = String::new();
+    for i in 0..2 * r * side {
+        let _ = writeln!(slide, "    (*win)[{i}] = (*win)[{}];", i + side);
+    }
+    for dx in -r..=r {
+        let _ = writeln!(
+            slide,
+            "    (*win)[{}] = band_value(bd, frame, y + ({r}), x + ({dx}), mean);",
+            2 * r * side + dx + r
+        );
     }
     let centre = r * side + r;
     let mut code = String::new();
@@ -88,5 +100,6 @@ pub fn autocorr_for(masks: &[[i32; 4]], radius: usize) -> String {
     let _ = writeln!(code, "        default: {{}}");
     let _ = writeln!(code, "    }}");
     let src = replace_block(AUTOCORR, "GENERIC WINDOW", &window);
+    let src = replace_block(&src, "GENERIC SLIDE", &slide);
     replace_block(&src, "GENERIC MASKS", &code)
 }

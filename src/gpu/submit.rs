@@ -67,7 +67,8 @@ pub(super) struct GpuPlan {
     /// The input kind octave 0's uniform holds now.
     kind: u32,
     op_groups: Vec<(OpKind, wgpu::BindGroup)>,
-    g_tile_sums: wgpu::BindGroup,
+    /// One per `tile_sums` pipeline (auto layouts differ per pipeline).
+    g_tile_sums: Vec<wgpu::BindGroup>,
     g_tile_means: Option<wgpu::BindGroup>,
     g_reduce_means: Option<wgpu::BindGroup>,
     /// Timestamps: (query set, resolve buffer, pass names) when the device has them.
@@ -113,7 +114,7 @@ impl GpuPlan {
     pub fn new(
         ctx: &GpuContext,
         p: &Pipelines,
-        tile_sums: &wgpu::ComputePipeline,
+        tile_sums: &[wgpu::ComputePipeline],
         specialised: bool,
         spec: FeatureSpec,
         batch: usize,
@@ -123,9 +124,8 @@ impl GpuPlan {
         let max_dim = device.limits().max_compute_workgroups_per_dimension;
         if layout.num_tiles.max(layout.num_mtiles) > max_dim || batch as u32 > max_dim {
             return Err(Error::Gpu(format!(
-                "{} tiles of {} pixels exceed the device's {} workgroups per dimension",
-                layout.num_tiles,
-                super::plan::TILE_PIXELS,
+                "{} tiles exceed the device's {} workgroups per dimension",
+                layout.num_tiles.max(layout.num_mtiles),
                 max_dim
             )));
         }
@@ -308,7 +308,10 @@ impl GpuPlan {
             // Only the generic kernel reads the table from a buffer.
             entries.push((4, masks.as_entire_binding()));
         }
-        let g_tile_sums = bind(device, tile_sums, &entries);
+        let g_tile_sums = tile_sums
+            .iter()
+            .map(|t| bind(device, t, &entries))
+            .collect();
         let (g_tile_means, g_reduce_means) = match layout.use_mean {
             true => (
                 Some(bind(
@@ -368,7 +371,7 @@ impl GpuPlan {
         self.layout.octaves.len()
             + self.layout.ops.len()
             + if self.layout.use_mean { 2 } else { 0 }
-            + 1
+            + self.g_tile_sums.len()
     }
 
     /// The input kind of a batch: packed 8- or 16-bit for the fused path when every frame is
@@ -413,7 +416,7 @@ impl GpuPlan {
         &mut self,
         ctx: &GpuContext,
         p: &Pipelines,
-        tile_sums: &wgpu::ComputePipeline,
+        tile_sums: &[wgpu::ComputePipeline],
         frames: &[Frame],
         start: usize,
     ) -> Result<usize> {
@@ -560,11 +563,15 @@ impl GpuPlan {
                 cp.dispatch_workgroups(nb, nf, 1);
             });
         }
-        let (tiles, chunks) = (self.layout.num_tiles, self.layout.chunks);
+        // A pipeline per chunk (one dispatch each), or the generic one over all chunks (z).
+        let tiles = self.layout.num_tiles;
+        let z = self.layout.chunks / tile_sums.len() as u32;
         pass(&mut enc, &mut |cp| {
-            cp.set_pipeline(tile_sums);
-            cp.set_bind_group(0, &self.g_tile_sums, &[]);
-            cp.dispatch_workgroups(tiles, nf, chunks);
+            for (t, g) in tile_sums.iter().zip(&self.g_tile_sums) {
+                cp.set_pipeline(t);
+                cp.set_bind_group(0, g, &[]);
+                cp.dispatch_workgroups(tiles, nf, z);
+            }
         });
         let nm = self.layout.masks.len();
         let bytes = (frames.len() * self.layout.num_tiles as usize * nm * 4) as u64;

@@ -72,6 +72,13 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                 // Straight-line code: one accumulation per mask, no table reads.
                 assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
                 assert!(!src.contains("masks[m0 + m]"), "{name}");
+                // One window row loaded per step of the walk, 2r rows before it.
+                let side = 2 * grid.radius() + 1;
+                assert_eq!(
+                    src.matches("band_value(bd, frame, y + (").count(),
+                    side * side,
+                    "{name}"
+                );
             }
         }
     }

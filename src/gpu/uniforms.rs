@@ -81,9 +81,12 @@ pub struct Band {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct Tile {
     pub band: u32,
-    pub start: u32,
-    pub count: u32,
-    pub pad: u32,
+    /// Mask tile: first column of the reference region; mean tile: first pixel (row-major).
+    pub x: u32,
+    /// Mask tile: first row of the reference region; mean tile: 0.
+    pub y: u32,
+    /// Mask tile: rows; mean tile: pixels.
+    pub n: u32,
 }
 
 /// `NONE` of `autocorr.wgsl`: a band that is one plane, not a difference.
