@@ -3,9 +3,11 @@
 // octave's two bands and the next octave's input:
 //
 //   E = B∗I (octave 0; later octaves read E as the octave before wrote it), O = B∗E,
-//   T = B∗O, H = B∗T; laplace bands E − O and O − H, gauss bands E and O; E_next = H decimated.
+//   H = B∗B∗O; laplace bands E − O and O − H, gauss bands E and O; E_next = H decimated.
 //
-// The twin of the CPU's streamed engine (src/cpu/stream.rs), stage for stage. Borders are
+// The twin of the CPU's streamed engine (src/cpu/stream.rs), stage for stage, but for H: the
+// CPU forms T = B∗O and H = B∗T, this kernel H by the 9-tap B∗B in one pass (equal but for
+// rounding: the GPU agrees with the CPU within SPEC §3's tolerance, not bit for bit). Borders are
 // reflect-101 (the mirror without repeating the edge): the tile's halo is loaded with mirrored
 // coordinates, and since B is symmetric every stage computed on the mirrored halo equals the
 // stage's mirror, so the halo of each stage is right too. Octave 0 reads the frame from the
@@ -46,7 +48,7 @@ struct OctaveOp {
 @group(0) @binding(2) var<storage, read> input: array<u32>;
 @group(0) @binding(3) var<storage, read> lut: array<f32>;
 
-// I (48²), then O (40²); E (44²), then T (36²); H (32²); a vertical pass (at most 44 x 48).
+// I (48²), then O (40²); E (44²); H (32²); a vertical pass (at most 44 x 48).
 // 29.5 KiB in all (lavapipe allows 32).
 var<workgroup> buf_a: array<f32, 2304>;
 var<workgroup> buf_b: array<f32, 1936>;
@@ -103,8 +105,8 @@ fn source(frame: u32, x: i32, y: i32) -> f32 {
 // so each input is read about 1.5 times instead of five (on lavapipe every workgroup-memory
 // access is a per-lane scalar load; on a GPU, consecutive invocations take consecutive columns
 // or rows). A macro-like set (no branch on the buffers inside the loops: on devices that run a
-// workgroup's invocations as vector lanes a switch costs every case): buf_a → buf_b,
-// buf_b → buf_a, buf_b → buf_c. The barriers are in uniform control flow.
+// workgroup's invocations as vector lanes a switch costs every case): buf_a → buf_b and
+// buf_b → buf_a. The barriers are in uniform control flow.
 
 // The run of invocation `lid` among `lines` lines of `len` outputs: (line, first, end).
 fn run_of(lines: i32, len: i32, lid: i32) -> vec3<i32> {
@@ -206,23 +208,62 @@ fn blur_b_to_a(side: i32, lid: i32) {
     workgroupBarrier();
 }
 
-fn blur_b_to_c(side: i32, lid: i32) {
-    vertical_from_b(side, lid);
-    let out = side - 4;
-    let run = horizontal_run(side, lid);
-    if run.y < run.z {
-        let t = run.x * side;
-        var v0 = tmp[t + run.y];
-        var v1 = tmp[t + run.y + 1];
-        var v2 = tmp[t + run.y + 2];
-        var v3 = tmp[t + run.y + 3];
-        for (var c = run.y; c < run.z; c++) {
-            let v4 = tmp[t + c + 4];
-            buf_c[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
+// H = B∗(B∗O) in one pass: buf_a (side `side`) → buf_c (side − 8) by the 9-tap binomial
+// B∗B = [1 8 28 56 70 56 28 8 1] / 256², vertical into `tmp`, then horizontal, one exact
+// 1/65536 at the end (T = B∗O is never formed: one pass fewer through workgroup memory).
+fn taps9(v0: f32, v1: f32, v2: f32, v3: f32, v4: f32, v5: f32, v6: f32, v7: f32, v8: f32) -> f32 {
+    return (v0 + v8) + 8.0 * (v1 + v7) + 28.0 * (v2 + v6) + 56.0 * (v3 + v5) + 70.0 * v4;
+}
+
+fn blur2_a_to_c(side: i32, lid: i32) {
+    let out = side - 8;
+    let vr = run_of(side, out, lid);
+    if vr.y < vr.z {
+        let c = vr.x;
+        var v0 = buf_a[vr.y * side + c];
+        var v1 = buf_a[(vr.y + 1) * side + c];
+        var v2 = buf_a[(vr.y + 2) * side + c];
+        var v3 = buf_a[(vr.y + 3) * side + c];
+        var v4 = buf_a[(vr.y + 4) * side + c];
+        var v5 = buf_a[(vr.y + 5) * side + c];
+        var v6 = buf_a[(vr.y + 6) * side + c];
+        var v7 = buf_a[(vr.y + 7) * side + c];
+        for (var r = vr.y; r < vr.z; r++) {
+            let v8 = buf_a[(r + 8) * side + c];
+            tmp[r * side + c] = taps9(v0, v1, v2, v3, v4, v5, v6, v7, v8);
             v0 = v1;
             v1 = v2;
             v2 = v3;
             v3 = v4;
+            v4 = v5;
+            v5 = v6;
+            v6 = v7;
+            v7 = v8;
+        }
+    }
+    workgroupBarrier();
+    let hr = run_of(out, out, lid);
+    if hr.y < hr.z {
+        let t = hr.x * side;
+        var v0 = tmp[t + hr.y];
+        var v1 = tmp[t + hr.y + 1];
+        var v2 = tmp[t + hr.y + 2];
+        var v3 = tmp[t + hr.y + 3];
+        var v4 = tmp[t + hr.y + 4];
+        var v5 = tmp[t + hr.y + 5];
+        var v6 = tmp[t + hr.y + 6];
+        var v7 = tmp[t + hr.y + 7];
+        for (var c = hr.y; c < hr.z; c++) {
+            let v8 = tmp[t + c + 8];
+            buf_c[hr.x * out + c] = taps9(v0, v1, v2, v3, v4, v5, v6, v7, v8) * (1.0 / 65536.0);
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+            v4 = v5;
+            v5 = v6;
+            v6 = v7;
+            v7 = v8;
         }
     }
     workgroupBarrier();
@@ -239,7 +280,7 @@ fn octave(
     let h = i32(op.h);
     let x0 = i32(wid.x) * T;
     let y0 = i32(wid.y) * T;
-    // Load the source with its halo: I with 8 (then E = B∗I into buf_b, side 28), or E with
+    // Load the source with its halo: I with 8 (then E = B∗I into buf_b, side 44), or E with
     // 6 straight into buf_b.
     if op.blur_first != 0u {
         for (var i = lid; i < S * S; i += 256) {
@@ -284,9 +325,8 @@ fn octave(
         return;
     }
     workgroupBarrier();
-    // T = B∗O: buf_b (side 36, halo 2). H = B∗T: buf_c (side 32).
-    blur_a_to_b(S - 8, lid);
-    blur_b_to_c(S - 12, lid);
+    // H = B∗B∗O: buf_c (side 32).
+    blur2_a_to_c(S - 8, lid);
     for (var k = 0; k < 4; k++) {
         let idx = lid + 256 * k;
         let tx = idx % T;
