@@ -1,6 +1,6 @@
 // One octave of the half-octave pyramid (SPEC §2.2) in one dispatch: a workgroup makes a
-// 32x32 tile of the octave's grid (each of its 256 invocations four outputs), every blur of the octave in workgroup memory, and writes the
-// octave's two bands and the next octave's input:
+// 32x32 tile of the octave's grid (each of its 256 invocations four outputs), every blur of the
+// octave in workgroup memory, and writes the octave's two bands and the next octave's input:
 //
 //   E = B∗I (octave 0; later octaves read E as the octave before wrote it), O = B∗E,
 //   H = B∗B∗O; laplace bands E − O and O − H, gauss bands E and O; E_next = H decimated.
@@ -8,8 +8,8 @@
 // The twin of the CPU's streamed engine (src/cpu/stream.rs), stage for stage, but for H: the
 // CPU forms T = B∗O and H = B∗T, this kernel H by the 9-tap B∗B in one pass (equal but for
 // rounding: the GPU agrees with the CPU within SPEC §3's tolerance, not bit for bit). Borders are
-// reflect-101 (the mirror without repeating the edge): the tile's halo is loaded with mirrored
-// coordinates, and since B is symmetric every stage computed on the mirrored halo equals the
+// reflect-101 (the mirror without repeating the edge): the tile's halo is read with mirrored
+// coordinates (by the first vertical pass, straight from the source), and since B is symmetric every stage computed on the mirrored halo equals the
 // stage's mirror, so the halo of each stage is right too. Octave 0 reads the frame from the
 // input buffer as the camera gave it: f32 bits, or 8- or 16-bit values packed four or two to a
 // word, turned into f32 by a table the host fills with (v / 255) and (v / 65535) as f64 then
@@ -48,9 +48,9 @@ struct OctaveOp {
 @group(0) @binding(2) var<storage, read> input: array<u32>;
 @group(0) @binding(3) var<storage, read> lut: array<f32>;
 
-// I (48²), then O (40²); E (44²); H (32²); a vertical pass (at most 44 x 48).
-// 29.5 KiB in all (lavapipe allows 32).
-var<workgroup> buf_a: array<f32, 2304>;
+// O (40²); E (44², octave 0); H (32²); a vertical pass (at most 44 x 48). 26 KiB in all
+// (lavapipe allows 32).
+var<workgroup> buf_a: array<f32, 1600>;
 var<workgroup> buf_b: array<f32, 1936>;
 var<workgroup> buf_c: array<f32, 1024>;
 var<workgroup> tmp: array<f32, 2112>;
@@ -105,8 +105,8 @@ fn source(frame: u32, x: i32, y: i32) -> f32 {
 // so each input is read about 1.5 times instead of five (on lavapipe every workgroup-memory
 // access is a per-lane scalar load; on a GPU, consecutive invocations take consecutive columns
 // or rows). A macro-like set (no branch on the buffers inside the loops: on devices that run a
-// workgroup's invocations as vector lanes a switch costs every case): buf_a → buf_b and
-// buf_b → buf_a. The barriers are in uniform control flow.
+// workgroup's invocations as vector lanes a switch costs every case). The barriers are in
+// uniform control flow.
 
 // The run of invocation `lid` among `lines` lines of `len` outputs: (line, first, end).
 fn run_of(lines: i32, len: i32, lid: i32) -> vec3<i32> {
@@ -118,16 +118,22 @@ fn run_of(lines: i32, len: i32, lid: i32) -> vec3<i32> {
     return vec3<i32>(line, first, end);
 }
 
-fn vertical_from_a(side: i32, lid: i32) {
+// The first vertical pass straight from the source (I, or E of a later octave), with mirrored
+// coordinates: the stage of side `side` around the tile (x0, y0 its corner) is never copied
+// into workgroup memory.
+fn vertical_from_source(frame: u32, x0: i32, y0: i32, side: i32, lid: i32) {
+    let w = i32(op.w);
+    let h = i32(op.h);
     let run = run_of(side, side - 4, lid);
     if run.y < run.z {
         let c = run.x;
-        var v0 = buf_a[run.y * side + c];
-        var v1 = buf_a[(run.y + 1) * side + c];
-        var v2 = buf_a[(run.y + 2) * side + c];
-        var v3 = buf_a[(run.y + 3) * side + c];
+        let x = mirror(x0 + c, w);
+        var v0 = source(frame, x, mirror(y0 + run.y, h));
+        var v1 = source(frame, x, mirror(y0 + run.y + 1, h));
+        var v2 = source(frame, x, mirror(y0 + run.y + 2, h));
+        var v3 = source(frame, x, mirror(y0 + run.y + 3, h));
         for (var r = run.y; r < run.z; r++) {
-            let v4 = buf_a[(r + 4) * side + c];
+            let v4 = source(frame, x, mirror(y0 + r + 4, h));
             tmp[r * side + c] = v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2;
             v0 = v1;
             v1 = v2;
@@ -158,38 +164,10 @@ fn vertical_from_b(side: i32, lid: i32) {
     workgroupBarrier();
 }
 
-// The horizontal pass over tmp (side − 4 rows of `side`) of invocation `lid`'s run: its row,
-// first output column and end, and the five taps at the run's start.
-fn horizontal_run(side: i32, lid: i32) -> vec3<i32> {
-    return run_of(side - 4, side - 4, lid);
-}
-
-fn blur_a_to_b(side: i32, lid: i32) {
-    vertical_from_a(side, lid);
+// The horizontal pass over tmp (side − 4 rows of `side`) into a stage of side − 4.
+fn horizontal_to_a(side: i32, lid: i32) {
     let out = side - 4;
-    let run = horizontal_run(side, lid);
-    if run.y < run.z {
-        let t = run.x * side;
-        var v0 = tmp[t + run.y];
-        var v1 = tmp[t + run.y + 1];
-        var v2 = tmp[t + run.y + 2];
-        var v3 = tmp[t + run.y + 3];
-        for (var c = run.y; c < run.z; c++) {
-            let v4 = tmp[t + c + 4];
-            buf_b[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
-            v0 = v1;
-            v1 = v2;
-            v2 = v3;
-            v3 = v4;
-        }
-    }
-    workgroupBarrier();
-}
-
-fn blur_b_to_a(side: i32, lid: i32) {
-    vertical_from_b(side, lid);
-    let out = side - 4;
-    let run = horizontal_run(side, lid);
+    let run = run_of(out, out, lid);
     if run.y < run.z {
         let t = run.x * side;
         var v0 = tmp[t + run.y];
@@ -199,6 +177,27 @@ fn blur_b_to_a(side: i32, lid: i32) {
         for (var c = run.y; c < run.z; c++) {
             let v4 = tmp[t + c + 4];
             buf_a[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
+            v0 = v1;
+            v1 = v2;
+            v2 = v3;
+            v3 = v4;
+        }
+    }
+    workgroupBarrier();
+}
+
+fn horizontal_to_b(side: i32, lid: i32) {
+    let out = side - 4;
+    let run = run_of(out, out, lid);
+    if run.y < run.z {
+        let t = run.x * side;
+        var v0 = tmp[t + run.y];
+        var v1 = tmp[t + run.y + 1];
+        var v2 = tmp[t + run.y + 2];
+        var v3 = tmp[t + run.y + 3];
+        for (var c = run.y; c < run.z; c++) {
+            let v4 = tmp[t + c + 4];
+            buf_b[run.x * out + c] = (v0 + v4 + 4.0 * (v1 + v3) + 6.0 * v2) * (1.0 / 256.0);
             v0 = v1;
             v1 = v2;
             v2 = v3;
@@ -280,27 +279,16 @@ fn octave(
     let h = i32(op.h);
     let x0 = i32(wid.x) * T;
     let y0 = i32(wid.y) * T;
-    // Load the source with its halo: I with 8 (then E = B∗I into buf_b, side 44), or E with
-    // 6 straight into buf_b.
+    // E (side 44, halo 6): B∗I from the source's 48² around the tile into buf_b (octave 0), or
+    // read from the source where needed (later octaves). O = B∗E: buf_a (side 40, halo 4).
     if op.blur_first != 0u {
-        for (var i = lid; i < S * S; i += 256) {
-            let y = mirror(y0 - 8 + i / S, h);
-            let x = mirror(x0 - 8 + i % S, w);
-            buf_a[i] = source(frame, x, y);
-        }
-        workgroupBarrier();
-        blur_a_to_b(S, lid);
+        vertical_from_source(frame, x0 - 8, y0 - 8, S, lid);
+        horizontal_to_b(S, lid);
+        vertical_from_b(S - 4, lid);
     } else {
-        let side = S - 4;
-        for (var i = lid; i < side * side; i += 256) {
-            let y = mirror(y0 - 6 + i / side, h);
-            let x = mirror(x0 - 6 + i % side, w);
-            buf_b[i] = source(frame, x, y);
-        }
-        workgroupBarrier();
+        vertical_from_source(frame, x0 - 6, y0 - 6, S - 4, lid);
     }
-    // E: buf_b (side 44, halo 6). O = B∗E: buf_a (side 40, halo 4).
-    blur_b_to_a(S - 4, lid);
+    horizontal_to_a(S - 4, lid);
     let base = frame * op.frame_stride;
     let wide = op.band_b != NONE || op.next != NONE;
     var o_kept: array<f32, 4>;
@@ -310,10 +298,15 @@ fn octave(
         let ty = idx / T;
         let x = x0 + tx;
         let y = y0 + ty;
-        let e = buf_b[(ty + 6) * (S - 4) + tx + 6];
         let o = buf_a[(ty + 4) * (S - 8) + tx + 4];
         o_kept[k] = o;
         if x < w && y < h {
+            var e: f32;
+            if op.blur_first != 0u {
+                e = buf_b[(ty + 6) * (S - 4) + tx + 6];
+            } else {
+                e = source(frame, x, y);
+            }
             var a = e;
             if op.laplace != 0u {
                 a = e - o;
@@ -324,8 +317,7 @@ fn octave(
     if !wide {
         return;
     }
-    workgroupBarrier();
-    // H = B∗B∗O: buf_c (side 32).
+    // H = B∗B∗O (no barrier: the loop above only read buf_a and buf_b): buf_c (side 32).
     blur2_a_to_c(S - 8, lid);
     for (var k = 0; k < 4; k++) {
         let idx = lid + 256 * k;
