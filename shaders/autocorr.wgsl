@@ -99,7 +99,7 @@ fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
 // The window's rows 1 ..= 2r for the centre (y − 1, x): band rows y − r .. y + r − 1, row-major
 // (the host may replace the loop by straight-line loads for its radius, like `accumulate`).
 fn load_window(
-    win: ptr<function, array<f32, 25>>,
+    win: ptr<function, array<f32, 36>>,
     bd: Band,
     frame: u32,
     y: i32,
@@ -120,7 +120,7 @@ fn load_window(
 // Moves the window down one row to the centre (y, x): rows 1 ..= 2r up by one, band row y + r
 // loaded as the last.
 fn slide_window(
-    win: ptr<function, array<f32, 25>>,
+    win: ptr<function, array<f32, 36>>,
     bd: Band,
     frame: u32,
     y: i32,
@@ -144,7 +144,7 @@ fn slide_window(
 // replaces the block between the BEGIN/END markers with straight-line code generated from the
 // same table (src/gpu/shaders.rs), so the window and the sums stay in registers.
 fn accumulate(
-    win: ptr<function, array<f32, 25>>,
+    win: ptr<function, array<f32, 36>>,
     acc: ptr<function, array<f32, CHUNK>>,
     chunk: u32,
     m0: u32,
@@ -169,6 +169,32 @@ fn accumulate(
     // END GENERIC MASKS
 }
 
+// The walk down one column over n reference points from the centre (y, x), the window's first
+// rows loaded. The generic form slides one row per point; the host's specialised form (like
+// `accumulate`) slides several rows per step and adds their products to each sum at once.
+fn walk(
+    win: ptr<function, array<f32, 36>>,
+    acc: ptr<function, array<f32, CHUNK>>,
+    bd: Band,
+    frame: u32,
+    y: i32,
+    x: i32,
+    mean: f32,
+    n: i32,
+    chunk: u32,
+    m0: u32,
+    mcount: u32,
+) {
+    // BEGIN GENERIC WALK
+    let r = p.radius;
+    let centre = r * (2 * r + 1) + r;
+    for (var k = 0; k < n; k++) {
+        slide_window(win, bd, frame, y + k, x, mean, r);
+        accumulate(win, acc, chunk, m0, mcount, centre);
+    }
+    // END GENERIC WALK
+}
+
 @compute @workgroup_size(64, 1, 1)
 fn tile_sums(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -184,19 +210,14 @@ fn tile_sums(
     let chunk = select(CHUNK_ID, wid.z, CHUNK_ID == NONE);
     let m0 = chunk * CHUNK;
     let mcount = min(CHUNK, p.masks - m0);
-    let r = p.radius;
-    let centre = r * (2 * r + 1) + r;
     var acc: array<f32, CHUNK>;
     // Consecutive invocations on consecutive columns, so a row's loads are contiguous.
     if tile.x + lid < bd.rw {
         let x = i32(bd.x0 + tile.x + lid);
         let y = i32(bd.y0 + tile.y);
-        var win: array<f32, 25>;
-        load_window(&win, bd, frame, y, x, mean, r);
-        for (var k = 0; k < i32(tile.n); k++) {
-            slide_window(&win, bd, frame, y + k, x, mean, r);
-            accumulate(&win, &acc, chunk, m0, mcount, centre);
-        }
+        var win: array<f32, 36>;
+        load_window(&win, bd, frame, y, x, mean, p.radius);
+        walk(&win, &acc, bd, frame, y, x, mean, i32(tile.n), chunk, m0, mcount);
     }
     for (var m = 0u; m < CHUNK; m++) {
         shared_sums[lid * SUMS_STRIDE + m] = acc[m];

@@ -44,62 +44,104 @@ fn replace_block(src: &str, marker: &str, code: &str) -> String {
     format!("{}{}{}", &src[..i], code, &src[j..])
 }
 
+/// Reference points per step of the specialised sums kernel's walk for a window radius: their
+/// products are added to each sum at once (one update of a sum per step: lavapipe keeps a
+/// loop's carried values in memory). Four for 3x3, two for 5x5, whose window and products of
+/// more points would not stay in a GPU's registers next to its 40 sums.
+pub fn step_rows(radius: usize) -> i32 {
+    if radius <= 1 {
+        4
+    } else {
+        2
+    }
+}
+
 /// `autocorr.wgsl` specialised for one mask table (rows of (order, i1, i2, 0) as the plan
-/// builds them) and window radius: the window loads and slides and the products of every chunk become
-/// straight-line code with constant indices, the form GPUs keep in registers. The generic
-/// loops it replaces compute the same sums (the GPU tests run the specialised form).
+/// builds them) and window radius: the walk down a column becomes straight-line code with
+/// constant indices, the form GPUs keep in registers — per step `step_rows` new window rows
+/// loaded, the rows above moved up, and every mask's products of the step's points added to
+/// its sum. The generic loops it replaces compute the same sums (one point per step, the
+/// table read from a buffer; the GPU tests run both).
 pub fn autocorr_for(masks: &[[i32; 4]], radius: usize) -> String {
     use std::fmt::Write;
     let r = radius as i32;
     let side = 2 * r + 1;
-    // The window's first 2r rows (for the centre one row up), then the slide to the next row.
+    let rows = step_rows(radius);
+    // After a step's slide, window row j is band row y + k − r + j (j < 2r + rows): the points
+    // of the step are the centres y + k + q, q < rows, on window rows q ..= q + 2r.
+    // Before the first step: rows `rows` .. `rows` + 2r − 1 hold band rows y − r .. y + r − 1.
     let mut window = String::new();
-    for dy in -r..r {
+    for j in 0..2 * r {
         for dx in -r..=r {
             let _ = writeln!(
                 window,
-                "    (*win)[{}] = band_value(bd, frame, y + ({dy}), x + ({dx}), mean);",
-                (dy + r + 1) * side + dx + r
+                "    (*win)[{}] = band_value(bd, frame, y + ({}), x + ({dx}), mean);",
+                (rows + j) * side + dx + r,
+                j - r
             );
         }
     }
-    let mut slide = String::new();
+    let mut walk = String::new();
+    let _ = writeln!(walk, "    for (var k = 0; k < n; k += {rows}) {{");
     for i in 0..2 * r * side {
-        let _ = writeln!(slide, "    (*win)[{i}] = (*win)[{}];", i + side);
+        let _ = writeln!(walk, "        (*win)[{i}] = (*win)[{}];", i + rows * side);
     }
-    for dx in -r..=r {
-        let _ = writeln!(
-            slide,
-            "    (*win)[{}] = band_value(bd, frame, y + ({r}), x + ({dx}), mean);",
-            2 * r * side + dx + r
-        );
+    for j in 2 * r..2 * r + rows {
+        for dx in -r..=r {
+            let _ = writeln!(
+                walk,
+                "        (*win)[{}] = band_value(bd, frame, y + k + ({}), x + ({dx}), mean);",
+                j * side + dx + r,
+                j - r
+            );
+        }
     }
-    let centre = r * side + r;
-    let mut code = String::new();
-    let _ = writeln!(code, "    let c = (*win)[{centre}];");
-    // Order-1 products c·w_i, shared by the order-2 masks that start with i.
+    // Order-1 products c·w_i per point, shared by the order-2 masks that start with i.
     let mut firsts: Vec<i32> = masks.iter().filter(|m| m[0] >= 1).map(|m| m[1]).collect();
     firsts.sort_unstable();
     firsts.dedup();
-    for i in &firsts {
-        let _ = writeln!(code, "    let p{i} = c * (*win)[{i}];");
-    }
-    let _ = writeln!(code, "    switch chunk {{");
-    for (k, chunk) in masks.chunks(super::uniforms::CHUNK as usize).enumerate() {
-        let _ = writeln!(code, "        case {k}u: {{");
-        for (m, mk) in chunk.iter().enumerate() {
-            let term = match mk[0] {
-                0 => "c".to_string(),
-                1 => format!("p{}", mk[1]),
-                _ => format!("p{} * (*win)[{}]", mk[1], mk[2]),
-            };
-            let _ = writeln!(code, "            (*acc)[{m}] += {term};");
+    let centre = r * side + r;
+    for q in 0..rows {
+        // A point past the tile's rows adds nothing (select, not a product: its window may
+        // hold anything).
+        let _ = writeln!(walk, "        let in{q} = k + {q} < n;");
+        let _ = writeln!(walk, "        let c{q} = (*win)[{}];", centre + q * side);
+        for i in &firsts {
+            let _ = writeln!(
+                walk,
+                "        let p{i}_{q} = c{q} * (*win)[{}];",
+                i + q * side
+            );
         }
-        let _ = writeln!(code, "        }}");
     }
-    let _ = writeln!(code, "        default: {{}}");
-    let _ = writeln!(code, "    }}");
-    let src = replace_block(AUTOCORR, "GENERIC WINDOW", &window);
-    let src = replace_block(&src, "GENERIC SLIDE", &slide);
-    replace_block(&src, "GENERIC MASKS", &code)
+    let _ = writeln!(walk, "        switch chunk {{");
+    for (k, chunk) in masks.chunks(super::uniforms::CHUNK as usize).enumerate() {
+        let _ = writeln!(walk, "            case {k}u: {{");
+        for (m, mk) in chunk.iter().enumerate() {
+            let term = |q: i32| match mk[0] {
+                0 => format!("c{q}"),
+                1 => format!("p{}_{q}", mk[1]),
+                _ => format!("p{}_{q} * (*win)[{}]", mk[1], mk[2] + q * side),
+            };
+            let sum = (0..rows)
+                .map(|q| match q {
+                    0 => term(0),
+                    _ => format!("select(0.0, {}, in{q})", term(q)),
+                })
+                .collect::<Vec<_>>()
+                .join(" + ");
+            let _ = writeln!(walk, "                (*acc)[{m}] += {sum};");
+        }
+        let _ = writeln!(walk, "            }}");
+    }
+    let _ = writeln!(walk, "            default: {{}}");
+    let _ = writeln!(walk, "        }}");
+    let _ = writeln!(walk, "    }}");
+    // The generic one-point slide and products are not used: no table reads left.
+    let win = ((2 * r + rows) * side).max(25);
+    let src = AUTOCORR.replace("array<f32, 36>", &format!("array<f32, {win}>"));
+    let src = replace_block(&src, "GENERIC WINDOW", &window);
+    let src = replace_block(&src, "GENERIC SLIDE", "");
+    let src = replace_block(&src, "GENERIC MASKS", "");
+    replace_block(&src, "GENERIC WALK", &walk)
 }

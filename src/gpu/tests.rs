@@ -72,13 +72,11 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                 // Straight-line code: one accumulation per mask, no table reads.
                 assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
                 assert!(!src.contains("masks[m0 + m]"), "{name}");
-                // One window row loaded per step of the walk, 2r rows before it.
-                let side = 2 * grid.radius() + 1;
-                assert_eq!(
-                    src.matches("band_value(bd, frame, y + (").count(),
-                    side * side,
-                    "{name}"
-                );
+                // step_rows window rows loaded per step of the walk, 2r rows before it.
+                let r = grid.radius() as i32;
+                let loads = (2 * r + shaders::step_rows(grid.radius())) * (2 * r + 1);
+                let found = src.matches("band_value(bd, frame, y + ").count() as i32;
+                assert_eq!(found, loads, "{name}");
             }
         }
     }
