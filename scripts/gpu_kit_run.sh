@@ -7,7 +7,8 @@
 #   3. GPU-vs-CPU agreement (SPEC §3 tolerance) at 640x480, 1280x960 and 1920x1080 on the
 #      bundled photos and synthetic frames, 3x3 and 5x5, u8 and f64 pixels: verify.jsonl;
 #   4. `vctx bench --backend gpu` by size (320x240 ... 1920x1080) x batch (1, 8, 64, 256) with
-#      u8 camera frames, then streaming, f64 frames, 5x5, and the CPU alongside: bench.jsonl
+#      u8 camera frames, then streaming, the CPU adapter's kernel shapes, f64 frames, 5x5, and
+#      the CPU alongside: bench.jsonl
 #      (each line has dispatches, per-pass GPU ms and host ms per frame);
 #
 # every step under `timeout`, everything in OUT_DIR (default: $OUT, else KIT_DIR/out) with a
@@ -122,6 +123,10 @@ for s in "${grid_sizes[@]:1:1}" "${grid_sizes[@]: -1}"; do
     read -r w h <<< "$s"
     b=${batches[-2]}
     bench "stream u8 ${w}x${h} b$b x3" --backend gpu --pixels u8 --width "$w" --height "$h" --batch "$b" --stream 3 --frames $((b * 24))
+    # The CPU adapter's kernel shapes on this GPU (src/gpu/tuning.rs), for comparison.
+    export VCTX_GPU_TUNING=cpu
+    bench "cpu-shaped u8 ${w}x${h} b$b" --backend gpu --pixels u8 --width "$w" --height "$h" --batch "$b" --frames $((b * 16))
+    unset VCTX_GPU_TUNING
     bench "f64 ${w}x${h} b$b" --backend gpu --pixels f64 --width "$w" --height "$h" --batch "$b" --frames $((b * 8))
     bench "5x5 u8 ${w}x${h} b1" --backend gpu --pixels u8 --config "$out/g5.toml" --width "$w" --height "$h" --batch 1 --frames 100
     bench "5x5 u8 ${w}x${h} b$b" --backend gpu --pixels u8 --config "$out/g5.toml" --width "$w" --height "$h" --batch "$b" --frames $((b * 8))

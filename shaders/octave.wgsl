@@ -1,5 +1,5 @@
 // One octave of the half-octave pyramid (SPEC §2.2) in one dispatch: a workgroup makes a
-// 32x32 tile of the octave's grid (each of its 256 invocations four outputs), every blur of the
+// 32x32 tile of the octave's grid (each of its NI invocations 1024 / NI outputs), every blur of the
 // octave in workgroup memory, and writes the octave's two bands and the next octave's input:
 //
 //   E = B∗I (octave 0; later octaves read E as the octave before wrote it), O = B∗E,
@@ -18,6 +18,12 @@
 // z of the dispatch is the frame of the batch.
 
 const T: i32 = 32;
+// Invocations per workgroup, set per device when the pipeline is made (src/gpu/tuning.rs): 256
+// on GPUs, 64 on CPU adapters (which run a workgroup as a loop over its SIMD vectors, so fewer
+// invocations doing more each cost less). At least 48 (every stage's lines get a run) and a
+// divisor of 1024 (whole shares of the tile's outputs, at most MAX_PER each).
+override NI: i32 = 256;
+const MAX_PER: i32 = 16;
 // Side of the largest stage held: the tile plus a halo of 8 (octave 0's input: four blurs).
 const S: i32 = 48;
 const NONE: u32 = 0xffffffffu;
@@ -110,7 +116,7 @@ fn source(frame: u32, x: i32, y: i32) -> f32 {
 
 // The run of invocation `lid` among `lines` lines of `len` outputs: (line, first, end).
 fn run_of(lines: i32, len: i32, lid: i32) -> vec3<i32> {
-    let runs = 256 / lines;
+    let runs = NI / lines;
     let per = (len + runs - 1) / runs;
     let line = lid % lines;
     let first = min((lid / lines) * per, len);
@@ -268,7 +274,7 @@ fn blur2_a_to_c(side: i32, lid: i32) {
     workgroupBarrier();
 }
 
-@compute @workgroup_size(256, 1, 1)
+@compute @workgroup_size(NI, 1, 1)
 fn octave(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lidx: u32,
@@ -291,9 +297,9 @@ fn octave(
     horizontal_to_a(S - 4, lid);
     let base = frame * op.frame_stride;
     let wide = op.band_b != NONE || op.next != NONE;
-    var o_kept: array<f32, 4>;
-    for (var k = 0; k < 4; k++) {
-        let idx = lid + 256 * k;
+    var o_kept: array<f32, MAX_PER>;
+    for (var k = 0; k < T * T / NI; k++) {
+        let idx = lid + NI * k;
         let tx = idx % T;
         let ty = idx / T;
         let x = x0 + tx;
@@ -319,8 +325,8 @@ fn octave(
     }
     // H = B∗B∗O (no barrier: the loop above only read buf_a and buf_b): buf_c (side 32).
     blur2_a_to_c(S - 8, lid);
-    for (var k = 0; k < 4; k++) {
-        let idx = lid + 256 * k;
+    for (var k = 0; k < T * T / NI; k++) {
+        let idx = lid + NI * k;
         let tx = idx % T;
         let ty = idx / T;
         let x = x0 + tx;

@@ -135,6 +135,66 @@ fn generic_and_specialised_sums_kernels_agree() {
     }
 }
 
+/// Every kernel shape (the GPU's, the CPU adapter's, and odd steps that leave a walk's last
+/// step part-filled) agrees with the CPU; the octave kernel's workgroup size changes no bit.
+#[test]
+fn every_kernel_shape_agrees_with_the_cpu() {
+    use vctx::gpu::Tuning;
+    let Some(_) = gpu() else { return };
+    let shapes = [
+        Tuning::GPU,
+        Tuning::CPU_ADAPTER,
+        Tuning {
+            octave_invocations: 64,
+            sums_rows_3x3: 3,
+        },
+        Tuning {
+            octave_invocations: 256,
+            sums_rows_3x3: 1,
+        },
+    ];
+    let contexts: Vec<Arc<GpuContext>> = shapes
+        .iter()
+        .map(|&t| Arc::new(GpuContext::new().unwrap().with_tuning(t)))
+        .collect();
+    for (grid, border, features) in [
+        (Grid::G3x3, Border::Valid, FeatureKind::Acf),
+        (Grid::G3x3, Border::Zero, FeatureKind::Acv),
+        (Grid::G5x5, Border::Valid, FeatureKind::Acf),
+        (Grid::G5x5, Border::Zero, FeatureKind::Acv),
+    ] {
+        let cfg = FeatureConfig {
+            grid,
+            border,
+            features,
+            ..FeatureConfig::default()
+        };
+        let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
+        for (k, (w, h)) in [(mw, mh), (mw + 7, mh + 5), (131, 97)]
+            .into_iter()
+            .enumerate()
+        {
+            let img = common::random_plane(w, h, 900 + k as u64);
+            let mut c = CpuExtractor::with_threads(&cfg, 1).unwrap();
+            let cv = c.extract(&img).unwrap();
+            let mut results: Vec<(i32, Vec<f64>)> = Vec::new();
+            for (ctx, t) in contexts.iter().zip(&shapes) {
+                assert_eq!(ctx.tuning(), *t);
+                let mut g = GpuExtractor::with_context(Arc::clone(ctx), &cfg).unwrap();
+                let gv = g.extract(&img).unwrap();
+                assert_agree(&cfg, &img, &gv, &cv, &format!("{t:?} {}", cfg.summary()));
+                results.push((t.sums_rows(grid.radius()), gv));
+            }
+            // The same sums walk with another octave workgroup size: the same bits.
+            for (i, (ra, a)) in results.iter().enumerate() {
+                for (rb, b) in &results[i + 1..] {
+                    assert!(ra != rb || a == b, "{ra} rows: {}", cfg.summary());
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn gpu_agrees_on_awkward_sizes() {
     let Some(ctx) = gpu() else { return };
@@ -499,7 +559,11 @@ fn the_gpu_kit_stops_on_a_software_adapter() {
     assert_eq!(verify.len(), 16, "{log}");
     assert!(verify.iter().all(|c| c["agree"] == true));
     let bench = lines("bench.jsonl");
-    assert_eq!(bench.len(), 8, "{log}");
+    assert_eq!(bench.len(), 9, "{log}");
+    let shaped = bench
+        .iter()
+        .find(|b| b["run"].as_str().unwrap().starts_with("cpu-shaped"));
+    assert_eq!(shaped.unwrap()["tuning"], "cpu", "{log}");
     assert!(bench
         .iter()
         .all(|b| b["run"].is_string() && b["fps"].as_f64() > Some(0.0)));

@@ -126,6 +126,8 @@ pub struct BenchReport {
     pub passes: Option<Vec<(String, f64)>>,
     /// GPU: host time per frame in ms by phase (prepare, upload, wait, finish).
     pub host_ms: Option<std::collections::BTreeMap<String, f64>>,
+    /// GPU: the kernels' shapes (`"gpu"` or `"cpu"`, the CPU adapter's; see `vctx::gpu::Tuning`).
+    pub tuning: Option<String>,
 }
 
 impl BenchReport {
@@ -135,6 +137,7 @@ impl BenchReport {
         #[cfg(feature = "gpu")]
         if let Extractor::Gpu(g) = extractor {
             self.dispatches = Some(g.dispatches());
+            self.tuning = Some(g.context().tuning().name().to_string());
             self.submitted = Some(g.submission_batch());
             let passes = g.pass_times();
             self.passes = (!passes.is_empty()).then_some(passes);
@@ -296,6 +299,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         submitted: None,
         passes: None,
         host_ms: None,
+        tuning: None,
     }
     .with_gpu(extractor))
 }

@@ -17,6 +17,7 @@
 mod plan;
 mod shaders;
 mod submit;
+mod tuning;
 /// Moved to the crate root (the f32 CPU engine is held to the same tolerance).
 pub use crate::tolerance;
 mod uniforms;
@@ -31,6 +32,7 @@ use crate::spec::FeatureSpec;
 use std::sync::Arc;
 use submit::GpuPlan;
 pub use submit::HostTimes;
+pub use tuning::Tuning;
 use uniforms::CHUNK;
 
 /// Compiled sums pipelines by (mask table, band reads); an empty table is the generic kernel.
@@ -50,6 +52,8 @@ pub struct GpuContext {
     pub adapter: String,
     /// Whether passes are timed (the device has timestamp queries).
     pub timestamps: bool,
+    /// The kernels' shapes (fixed once the first extractor is built).
+    tuning: Tuning,
     pipelines: std::sync::OnceLock<Arc<Pipelines>>,
     /// `tile_sums` specialised per mask table (see [`shaders::autocorr_for`]).
     sums_pipelines: std::sync::Mutex<SumsCache>,
@@ -106,6 +110,7 @@ impl GpuContext {
         .map_err(|e| Error::Gpu(format!("cannot open {}: {e}", info.name)))?;
         Ok(GpuContext {
             timestamps,
+            tuning: Tuning::for_adapter(info.device_type),
             device,
             queue,
             adapter: format!("{} ({:?})", info.name, info.backend),
@@ -115,7 +120,8 @@ impl GpuContext {
     }
 
     /// A context on a device and queue of the host application (the host requested the limits:
-    /// plans that exceed them are errors naming the limit).
+    /// plans that exceed them are errors naming the limit), with the GPU shapes (see
+    /// [`Self::with_tuning`]).
     pub fn from_device(
         device: wgpu::Device,
         queue: wgpu::Queue,
@@ -123,12 +129,24 @@ impl GpuContext {
     ) -> Self {
         GpuContext {
             timestamps: device.features().contains(wgpu::Features::TIMESTAMP_QUERY),
+            tuning: Tuning::GPU,
             device,
             queue,
             adapter: adapter.into(),
             pipelines: Default::default(),
             sums_pipelines: Default::default(),
         }
+    }
+
+    /// The context with other kernel shapes (before any extractor is built on it).
+    pub fn with_tuning(mut self, tuning: Tuning) -> Self {
+        self.tuning = tuning;
+        self
+    }
+
+    /// The kernels' shapes.
+    pub fn tuning(&self) -> Tuning {
+        self.tuning
     }
 
     /// Blocks until submission `index` has run.
@@ -166,7 +184,7 @@ impl GpuContext {
             return p.clone();
         }
         let src = match masks {
-            Some(m) => shaders::autocorr_for(m, radius),
+            Some(m) => shaders::autocorr_for(m, radius, self.tuning.sums_rows(radius)),
             None => shaders::AUTOCORR.to_string(),
         };
         let module = self
@@ -209,7 +227,7 @@ impl GpuContext {
     fn pipelines(&self) -> Arc<Pipelines> {
         Arc::clone(
             self.pipelines
-                .get_or_init(|| Arc::new(Pipelines::new(&self.device))),
+                .get_or_init(|| Arc::new(Pipelines::new(&self.device, self.tuning))),
         )
     }
 }
@@ -227,7 +245,7 @@ struct Pipelines {
 }
 
 impl Pipelines {
-    fn new(device: &wgpu::Device) -> Pipelines {
+    fn new(device: &wgpu::Device, tuning: Tuning) -> Pipelines {
         let module = |label: &str, src: &str| {
             device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(label),
@@ -291,7 +309,10 @@ impl Pipelines {
                     module: &oc,
                     entry_point: Some("octave"),
                     compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: &[("KIND", kind as f64)],
+                        constants: &[
+                            ("KIND", kind as f64),
+                            ("NI", tuning.octave_invocations as f64),
+                        ],
                         // Every workgroup value is written before it is read.
                         zero_initialize_workgroup_memory: false,
                     },

@@ -44,29 +44,18 @@ fn replace_block(src: &str, marker: &str, code: &str) -> String {
     format!("{}{}{}", &src[..i], code, &src[j..])
 }
 
-/// Reference points per step of the specialised sums kernel's walk for a window radius: their
-/// products are added to each sum at once (one update of a sum per step: lavapipe keeps a
-/// loop's carried values in memory). Four for 3x3, two for 5x5, whose window and products of
-/// more points would not stay in a GPU's registers next to its 40 sums.
-pub fn step_rows(radius: usize) -> i32 {
-    if radius <= 1 {
-        4
-    } else {
-        2
-    }
-}
-
 /// `autocorr.wgsl` specialised for one mask table (rows of (order, i1, i2, 0) as the plan
 /// builds them) and window radius: the walk down a column becomes straight-line code with
-/// constant indices, the form GPUs keep in registers — per step `step_rows` new window rows
+/// constant indices, the form GPUs keep in registers — per step `rows` new window rows
 /// loaded, the rows above moved up, and every mask's products of the step's points added to
 /// its sum. The generic loops it replaces compute the same sums (one point per step, the
 /// table read from a buffer; the GPU tests run both).
-pub fn autocorr_for(masks: &[[i32; 4]], radius: usize) -> String {
+/// `rows` reference points per step ([`super::Tuning::sums_rows`]): their products are added
+/// to each sum at once.
+pub fn autocorr_for(masks: &[[i32; 4]], radius: usize, rows: i32) -> String {
     use std::fmt::Write;
     let r = radius as i32;
     let side = 2 * r + 1;
-    let rows = step_rows(radius);
     // After a step's slide, window row j is band row y + k − r + j (j < 2r + rows): the points
     // of the step are the centres y + k + q, q < rows, on window rows q ..= q + 2r.
     // Before the first step: rows `rows` .. `rows` + 2r − 1 hold band rows y − r .. y + r − 1.

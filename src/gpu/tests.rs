@@ -65,18 +65,21 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                     ..FeatureConfig::default()
                 };
                 let rows = super::plan::mask_rows(&cfg);
-                let src = shaders::autocorr_for(&rows, grid.radius());
-                let name = format!("autocorr.wgsl for {grid:?} {orders:?} {intensity:?}");
-                let module = shaders::validate(&name, &src).unwrap_or_else(|e| panic!("{e}"));
-                assert!(module.entry_points.iter().any(|e| e.name == "tile_sums"));
-                // Straight-line code: one accumulation per mask, no table reads.
-                assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
-                assert!(!src.contains("masks[m0 + m]"), "{name}");
-                // step_rows window rows loaded per step of the walk, 2r rows before it.
-                let r = grid.radius() as i32;
-                let loads = (2 * r + shaders::step_rows(grid.radius())) * (2 * r + 1);
-                let found = src.matches("band_value(bd, frame, y + ").count() as i32;
-                assert_eq!(found, loads, "{name}");
+                for shape in [super::Tuning::GPU, super::Tuning::CPU_ADAPTER] {
+                    let steps = shape.sums_rows(grid.radius());
+                    let src = shaders::autocorr_for(&rows, grid.radius(), steps);
+                    let name = format!("autocorr.wgsl for {grid:?} {orders:?} {intensity:?}");
+                    let module = shaders::validate(&name, &src).unwrap_or_else(|e| panic!("{e}"));
+                    assert!(module.entry_points.iter().any(|e| e.name == "tile_sums"));
+                    // Straight-line code: one accumulation per mask, no table reads.
+                    assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
+                    assert!(!src.contains("masks[m0 + m]"), "{name}");
+                    // `steps` window rows loaded per step of the walk, 2r rows before it.
+                    let r = grid.radius() as i32;
+                    let loads = (2 * r + steps) * (2 * r + 1);
+                    let found = src.matches("band_value(bd, frame, y + ").count() as i32;
+                    assert_eq!(found, loads, "{name}");
+                }
             }
         }
     }

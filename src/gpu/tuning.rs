@@ -1,0 +1,61 @@
+//! How the kernels are shaped for the device they run on.
+//!
+//! A GPU hides memory latency with many invocations in flight: the octave kernel runs 256 per
+//! workgroup and the 3x3 sums walk four reference points per step. A CPU adapter (lavapipe,
+//! SwiftShader) runs a workgroup as a loop over its SIMD vectors, keeps a loop's carried values
+//! in memory and loads per lane: fewer invocations doing more each, and more points per step,
+//! cost less there. The features are the same either way (the octave kernel's values are
+//! bit-identical; the sums are added in another order, within SPEC §3's tolerance).
+
+/// The kernel shapes of one device context.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tuning {
+    /// Invocations per octave-kernel workgroup: 64 or 256 (`shaders/octave.wgsl`'s `NI`).
+    pub octave_invocations: u32,
+    /// Reference points per step of the 3x3 sums walk (1 to 8; 5x5 takes two at most).
+    pub sums_rows_3x3: u32,
+}
+
+impl Tuning {
+    /// For GPUs.
+    pub const GPU: Tuning = Tuning {
+        octave_invocations: 256,
+        sums_rows_3x3: 4,
+    };
+    /// For CPU adapters.
+    pub const CPU_ADAPTER: Tuning = Tuning {
+        octave_invocations: 64,
+        sums_rows_3x3: 8,
+    };
+
+    /// The shapes for an adapter: `VCTX_GPU_TUNING=gpu|cpu` if set (to compare the two on one
+    /// device), else [`Tuning::CPU_ADAPTER`] for a CPU adapter and [`Tuning::GPU`] otherwise.
+    pub fn for_adapter(device_type: wgpu::DeviceType) -> Tuning {
+        match std::env::var("VCTX_GPU_TUNING").as_deref() {
+            Ok("gpu") => Tuning::GPU,
+            Ok("cpu") => Tuning::CPU_ADAPTER,
+            _ if device_type == wgpu::DeviceType::Cpu => Tuning::CPU_ADAPTER,
+            _ => Tuning::GPU,
+        }
+    }
+
+    /// Reference points per step of the sums walk for a window radius: a 5x5 window and the
+    /// products of more than two points would not stay in a GPU's registers next to 40 sums.
+    pub fn sums_rows(&self, radius: usize) -> i32 {
+        let rows = self.sums_rows_3x3.clamp(1, 8) as i32;
+        if radius <= 1 {
+            rows
+        } else {
+            rows.min(2)
+        }
+    }
+
+    /// The name bench output reports.
+    pub fn name(&self) -> &'static str {
+        match *self {
+            Tuning::GPU => "gpu",
+            Tuning::CPU_ADAPTER => "cpu",
+            _ => "custom",
+        }
+    }
+}
