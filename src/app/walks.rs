@@ -42,6 +42,10 @@ const TEACH_EVERY: usize = 4;
 const VISIT: usize = 30;
 /// The false-alarm settings of the ROC points.
 pub const ROC_RATES: [f64; 3] = [0.001, 0.01, 0.05];
+/// The false-alarm rate whose threshold [`Report::separation`] scales.
+const SEPARATION_RATE: f64 = 0.01;
+/// The share of taught contexts' tour frames [`Report::separation`]'s threshold accepts.
+pub const SEPARATION_ACCEPT: f64 = 0.95;
 
 /// splitmix64: a small seeded generator.
 struct Rng(u64);
@@ -100,14 +104,14 @@ pub fn view(img: &Plane, x0: f64, y0: f64, zoom: f64) -> Plane {
     out
 }
 
-/// `n` frames of a slow walk over `img`: the camera sees 45% to 75% of the photo's width (a
-/// room seen from inside it), drifting a few pixels a frame in a slowly turning direction
-/// (bouncing off the photo's edges) and zooming in and out slowly.
-fn walk(img: &Plane, n: usize, rng: &mut Rng) -> Vec<Plane> {
+/// `n` frames of a slow walk over `img`: the camera sees `views` (MIN, MAX) of the photo's
+/// width (by default 45% to 75%: a room seen from inside it), drifting a few pixels a frame in
+/// a slowly turning direction (bouncing off the photo's edges) and zooming in and out slowly.
+fn walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Plane> {
     let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
     // The largest view of the frame's aspect that fits, in frame widths.
     let full = (img.width as f64 / fw).min(img.height as f64 / fh);
-    let (zmin, zmax) = (0.45 * full, 0.75 * full);
+    let (zmin, zmax) = (views.0 * full, views.1 * full);
     let mut zoom = zmin + (zmax - zmin) * rng.uniform();
     let mut x = rng.uniform() * (img.width as f64 - fw * zoom);
     let mut y = rng.uniform() * (img.height as f64 - fh * zoom);
@@ -160,6 +164,10 @@ pub struct WalkReport {
     /// Per false-alarm rate of [`ROC_RATES`]: (accepted of taught contexts' frames, rejected of
     /// unseen contexts' frames) by the taught model.
     pub roc: Vec<(f64, f64, f64)>,
+    /// Per tour frame: (of a taught context, its statistic over the threshold of
+    /// false_alarm 0.01), for [`Report::separation`].
+    #[serde(skip)]
+    pub ratios: Vec<(bool, f64)>,
 }
 
 /// The figures over all walks.
@@ -173,6 +181,10 @@ pub struct Report {
     pub false_alarm: f64,
     /// Frames trained into each class founded.
     pub extra: usize,
+    /// The fraction of a photo's width the camera sees (min, max).
+    pub views: (f64, f64),
+    /// See [`Report::separation`].
+    pub separation: Option<(f64, f64)>,
 }
 
 fn photos() -> Result<Vec<(String, Plane)>> {
@@ -192,6 +204,7 @@ pub fn one(
     seed: u64,
     taught: usize,
     extra: usize,
+    views: (f64, f64),
 ) -> Result<WalkReport> {
     let mut rng = Rng(seed.wrapping_mul(0xA076_1D64_78BD_642F));
     let mut order: Vec<usize> = (0..photos.len()).collect();
@@ -210,7 +223,7 @@ pub fn one(
     // band-shifted vectors too (SPEC §9.1).
     let shifts = cfg.classifier.scale_shifts as usize;
     for &c in &taught_set {
-        let frames = walk(&photos[c].1, TEACH_WALK, &mut rng);
+        let frames = walk(&photos[c].1, TEACH_WALK, views, &mut rng);
         for f in frames.iter().step_by(TEACH_EVERY) {
             for v in ex.extract_shifts(&Frame::from(f), shifts)? {
                 model.train(&photos[c].0, &v, "teach")?;
@@ -220,12 +233,13 @@ pub fn one(
     // The tour: (true context, features).
     let mut stream = Vec::new();
     for &c in &tour {
-        for f in walk(&photos[c].1, VISIT, &mut rng) {
+        for f in walk(&photos[c].1, VISIT, views, &mut rng) {
             stream.push((c, ex.extract(&Frame::from(&f))?));
         }
     }
     // classify --reject's ROC points, with the taught model.
     let mut roc = Vec::new();
+    let mut ratios = Vec::new();
     for &fa in &ROC_RATES {
         let nov = crate::config::NoveltyConfig {
             false_alarm: fa,
@@ -234,6 +248,9 @@ pub fn one(
         let (mut acc, mut kn, mut rej, mut un) = (0, 0, 0, 0);
         for (c, x) in &stream {
             let v = model.novelty(x, Some(&nov), "tour")?;
+            if fa == SEPARATION_RATE {
+                ratios.push((taught_set.contains(c), v.statistic / v.threshold));
+            }
             if taught_set.contains(c) {
                 kn += 1;
                 acc += (!v.novel) as usize;
@@ -312,21 +329,57 @@ pub fn one(
         delays,
         purity: majority as f64 / assigned.max(1) as f64,
         roc,
+        ratios,
     })
 }
 
-/// Runs walks 1..=`seeds` with `taught` contexts taught each.
-pub fn evaluate(cfg: &Config, seeds: u64, taught: usize, extra: usize) -> Result<Report> {
+/// Runs walks 1..=`seeds` with `taught` contexts taught each, the camera seeing `views` (min,
+/// max) of a photo's width.
+pub fn evaluate(
+    cfg: &Config,
+    seeds: u64,
+    taught: usize,
+    extra: usize,
+    views: (f64, f64),
+) -> Result<Report> {
     let photos = photos()?;
     let walks = (1..=seeds)
-        .map(|s| one(cfg, &photos, s, taught, extra))
+        .map(|s| one(cfg, &photos, s, taught, extra, views))
         .collect::<Result<Vec<_>>>()?;
+    let separation = separation(&walks);
     Ok(Report {
         walks,
         persist: cfg.novelty.persist,
         false_alarm: cfg.novelty.false_alarm,
         extra,
+        views,
+        separation,
     })
+}
+
+/// How far the features separate the contexts, whatever the calibration: the threshold that
+/// accepts SEPARATION_ACCEPT of the taught contexts' tour frames (as a multiple of the
+/// false_alarm 0.01 threshold) and the share of unseen contexts' frames it rejects. None
+/// without frames of both kinds.
+fn separation(walks: &[WalkReport]) -> Option<(f64, f64)> {
+    let mut known: Vec<f64> = Vec::new();
+    let mut unseen: Vec<f64> = Vec::new();
+    for &(k, r) in walks.iter().flat_map(|w| &w.ratios) {
+        if k {
+            known.push(r)
+        } else {
+            unseen.push(r)
+        }
+    }
+    if known.is_empty() || unseen.is_empty() {
+        return None;
+    }
+    known.sort_by(f64::total_cmp);
+    // Nearest rank: the smallest threshold accepting at least the share.
+    let i = ((SEPARATION_ACCEPT * known.len() as f64).ceil() as usize).clamp(1, known.len()) - 1;
+    let t = known[i];
+    let rejected = unseen.iter().filter(|&&r| r > t).count() as f64 / unseen.len() as f64;
+    Some((t, rejected))
 }
 
 impl Report {
@@ -340,8 +393,8 @@ impl Report {
     /// A plain-text table: one line per walk, then the summary and the ROC points.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "novelty walks: border novelty, persist {}, false_alarm {}, extra {}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
-            self.persist, self.false_alarm, self.extra, "seed", "unseen", "founded", "detected", "false", "purity"
+            "novelty walks: border novelty, persist {}, false_alarm {}, extra {}, views {}-{}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
+            self.persist, self.false_alarm, self.extra, self.views.0, self.views.1, "seed", "unseen", "founded", "detected", "false", "purity"
         );
         for w in &self.walks {
             s.push_str(&format!(
@@ -381,6 +434,76 @@ impl Report {
                 100.0 * rej
             ));
         }
+        if let Some((t, rej)) = self.separation {
+            s.push_str(&format!(
+                "separation: the threshold accepting {:.0}% of taught frames ({t:.2}x false_alarm {SEPARATION_RATE}'s) rejects {:.1}% of unseen frames\n",
+                100.0 * SEPARATION_ACCEPT,
+                100.0 * rej
+            ));
+        }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn walk_with(ratios: Vec<(bool, f64)>) -> WalkReport {
+        WalkReport {
+            seed: 1,
+            taught: Vec::new(),
+            unseen: Vec::new(),
+            founded: 0,
+            false_foundings: 0,
+            detected: 0,
+            delays: Vec::new(),
+            purity: 1.0,
+            roc: Vec::new(),
+            ratios,
+        }
+    }
+
+    #[test]
+    fn separation_takes_the_threshold_accepting_95_percent_of_taught_frames() {
+        // 40 taught frames at 0.05, 0.10, ..., 2.00 over two walks: the 38th smallest (1.90)
+        // accepts 95%; unseen frames at 1.0, 1.9, 1.95, 3.0 and 4.0: three above it.
+        let known: Vec<(bool, f64)> = (1..=40).map(|i| (true, i as f64 * 0.05)).collect();
+        let unseen = [1.0, 1.9, 1.95, 3.0, 4.0].map(|r| (false, r));
+        let walks = [
+            walk_with(known[..20].iter().chain(&unseen[..2]).copied().collect()),
+            walk_with(known[20..].iter().chain(&unseen[2..]).copied().collect()),
+        ];
+        let (t, rejected) = separation(&walks).unwrap();
+        assert!((t - 1.9).abs() < 1e-12, "{t}");
+        assert_eq!(rejected, 3.0 / 5.0);
+        // Without unseen frames there is nothing to separate.
+        assert!(separation(&[walk_with(known)]).is_none());
+    }
+
+    #[test]
+    fn walks_stay_inside_the_photo_and_within_the_views() {
+        // A photo whose value is its column over its width: a view's values span the share of
+        // the width it sees.
+        let (w, h) = (400, 300);
+        let data = (0..w * h).map(|i| (i % w) as f64 / w as f64).collect();
+        let img = Plane::from_vec(w, h, data).unwrap();
+        let mut rng = Rng(7);
+        for views in [(0.45, 0.75), (0.8, 1.0), (1.0, 1.0)] {
+            let frames = walk(&img, 60, views, &mut rng);
+            assert_eq!(frames.len(), 60);
+            for f in &frames {
+                assert_eq!((f.width, f.height), FRAME);
+                let lo = f.data.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = f.data.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                assert!(lo >= 0.0 && hi < 1.0, "{views:?}: {lo} {hi}");
+                // The first and last columns' centres are one view pixel inside its edges.
+                let seen = (hi - lo) * FRAME.0 as f64 / (FRAME.0 - 1) as f64;
+                assert!(
+                    seen > views.0 - 0.01 && seen < views.1 + 0.01,
+                    "{views:?}: sees {seen}"
+                );
+            }
+        }
     }
 }

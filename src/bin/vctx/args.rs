@@ -263,6 +263,10 @@ pub enum Command {
         /// Frames trained into each class founded (the thesis trained 5 views per new class).
         #[arg(long, default_value_t = 5)]
         extra: usize,
+        /// How much of a photo the camera sees, MIN-MAX of its width (0 < MIN <= MAX <= 1):
+        /// small views drift over new content, large ones see the same scene from nearby.
+        #[arg(long, default_value = "0.45-0.75", value_parser = parse_views)]
+        views: (f64, f64),
         /// End with one JSON line of the figures.
         #[arg(long)]
         json: bool,
@@ -383,4 +387,18 @@ pub enum Command {
         #[arg(long, short = 'o', value_name = "DIR", default_value = ".")]
         output: PathBuf,
     },
+}
+
+/// `--views MIN-MAX`: fractions of a photo's width, 0 < MIN <= MAX <= 1.
+fn parse_views(s: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("`{s}`: expected MIN-MAX with 0 < MIN <= MAX <= 1, e.g. 0.45-0.75");
+    let (a, b) = s.split_once('-').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(a > 0.0 && a <= b && b <= 1.0) {
+        return Err(bad());
+    }
+    Ok((a, b))
 }

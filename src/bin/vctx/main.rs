@@ -425,10 +425,11 @@ fn run(cli: Cli) -> Result<()> {
             seeds,
             taught,
             extra,
+            views,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
-            let report = vctx::app::walks::evaluate(&cfg, seeds, taught, extra)?;
+            let report = vctx::app::walks::evaluate(&cfg, seeds, taught, extra, views)?;
             print!("{}", report.table());
             if json {
                 println!("{}", serde_json::json!(report));
