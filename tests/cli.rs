@@ -1,7 +1,7 @@
 //! End-to-end tests through the built `vctx` binary.
 
 mod common;
-use common::{tempdir, vctx};
+use common::{tempdir, vctx, vctx_status};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -140,6 +140,15 @@ fn features_headers_for_concat_and_stereo() {
 
 #[test]
 fn errors_are_one_clear_line_naming_the_file() {
+    // A view range outside (0, 1] or reversed: clap's usage error (exit 2) saying what is wanted.
+    for bad in ["0.9-0.5", "0-0.5", "0.5-1.5", "half"] {
+        let (code, _, err) = vctx_status(&["walks", "--views", bad]);
+        assert_eq!(code, Some(2), "{bad}: {err}");
+        assert!(
+            err.contains("expected MIN-MAX with 0 < MIN <= MAX <= 1"),
+            "{err}"
+        );
+    }
     let d = tempdir("errors");
     let tiny = d.join("tiny.png");
     write_png(&tiny, 8, 20, 5);

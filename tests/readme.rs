@@ -61,7 +61,7 @@ fn every_readme_console_example_runs_and_prints_what_it_shows() {
     assert!(examples.len() >= 8, "{} examples", examples.len());
     for (cmd, want) in &examples {
         if cmd.contains("vctx walks") {
-            continue; // docs/NOVELTY.md's evaluation: minutes, covered by tests/novelty.rs
+            continue; // docs/NOVELTY.md's evaluation: minutes (its parts: src/app/walks.rs tests)
         }
         let out = Command::new("sh")
             .args(["-c", cmd])
