@@ -96,6 +96,9 @@ fn band_value(bd: Band, frame: u32, y: i32, x: i32, mean: f32) -> f32 {
     return v;
 }
 
+// A window is an array<f32, 36>: the generic kernel uses (2r+1)² ≤ 25 of it; the host sizes the
+// specialised one's for its rows per step ((2r + rows) · (2r + 1), src/gpu/shaders.rs).
+//
 // The window's rows 1 ..= 2r for the centre (y − 1, x): band rows y − r .. y + r − 1, row-major
 // (the host may replace the loop by straight-line loads for its radius, like `accumulate`).
 fn load_window(
