@@ -202,6 +202,8 @@ fn walk(
 fn tile_sums(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
+    // BEGIN SUBGROUP BUILTINS
+    // END SUBGROUP BUILTINS
 ) {
     let tile = tiles[wid.x];
     let frame = wid.y;
@@ -222,6 +224,9 @@ fn tile_sums(
         load_window(&win, bd, frame, y, x, mean, p.radius);
         walk(&win, &acc, bd, frame, y, x, mean, i32(tile.n), chunk, m0, mcount);
     }
+    // The workgroup's sums per mask (the host may use the device's subgroup additions instead,
+    // src/gpu/shaders.rs).
+    // BEGIN REDUCE
     for (var m = 0u; m < CHUNK; m++) {
         shared_sums[lid * SUMS_STRIDE + m] = acc[m];
     }
@@ -240,6 +245,7 @@ fn tile_sums(
             + ((runs[4] + runs[5]) + (runs[6] + runs[7]));
         partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = total;
     }
+    // END REDUCE
 }
 
 // Partial sums of a band's pixels (all h·w of them) per mean tile.

@@ -135,8 +135,9 @@ fn generic_and_specialised_sums_kernels_agree() {
     }
 }
 
-/// Every kernel shape (the GPU's, the CPU adapter's, and odd steps that leave a walk's last
-/// step part-filled) agrees with the CPU; the octave kernel's workgroup size changes no bit.
+/// Every kernel shape (the GPU's, the CPU adapter's, odd steps that leave a walk's last step
+/// part-filled, with and without subgroup reductions) agrees with the CPU; the octave kernel's
+/// workgroup size changes no bit.
 #[test]
 fn every_kernel_shape_agrees_with_the_cpu() {
     use vctx::gpu::Tuning;
@@ -147,16 +148,30 @@ fn every_kernel_shape_agrees_with_the_cpu() {
         Tuning {
             octave_invocations: 64,
             sums_rows_3x3: 3,
+            subgroups: false,
         },
         Tuning {
             octave_invocations: 256,
             sums_rows_3x3: 1,
+            subgroups: true,
+        },
+        Tuning {
+            subgroups: false,
+            ..Tuning::GPU
         },
     ];
     let contexts: Vec<Arc<GpuContext>> = shapes
         .iter()
         .map(|&t| Arc::new(GpuContext::new().unwrap().with_tuning(t)))
         .collect();
+    // The device's subgroup operations are requested and used where the adapter has them.
+    let has = contexts[0]
+        .device
+        .features()
+        .contains(vctx::wgpu::Features::SUBGROUP);
+    for (ctx, t) in contexts.iter().zip(&shapes) {
+        assert_eq!(ctx.subgroups(), has && t.subgroups);
+    }
     for (grid, border, features) in [
         (Grid::G3x3, Border::Valid, FeatureKind::Acf),
         (Grid::G3x3, Border::Zero, FeatureKind::Acv),
@@ -177,18 +192,18 @@ fn every_kernel_shape_agrees_with_the_cpu() {
             let img = common::random_plane(w, h, 900 + k as u64);
             let mut c = CpuExtractor::with_threads(&cfg, 1).unwrap();
             let cv = c.extract(&img).unwrap();
-            let mut results: Vec<(i32, Vec<f64>)> = Vec::new();
+            let mut results: Vec<((i32, bool), Vec<f64>)> = Vec::new();
             for (ctx, t) in contexts.iter().zip(&shapes) {
                 assert_eq!(ctx.tuning(), *t);
                 let mut g = GpuExtractor::with_context(Arc::clone(ctx), &cfg).unwrap();
                 let gv = g.extract(&img).unwrap();
                 assert_agree(&cfg, &img, &gv, &cv, &format!("{t:?} {}", cfg.summary()));
-                results.push((t.sums_rows(grid.radius()), gv));
+                results.push(((t.sums_rows(grid.radius()), ctx.subgroups()), gv));
             }
             // The same sums walk with another octave workgroup size: the same bits.
             for (i, (ra, a)) in results.iter().enumerate() {
                 for (rb, b) in &results[i + 1..] {
-                    assert!(ra != rb || a == b, "{ra} rows: {}", cfg.summary());
+                    assert!(ra != rb || a == b, "{ra:?}: {}", cfg.summary());
                 }
             }
         }
@@ -564,6 +579,7 @@ fn the_gpu_kit_stops_on_a_software_adapter() {
         .iter()
         .find(|b| b["run"].as_str().unwrap().starts_with("cpu-shaped"));
     assert_eq!(shaped.unwrap()["tuning"], "cpu", "{log}");
+    assert!(shaped.unwrap()["subgroups"].is_boolean(), "{log}");
     assert!(bench
         .iter()
         .all(|b| b["run"].is_string() && b["fps"].as_f64() > Some(0.0)));

@@ -128,6 +128,8 @@ pub struct BenchReport {
     pub host_ms: Option<std::collections::BTreeMap<String, f64>>,
     /// GPU: the kernels' shapes (`"gpu"` or `"cpu"`, the CPU adapter's; see `vctx::gpu::Tuning`).
     pub tuning: Option<String>,
+    /// GPU: whether the sums use subgroup operations.
+    pub subgroups: Option<bool>,
 }
 
 impl BenchReport {
@@ -138,6 +140,7 @@ impl BenchReport {
         if let Extractor::Gpu(g) = extractor {
             self.dispatches = Some(g.dispatches());
             self.tuning = Some(g.context().tuning().name().to_string());
+            self.subgroups = Some(g.context().subgroups());
             self.submitted = Some(g.submission_batch());
             let passes = g.pass_times();
             self.passes = (!passes.is_empty()).then_some(passes);
@@ -300,6 +303,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         passes: None,
         host_ms: None,
         tuning: None,
+        subgroups: None,
     }
     .with_gpu(extractor))
 }

@@ -95,10 +95,9 @@ impl GpuContext {
             )));
         }
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
-        let required_features = match timestamps {
-            true => wgpu::Features::TIMESTAMP_QUERY,
-            false => wgpu::Features::empty(),
-        };
+        // Timestamps and subgroup operations where the adapter has them.
+        let required_features =
+            adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vctx"),
             required_features,
@@ -149,6 +148,12 @@ impl GpuContext {
         self.tuning
     }
 
+    /// Whether the sums use subgroup operations: the tuning asks for them and the device has
+    /// them.
+    pub fn subgroups(&self) -> bool {
+        self.tuning.subgroups && self.device.features().contains(wgpu::Features::SUBGROUP)
+    }
+
     /// Blocks until submission `index` has run.
     pub(crate) fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
         self.device
@@ -184,7 +189,9 @@ impl GpuContext {
             return p.clone();
         }
         let src = match masks {
-            Some(m) => shaders::autocorr_for(m, radius, self.tuning.sums_rows(radius)),
+            Some(m) => {
+                shaders::autocorr_for(m, radius, self.tuning.sums_rows(radius), self.subgroups())
+            }
             None => shaders::AUTOCORR.to_string(),
         };
         let module = self

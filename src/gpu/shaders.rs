@@ -22,14 +22,21 @@ pub const SHADERS: &[(&str, &str, &[&str])] = &[
 /// Parses and validates a shader with naga (no GPU needed); the error names the file.
 #[cfg(test)]
 pub fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
+    validate_with(name, source, naga::valid::Capabilities::empty())
+}
+
+/// [`validate`] for a device with `caps` (e.g. subgroup operations).
+#[cfg(test)]
+pub fn validate_with(
+    name: &str,
+    source: &str,
+    caps: naga::valid::Capabilities,
+) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(source)
         .map_err(|e| format!("{name}: {}", e.emit_to_string(source)))?;
-    naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::empty(),
-    )
-    .validate(&module)
-    .map_err(|e| format!("{name}: {}", e.emit_to_string(source)))?;
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
+        .validate(&module)
+        .map_err(|e| format!("{name}: {}", e.emit_to_string(source)))?;
     Ok(module)
 }
 
@@ -51,8 +58,10 @@ fn replace_block(src: &str, marker: &str, code: &str) -> String {
 /// its sum. The generic loops it replaces compute the same sums (one point per step, the
 /// table read from a buffer; the GPU tests run both).
 /// `rows` reference points per step ([`super::Tuning::sums_rows`]): their products are added
-/// to each sum at once.
-pub fn autocorr_for(masks: &[[i32; 4]], radius: usize, rows: i32) -> String {
+/// to each sum at once. With `subgroups` (the device has subgroup operations) the workgroup's
+/// sums per mask are added by `subgroupAdd` within each subgroup, then across the subgroups in
+/// subgroup order: deterministic on a device, in another order than the pairwise form.
+pub fn autocorr_for(masks: &[[i32; 4]], radius: usize, rows: i32, subgroups: bool) -> String {
     use std::fmt::Write;
     let r = radius as i32;
     let side = 2 * r + 1;
@@ -132,5 +141,37 @@ pub fn autocorr_for(masks: &[[i32; 4]], radius: usize, rows: i32) -> String {
     let src = replace_block(&src, "GENERIC WINDOW", &window);
     let src = replace_block(&src, "GENERIC SLIDE", "");
     let src = replace_block(&src, "GENERIC MASKS", "");
-    replace_block(&src, "GENERIC WALK", &walk)
+    let src = replace_block(&src, "GENERIC WALK", &walk);
+    match subgroups {
+        false => src,
+        true => {
+            let src = replace_block(&src, "SUBGROUP BUILTINS", SUBGROUP_BUILTINS);
+            replace_block(&src, "REDUCE", SUBGROUP_REDUCE)
+        }
+    }
 }
+
+/// `tile_sums`'s subgroup builtins (naga 30 takes subgroup operations without `enable`).
+const SUBGROUP_BUILTINS: &str = "    @builtin(subgroup_id) sg_id: u32,
+    @builtin(subgroup_invocation_id) sg_lane: u32,
+    @builtin(num_subgroups) sg_count: u32,
+";
+
+/// Each subgroup's sum per mask by `subgroupAdd` (in uniform control flow: every invocation
+/// runs it), written by the subgroup's first invocation; invocation m adds mask m's subgroup
+/// sums in subgroup order.
+const SUBGROUP_REDUCE: &str = "    for (var m = 0u; m < CHUNK; m++) {
+        let s = subgroupAdd(acc[m]);
+        if sg_lane == 0u {
+            shared_sums[sg_id * SUMS_STRIDE + m] = s;
+        }
+    }
+    workgroupBarrier();
+    if lid < mcount {
+        var total = 0.0;
+        for (var g = 0u; g < sg_count; g++) {
+            total += shared_sums[g * SUMS_STRIDE + lid];
+        }
+        partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = total;
+    }
+";

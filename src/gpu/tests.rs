@@ -67,7 +67,7 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                 let rows = super::plan::mask_rows(&cfg);
                 for shape in [super::Tuning::GPU, super::Tuning::CPU_ADAPTER] {
                     let steps = shape.sums_rows(grid.radius());
-                    let src = shaders::autocorr_for(&rows, grid.radius(), steps);
+                    let src = shaders::autocorr_for(&rows, grid.radius(), steps, false);
                     let name = format!("autocorr.wgsl for {grid:?} {orders:?} {intensity:?}");
                     let module = shaders::validate(&name, &src).unwrap_or_else(|e| panic!("{e}"));
                     assert!(module.entry_points.iter().any(|e| e.name == "tile_sums"));
@@ -79,6 +79,13 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                     let loads = (2 * r + steps) * (2 * r + 1);
                     let found = src.matches("band_value(bd, frame, y + ").count() as i32;
                     assert_eq!(found, loads, "{name}");
+                    // The subgroup reduction: valid where the device has subgroup operations,
+                    // not where it has none.
+                    let src = shaders::autocorr_for(&rows, grid.radius(), steps, true);
+                    assert!(src.contains("subgroupAdd(acc[m])"), "{name}");
+                    let caps = naga::valid::Capabilities::SUBGROUP;
+                    shaders::validate_with(&name, &src, caps).unwrap_or_else(|e| panic!("{e}"));
+                    assert!(shaders::validate(&name, &src).is_err(), "{name}");
                 }
             }
         }

@@ -4,7 +4,8 @@
 //! workgroup and the 3x3 sums walk four reference points per step. A CPU adapter (lavapipe,
 //! SwiftShader) runs a workgroup as a loop over its SIMD vectors, keeps a loop's carried values
 //! in memory and loads per lane: fewer invocations doing more each, and more points per step,
-//! cost less there. The features are the same either way (the octave kernel's values are
+//! cost less there. Where the device has subgroup operations, the sums' per-mask totals are added
+//! with them. The features are the same either way (the octave kernel's values are
 //! bit-identical; the sums are added in another order, within SPEC §3's tolerance).
 
 /// The kernel shapes of one device context.
@@ -14,6 +15,8 @@ pub struct Tuning {
     pub octave_invocations: u32,
     /// Reference points per step of the 3x3 sums walk (1 to 8; 5x5 takes two at most).
     pub sums_rows_3x3: u32,
+    /// Add the sums' per-mask totals with subgroup operations where the device has them.
+    pub subgroups: bool,
 }
 
 impl Tuning {
@@ -21,11 +24,13 @@ impl Tuning {
     pub const GPU: Tuning = Tuning {
         octave_invocations: 256,
         sums_rows_3x3: 4,
+        subgroups: true,
     };
     /// For CPU adapters.
     pub const CPU_ADAPTER: Tuning = Tuning {
         octave_invocations: 64,
         sums_rows_3x3: 8,
+        subgroups: true,
     };
 
     /// The shapes for an adapter: `VCTX_GPU_TUNING=gpu|cpu` if set (to compare the two on one
