@@ -52,7 +52,7 @@ pub struct GpuContext {
     pub adapter: String,
     /// Whether passes are timed (the device has timestamp queries).
     pub timestamps: bool,
-    /// The kernels' shapes (fixed once the first extractor is built).
+    /// The kernels' shapes ([`Self::with_tuning`]).
     tuning: Tuning,
     pipelines: std::sync::OnceLock<Arc<Pipelines>>,
     /// `tile_sums` specialised per mask table (see [`shaders::autocorr_for`]).
@@ -137,9 +137,11 @@ impl GpuContext {
         }
     }
 
-    /// The context with other kernel shapes (before any extractor is built on it).
+    /// The context with other kernel shapes (pipelines compiled for the old ones are dropped).
     pub fn with_tuning(mut self, tuning: Tuning) -> Self {
         self.tuning = tuning;
+        self.pipelines = Default::default();
+        self.sums_pipelines = Default::default();
         self
     }
 
