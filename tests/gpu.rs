@@ -151,7 +151,7 @@ fn every_kernel_shape_agrees_with_the_cpu() {
             subgroups: false,
         },
         Tuning {
-            octave_invocations: 256,
+            octave_invocations: 128,
             sums_rows_3x3: 1,
             subgroups: true,
         },
@@ -162,8 +162,37 @@ fn every_kernel_shape_agrees_with_the_cpu() {
     ];
     let contexts: Vec<Arc<GpuContext>> = shapes
         .iter()
-        .map(|&t| Arc::new(GpuContext::new().unwrap().with_tuning(t)))
+        .map(|&t| Arc::new(GpuContext::new().unwrap().with_tuning(t).unwrap()))
         .collect();
+    // Shapes the kernels cannot take are errors saying what they can.
+    for (bad, says) in [
+        (32, "64, 128 or 256"),
+        (96, "64, 128 or 256"),
+        (512, "64, 128 or 256"),
+    ] {
+        let t = Tuning {
+            octave_invocations: bad,
+            ..Tuning::GPU
+        };
+        let e = GpuContext::new()
+            .unwrap()
+            .with_tuning(t)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(says), "{e}");
+    }
+    for bad in [0, 9] {
+        let t = Tuning {
+            sums_rows_3x3: bad,
+            ..Tuning::GPU
+        };
+        let e = GpuContext::new()
+            .unwrap()
+            .with_tuning(t)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1 to 8"), "{e}");
+    }
     // The device's subgroup operations are requested and used where the adapter has them.
     let has = contexts[0]
         .device

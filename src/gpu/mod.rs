@@ -137,12 +137,14 @@ impl GpuContext {
         }
     }
 
-    /// The context with other kernel shapes (pipelines compiled for the old ones are dropped).
-    pub fn with_tuning(mut self, tuning: Tuning) -> Self {
+    /// The context with other kernel shapes (pipelines compiled for the old ones are dropped);
+    /// shapes the kernels cannot take are an error saying what they can.
+    pub fn with_tuning(mut self, tuning: Tuning) -> Result<Self> {
+        tuning.check()?;
         self.tuning = tuning;
         self.pipelines = Default::default();
         self.sums_pipelines = Default::default();
-        self
+        Ok(self)
     }
 
     /// The kernels' shapes.

@@ -11,7 +11,9 @@
 /// The kernel shapes of one device context.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Tuning {
-    /// Invocations per octave-kernel workgroup: 64 or 256 (`shaders/octave.wgsl`'s `NI`).
+    /// Invocations per octave-kernel workgroup: 64, 128 or 256 (`shaders/octave.wgsl`'s `NI`:
+    /// at least the widest stage's 48 lines, whole shares of a tile's 1024 outputs, at most 16
+    /// each, within every device's 256).
     pub octave_invocations: u32,
     /// Reference points per step of the 3x3 sums walk (1 to 8; 5x5 takes two at most).
     pub sums_rows_3x3: u32,
@@ -33,6 +35,23 @@ impl Tuning {
         subgroups: true,
     };
 
+    /// Whether the kernels can take these shapes; the error says what they can.
+    pub fn check(&self) -> crate::error::Result<()> {
+        if ![64, 128, 256].contains(&self.octave_invocations) {
+            return Err(crate::error::Error::Unsupported {
+                what: format!("{} octave-kernel invocations", self.octave_invocations),
+                why: "the octave kernel takes 64, 128 or 256".into(),
+            });
+        }
+        if !(1..=8).contains(&self.sums_rows_3x3) {
+            return Err(crate::error::Error::Unsupported {
+                what: format!("{} sums points per step", self.sums_rows_3x3),
+                why: "the sums walk takes 1 to 8".into(),
+            });
+        }
+        Ok(())
+    }
+
     /// The shapes for an adapter: `VCTX_GPU_TUNING=gpu|cpu` if set (to compare the two on one
     /// device), else [`Tuning::CPU_ADAPTER`] for a CPU adapter and [`Tuning::GPU`] otherwise.
     pub fn for_adapter(device_type: wgpu::DeviceType) -> Tuning {
@@ -47,7 +66,7 @@ impl Tuning {
     /// Reference points per step of the sums walk for a window radius: a 5x5 window and the
     /// products of more than two points would not stay in a GPU's registers next to 40 sums.
     pub fn sums_rows(&self, radius: usize) -> i32 {
-        let rows = self.sums_rows_3x3.clamp(1, 8) as i32;
+        let rows = self.sums_rows_3x3 as i32;
         if radius <= 1 {
             rows
         } else {
