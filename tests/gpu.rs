@@ -367,6 +367,20 @@ fn gpu_backend_through_the_binary() {
     let (g, c) = (row(&gout), row(&cout));
     let plane = vctx::image::load_gray(std::path::Path::new(&img)).unwrap();
     assert_agree(&FeatureConfig::default(), &plane, &g, &c, "vctx features");
+    // VCTX_GPU_TUNING takes gpu or cpu; another value is an error, also under --backend auto.
+    for backend in ["gpu", "auto"] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
+            .args(["features", "--backend", backend, &img])
+            .env("VCTX_GPU_TUNING", "fast")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{backend}: {err}");
+        assert!(
+            err.contains("VCTX_GPU_TUNING=fast is not supported: it takes gpu or cpu"),
+            "{err}"
+        );
+    }
     let (ok, out, err) = common::vctx(&[
         "bench",
         "--backend",

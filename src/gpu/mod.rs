@@ -109,7 +109,7 @@ impl GpuContext {
         .map_err(|e| Error::Gpu(format!("cannot open {}: {e}", info.name)))?;
         Ok(GpuContext {
             timestamps,
-            tuning: Tuning::for_adapter(info.device_type),
+            tuning: Tuning::for_adapter(info.device_type)?,
             device,
             queue,
             adapter: format!("{} ({:?})", info.name, info.backend),

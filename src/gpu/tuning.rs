@@ -53,13 +53,18 @@ impl Tuning {
     }
 
     /// The shapes for an adapter: `VCTX_GPU_TUNING=gpu|cpu` if set (to compare the two on one
-    /// device), else [`Tuning::CPU_ADAPTER`] for a CPU adapter and [`Tuning::GPU`] otherwise.
-    pub fn for_adapter(device_type: wgpu::DeviceType) -> Tuning {
-        match std::env::var("VCTX_GPU_TUNING").as_deref() {
-            Ok("gpu") => Tuning::GPU,
-            Ok("cpu") => Tuning::CPU_ADAPTER,
-            _ if device_type == wgpu::DeviceType::Cpu => Tuning::CPU_ADAPTER,
-            _ => Tuning::GPU,
+    /// device; another value is an error), else [`Tuning::CPU_ADAPTER`] for a CPU adapter and
+    /// [`Tuning::GPU`] otherwise.
+    pub fn for_adapter(device_type: wgpu::DeviceType) -> crate::error::Result<Tuning> {
+        match std::env::var("VCTX_GPU_TUNING") {
+            Ok(v) if v == "gpu" => Ok(Tuning::GPU),
+            Ok(v) if v == "cpu" => Ok(Tuning::CPU_ADAPTER),
+            Ok(v) => Err(crate::error::Error::Unsupported {
+                what: format!("VCTX_GPU_TUNING={v}"),
+                why: "it takes gpu or cpu".into(),
+            }),
+            Err(_) if device_type == wgpu::DeviceType::Cpu => Ok(Tuning::CPU_ADAPTER),
+            Err(_) => Ok(Tuning::GPU),
         }
     }
 
