@@ -164,35 +164,28 @@ fn every_kernel_shape_agrees_with_the_cpu() {
         .iter()
         .map(|&t| Arc::new(GpuContext::new().unwrap().with_tuning(t).unwrap()))
         .collect();
-    // Shapes the kernels cannot take are errors saying what they can.
-    for (bad, says) in [
-        (32, "64, 128 or 256"),
-        (96, "64, 128 or 256"),
-        (512, "64, 128 or 256"),
+    // Shapes the kernels cannot take are errors saying what they can (the check needs no
+    // device; `with_tuning` returns its error).
+    let bad = |octave_invocations, sums_rows_3x3| Tuning {
+        octave_invocations,
+        sums_rows_3x3,
+        ..Tuning::GPU
+    };
+    for (t, says) in [
+        (bad(32, 4), "64, 128 or 256"),
+        (bad(96, 4), "64, 128 or 256"),
+        (bad(512, 4), "64, 128 or 256"),
+        (bad(256, 0), "1 to 8"),
+        (bad(256, 9), "1 to 8"),
     ] {
-        let t = Tuning {
-            octave_invocations: bad,
-            ..Tuning::GPU
-        };
-        let e = GpuContext::new()
-            .unwrap()
-            .with_tuning(t)
-            .unwrap_err()
-            .to_string();
+        let e = t.check().unwrap_err().to_string();
         assert!(e.contains(says), "{e}");
     }
-    for bad in [0, 9] {
-        let t = Tuning {
-            sums_rows_3x3: bad,
-            ..Tuning::GPU
-        };
-        let e = GpuContext::new()
-            .unwrap()
-            .with_tuning(t)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("1 to 8"), "{e}");
-    }
+    let e = GpuContext::new()
+        .unwrap()
+        .with_tuning(bad(32, 4))
+        .unwrap_err();
+    assert!(e.to_string().contains("64, 128 or 256"), "{e}");
     // The device's subgroup operations are requested and used where the adapter has them.
     let has = contexts[0]
         .device
