@@ -110,9 +110,10 @@ fn source(frame: u32, x: i32, y: i32) -> f32 {
 // along one column (vertical) or one row (horizontal) and slides its five taps in registers,
 // so each input is read about 1.5 times instead of five (on lavapipe every workgroup-memory
 // access is a per-lane scalar load; on a GPU, consecutive invocations take consecutive columns
-// or rows). A macro-like set (no branch on the buffers inside the loops: on devices that run a
-// workgroup's invocations as vector lanes a switch costs every case). The barriers are in
-// uniform control flow.
+// or rows). A macro-like set, one function per buffer: naga 30 takes no pointer to workgroup
+// memory as a parameter (`unrestricted_pointer_parameters` is unimplemented there), and a branch
+// on the buffer inside the loops would cost every case on devices that run a workgroup's
+// invocations as vector lanes. The barriers are in uniform control flow.
 
 // The run of invocation `lid` among `lines` lines of `len` outputs: (line, first, end).
 fn run_of(lines: i32, len: i32, lid: i32) -> vec3<i32> {
