@@ -440,3 +440,152 @@ fn novelty_border_founds_one_class_per_persistent_run() {
     // Every frame but the odd one was trained.
     assert_eq!(m.stats().total(), 60 + 48 - 1);
 }
+
+/// Clusters `xs` as one stream, applying merges to the earlier decisions as a caller does.
+fn decide(
+    m: &mut Model,
+    nov: vctx::config::NoveltyConfig,
+    xs: &[Vec<f64>],
+) -> Vec<vctx::Decided<usize>> {
+    let c = cfg(ClusterBorder::Novelty, 2.0, Update::New);
+    let mut cl = vctx::Clusterer::new(c, nov, 0).unwrap();
+    let mut out: Vec<Option<vctx::Decided<usize>>> = vec![None; xs.len()];
+    let take = |d: vctx::Decided<usize>, out: &mut Vec<Option<vctx::Decided<usize>>>| {
+        if let Some(mg) = &d.merged {
+            out.iter_mut()
+                .flatten()
+                .for_each(|e| vctx::classify::relabel(e, mg));
+        }
+        let id = d.id;
+        out[id] = Some(d);
+    };
+    for (i, x) in xs.iter().enumerate() {
+        for d in cl.push(m, i, x.clone(), "s").unwrap() {
+            take(d, &mut out);
+        }
+    }
+    for d in cl.finish() {
+        take(d, &mut out);
+    }
+    out.into_iter().map(Option::unwrap).collect()
+}
+
+/// Context 0's mean moved by `a` along feature 2 (no other context lies that way).
+fn along(a: f64) -> Vec<f64> {
+    let mut x = means()[0].clone();
+    x[2] += a;
+    x
+}
+
+#[test]
+fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
+    use vctx::Status::*;
+    let nov = vctx::config::NoveltyConfig::default();
+    let mut m = pretrained(1);
+    let t = m.novelty_test(&nov).unwrap().clone();
+    let t2 = |x: &[f64]| t.statistics(x)[0].1;
+    // A camera drifting slowly out of context 0 (steps far below the threshold).
+    let drift: Vec<Vec<f64>> = (0..80).map(|i| along(0.25 * i as f64)).collect();
+    // update = "new": the taught classes are not trained, so the test stays the same.
+    let out = decide(&mut m, nov.clone(), &drift);
+    let first_out = drift
+        .iter()
+        .position(|x| t2(x) > nov.hold * t.threshold)
+        .unwrap();
+    for (i, (d, x)) in out.iter().zip(&drift).enumerate().take(first_out) {
+        let want = if t2(x) <= t.threshold { Known } else { Held };
+        assert_eq!((d.status, d.class), (want, Some(0)), "frame {i}: {d:?}");
+    }
+    assert!(out[..first_out].iter().any(|d| d.status == Held));
+    // Beyond hold x threshold the drift is novel: its first `persist` frames found a class.
+    for d in &out[first_out..first_out + 3] {
+        assert_eq!((d.status, d.class), (Founded, Some(3)), "{d:?}");
+    }
+    assert_eq!(m.class_names().len(), 4);
+
+    // Without the hold, the first three frames past the threshold found it.
+    let mut m = pretrained(1);
+    let off = vctx::config::NoveltyConfig {
+        hold: 1.0,
+        ..nov.clone()
+    };
+    let out = decide(&mut m, off, &drift);
+    let past = drift.iter().position(|x| t2(x) > t.threshold).unwrap();
+    assert!(past < first_out);
+    assert_eq!(out[past].status, Founded, "{:?}", out[past]);
+    assert!(out.iter().all(|d| d.status != Held));
+
+    // A jump to a point the drift would hold is novel: a frame known on one side, then
+    // one at 1.5 thresholds on the other (the pair statistic exceeds the threshold).
+    let mut m = pretrained(1);
+    let a = -(0.5 * t.threshold).sqrt();
+    let b = (1.5 * t.threshold).sqrt();
+    let out = decide(&mut m, nov.clone(), &[along(a), along(b)]);
+    assert_eq!(out[0].status, Known);
+    assert!(t2(&along(b)) > t.threshold && t2(&along(b)) <= 2.0 * t.threshold);
+    assert!(t.pair(&along(a), &along(b)) > t.threshold);
+    assert_eq!(out[1].status, Novel, "{:?}", out[1]);
+    // The same point reached in small steps from a known frame is held.
+    let mut steps: Vec<Vec<f64>> = (0..)
+        .map(|i| 0.25 * i as f64)
+        .take_while(|&v| v < b)
+        .map(along)
+        .collect();
+    steps.push(along(b));
+    let out = decide(&mut m, nov, &steps);
+    assert_eq!(out.last().unwrap().status, Held, "{:?}", out.last());
+}
+
+#[test]
+fn a_class_founded_in_an_unseen_part_of_a_context_merges_into_it() {
+    use vctx::Status::*;
+    let nov = vctx::config::NoveltyConfig::default();
+    // The camera enters context 0 at a part the teaching never saw (8 sigmas away along
+    // feature 2), stays there, then drifts back to where the teaching was.
+    let mut xs: Vec<Vec<f64>> = (0..4).map(|i| along(8.0 + 0.1 * i as f64)).collect();
+    xs.extend((0..=32).map(|i| along(8.0 - 0.25 * i as f64)));
+    let mut m = pretrained(1);
+    let t = m.novelty_test(&nov).unwrap().clone();
+    let out = decide(&mut m, nov.clone(), &xs);
+    // The first three frames founded class 3 (named "3"), merged into p0 later.
+    let at = out
+        .iter()
+        .position(|d| d.merged.is_some())
+        .expect("a merge");
+    let mg = out[at].merged.clone().unwrap();
+    assert_eq!((mg.class, mg.name.as_str(), mg.into), (3, "3", 0), "{mg:?}");
+    assert_eq!(m.class_names(), ["p0", "p1", "p2"]);
+    for d in &out[..3] {
+        assert_eq!(
+            (d.status, d.class, d.new),
+            (Merged, Some(0), false),
+            "{d:?}"
+        );
+    }
+    // The merge came with the `persist`-th consecutive known frame back within p0's
+    // threshold (the frames near the founding were far outside it; the threshold moves a
+    // little as the founded class trains).
+    for (i, d) in out.iter().enumerate().take(at + 1).skip(at - 2) {
+        assert_eq!(d.status, Known, "frame {i}: {d:?}");
+        assert!(t.statistics(&xs[i])[0].1 <= 1.1 * t.threshold, "frame {i}");
+    }
+    assert!(xs[..8]
+        .iter()
+        .all(|x| t.statistics(x)[0].1 > 2.0 * t.threshold));
+    // Every frame now names p0; p0 holds its 20 samples and the founded class's.
+    assert!(out.iter().all(|d| d.class == Some(0)), "{out:?}");
+    let trained_new = out[..=at].iter().filter(|d| d.trained).count() as u64;
+    assert_eq!(m.stats().classes[0].count, 20 + trained_new);
+    assert_eq!(m.stats().total(), 60 + trained_new);
+
+    // With merge = false the class stays.
+    let mut m = pretrained(1);
+    let keep = vctx::config::NoveltyConfig {
+        merge: false,
+        ..nov
+    };
+    let out = decide(&mut m, keep, &xs);
+    assert!(out.iter().all(|d| d.merged.is_none()));
+    assert_eq!(m.class_names().len(), 4);
+    assert_eq!(out[0].status, Founded);
+}

@@ -217,3 +217,78 @@ fn the_threshold_is_the_f_quantile_scipy_gives() {
         t.threshold
     );
 }
+
+#[test]
+fn the_pair_statistic_is_the_class_statistic_against_a_sample_at_the_mean() {
+    // pair(x, y) = (x − y)ᵀ W_α⁻¹ (x − y) / 2, and T²_k(x) = (x − μ_k)ᵀ W_α⁻¹ (x − μ_k) /
+    // (1 + 1/N_k): with y the class mean, pair = T²_k (1 + 1/N_k) / 2.
+    let mut rng = Rng(5);
+    let l = mixing(6, &mut rng);
+    let a = Class { mean: vec![3.0; 6] };
+    let mut m = model(6);
+    let mut sum = [0.0; 6];
+    for _ in 0..25 {
+        let x = draw(&a, &l, &mut rng);
+        sum.iter_mut().zip(&x).for_each(|(s, v)| *s += v);
+        m.train("a", &x, "s").unwrap();
+    }
+    let mean: Vec<f64> = sum.iter().map(|s| s / 25.0).collect();
+    let t = m.novelty_test(&NoveltyConfig::default()).unwrap();
+    for _ in 0..5 {
+        let x = draw(&a, &l, &mut rng);
+        let want = t.statistics(&x)[0].1 * (1.0 + 1.0 / 25.0) / 2.0;
+        let got = t.pair(&x, &mean);
+        assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want}");
+        // Symmetric, zero for one sample.
+        assert!((t.pair(&mean, &x) - got).abs() <= 1e-12 * got);
+        assert_eq!(t.pair(&x, &x), 0.0);
+    }
+}
+
+#[test]
+fn every_novelty_setting_is_checked() {
+    let ok = NoveltyConfig::default();
+    assert!(ok.validate().is_ok());
+    let bad = [
+        NoveltyConfig {
+            false_alarm: 0.0,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            false_alarm: 1.0,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            persist: 0,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            shrinkage: 1.0,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            hold: 0.5,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            hold: f64::NAN,
+            ..ok.clone()
+        },
+    ];
+    let keys = [
+        "false_alarm",
+        "false_alarm",
+        "persist",
+        "shrinkage",
+        "hold",
+        "hold",
+    ];
+    for (c, key) in bad.iter().zip(keys) {
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains(&format!("novelty.{key}")), "{e}");
+    }
+    // From TOML: the keys and their defaults.
+    let c: Config = toml::from_str("[novelty]\nhold = 1.0\nmerge = false\n").unwrap();
+    assert_eq!((c.novelty.hold, c.novelty.merge), (1.0, false));
+    assert_eq!((ok.hold, ok.merge), (2.0, true));
+}

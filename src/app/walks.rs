@@ -2,8 +2,8 @@
 //! §5.1): each photo is a context; a camera of 96x72 pixels pans and zooms slowly over it
 //! (views of 1x to 1.7x the frame size, reduced with an area filter, as a lens would).
 //!
-//! One walk (one seed): `taught` contexts are taught with 48 frames each, taken along a long
-//! walk of the photo (every 4th of 192 frames, so the teaching sees most of it); then a tour
+//! One walk (one seed): `taught` contexts are taught with `teach` frames each (48 by
+//! default), taken evenly along a long walk of 192 frames over the photo; then a tour
 //! visits all eight contexts in a random order, 30 consecutive frames each, from another walk
 //! (another start, so a taught context is seen again from places the teaching passed by).
 //! Each class founded gets the next `extra` frames as views (the thesis trained 5).
@@ -14,10 +14,10 @@
 //! how `classify --reject` treats the tour's frames (accepted of taught contexts, rejected of
 //! unseen ones).
 
-use crate::classify::{Clusterer, Model, Status};
+use crate::classify::{relabel, Clusterer, Decided, Model, Status};
 use crate::config::{ClusterBorder, Config};
 use crate::cpu::CpuExtractor;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::image::decode_gray;
 use crate::plane::Plane;
@@ -37,8 +37,8 @@ pub const CONTEXTS: [(&str, &[u8]); 8] = [
 
 /// Frame size of the walks' camera.
 pub const FRAME: (usize, usize) = (96, 72);
-const TEACH_WALK: usize = 192;
-const TEACH_EVERY: usize = 4;
+/// Frames of the walk a taught context's teaching frames are taken from.
+pub const TEACH_WALK: usize = 192;
 const VISIT: usize = 30;
 /// The false-alarm settings of the ROC points.
 pub const ROC_RATES: [f64; 3] = [0.001, 0.01, 0.05];
@@ -161,7 +161,7 @@ pub struct WalkReport {
     pub delays: Vec<usize>,
     /// Purity of the classes over the tour's frames assigned to them.
     pub purity: f64,
-    /// Per false-alarm rate of [`ROC_RATES`]: (accepted of taught contexts' frames, rejected of
+    /// Per false-alarm rate of [`ROC_RATES`] and the configured one: (rate, accepted of taught contexts' frames, rejected of
     /// unseen contexts' frames) by the taught model.
     pub roc: Vec<(f64, f64, f64)>,
     /// Per tour frame: (of a taught context, its statistic over the threshold of
@@ -179,10 +179,9 @@ pub struct Report {
     pub persist: u32,
     /// See [`Report::persist`].
     pub false_alarm: f64,
-    /// Frames trained into each class founded.
-    pub extra: usize,
-    /// The fraction of a photo's width the camera sees (min, max).
-    pub views: (f64, f64),
+    /// How the walks were made.
+    #[serde(flatten)]
+    pub settings: Settings,
     /// See [`Report::separation`].
     pub separation: Option<(f64, f64)>,
 }
@@ -197,15 +196,72 @@ fn photos() -> Result<Vec<(String, Plane)>> {
         .collect()
 }
 
-/// Runs walk `seed` under `cfg` with `taught` contexts taught.
+/// How the walks are made (`vctx walks`' options).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Settings {
+    /// Contexts taught (the rest are unseen), of the eight.
+    pub taught: usize,
+    /// Frames taught per taught context, 2 to [`TEACH_WALK`].
+    pub teach: usize,
+    /// Frames trained into each class founded.
+    pub extra: usize,
+    /// The fraction of a photo's width the camera sees (min, max).
+    pub views: (f64, f64),
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            taught: 4,
+            teach: 48,
+            extra: 5,
+            views: (0.45, 0.75),
+        }
+    }
+}
+
+impl Settings {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=CONTEXTS.len()).contains(&self.taught) {
+            return Err(Error::invalid(
+                "walks taught",
+                self.taught,
+                format!("1 to {} contexts", CONTEXTS.len()),
+            ));
+        }
+        if !(2..=TEACH_WALK).contains(&self.teach) {
+            return Err(Error::invalid(
+                "walks teach",
+                self.teach,
+                format!("2 to {TEACH_WALK} frames per taught context"),
+            ));
+        }
+        let (lo, hi) = self.views;
+        if !(lo > 0.0 && lo <= hi && hi <= 1.0) {
+            return Err(Error::invalid(
+                "walks views",
+                format!("{lo}-{hi}"),
+                "MIN-MAX with 0 < MIN <= MAX <= 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Runs walk `seed` under `cfg` and `set`.
 pub fn one(
     cfg: &Config,
     photos: &[(String, Plane)],
     seed: u64,
-    taught: usize,
-    extra: usize,
-    views: (f64, f64),
+    set: &Settings,
 ) -> Result<WalkReport> {
+    let Settings {
+        taught,
+        teach,
+        extra,
+        views,
+    } = *set;
     let mut rng = Rng(seed.wrapping_mul(0xA076_1D64_78BD_642F));
     let mut order: Vec<usize> = (0..photos.len()).collect();
     // Fisher–Yates: which contexts are taught, then the tour's order.
@@ -224,7 +280,7 @@ pub fn one(
     let shifts = cfg.classifier.scale_shifts as usize;
     for &c in &taught_set {
         let frames = walk(&photos[c].1, TEACH_WALK, views, &mut rng);
-        for f in frames.iter().step_by(TEACH_EVERY) {
+        for f in (0..teach).map(|i| &frames[i * TEACH_WALK / teach]) {
             for v in ex.extract_shifts(&Frame::from(f), shifts)? {
                 model.train(&photos[c].0, &v, "teach")?;
             }
@@ -240,7 +296,12 @@ pub fn one(
     // classify --reject's ROC points, with the taught model.
     let mut roc = Vec::new();
     let mut ratios = Vec::new();
-    for &fa in &ROC_RATES {
+    // The three settings, and the configured one.
+    let mut rates = ROC_RATES.to_vec();
+    if !rates.contains(&cfg.novelty.false_alarm) {
+        rates.push(cfg.novelty.false_alarm);
+    }
+    for &fa in &rates {
         let nov = crate::config::NoveltyConfig {
             false_alarm: fa,
             ..cfg.novelty.clone()
@@ -270,10 +331,14 @@ pub fn one(
     cluster.border = ClusterBorder::Novelty;
     let mut clusterer = Clusterer::new(cluster, cfg.novelty.clone(), extra)?;
     let taught_classes = model.class_names().len();
-    let mut decided = vec![None; stream.len()];
+    let mut decided: Vec<Option<Decided<usize>>> = vec![None; stream.len()];
     let mut founding = Vec::new();
     for (i, (_, x)) in stream.iter().enumerate() {
         for d in clusterer.push(&mut model, i, x.clone(), "tour")? {
+            if let Some(m) = &d.merged {
+                decided.iter_mut().flatten().for_each(|e| relabel(e, m));
+                founding.retain(|f: &(usize, usize, usize)| f.0 != m.class);
+            }
             if d.new {
                 // Founded at frame i (the run's last), its first frame d.id.
                 founding.push((d.class.unwrap_or(0), i, d.id));
@@ -291,7 +356,10 @@ pub fn one(
     let mut counts = vec![vec![0usize; photos.len()]; classes];
     for ((c, _), d) in stream.iter().zip(&decided) {
         if let Some(d) = d {
-            if matches!(d.status, Status::Known | Status::Founded | Status::Extra) {
+            if matches!(
+                d.status,
+                Status::Known | Status::Held | Status::Founded | Status::Extra | Status::Merged
+            ) {
                 if let Some(k) = d.class {
                     counts[k][*c] += 1;
                 }
@@ -333,26 +401,19 @@ pub fn one(
     })
 }
 
-/// Runs walks 1..=`seeds` with `taught` contexts taught each, the camera seeing `views` (min,
-/// max) of a photo's width.
-pub fn evaluate(
-    cfg: &Config,
-    seeds: u64,
-    taught: usize,
-    extra: usize,
-    views: (f64, f64),
-) -> Result<Report> {
+/// Runs walks 1..=`seeds` under `cfg` and `set`.
+pub fn evaluate(cfg: &Config, seeds: u64, set: &Settings) -> Result<Report> {
+    set.validate()?;
     let photos = photos()?;
     let walks = (1..=seeds)
-        .map(|s| one(cfg, &photos, s, taught, extra, views))
+        .map(|s| one(cfg, &photos, s, set))
         .collect::<Result<Vec<_>>>()?;
     let separation = separation(&walks);
     Ok(Report {
         walks,
         persist: cfg.novelty.persist,
         false_alarm: cfg.novelty.false_alarm,
-        extra,
-        views,
+        settings: set.clone(),
         separation,
     })
 }
@@ -382,6 +443,15 @@ fn separation(walks: &[WalkReport]) -> Option<(f64, f64)> {
     Some((t, rejected))
 }
 
+impl WalkReport {
+    /// The walk founded one class in each unseen context's visit and none in taught ones.
+    pub fn one_each(&self) -> bool {
+        self.founded == self.unseen.len()
+            && self.detected == self.unseen.len()
+            && self.false_foundings == 0
+    }
+}
+
 impl Report {
     /// Median of the detection delays over all walks.
     pub fn median_delay(&self) -> Option<usize> {
@@ -392,9 +462,10 @@ impl Report {
 
     /// A plain-text table: one line per walk, then the summary and the ROC points.
     pub fn table(&self) -> String {
+        let set = &self.settings;
         let mut s = format!(
-            "novelty walks: border novelty, persist {}, false_alarm {}, extra {}, views {}-{}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
-            self.persist, self.false_alarm, self.extra, self.views.0, self.views.1, "seed", "unseen", "founded", "detected", "false", "purity"
+            "novelty walks: border novelty, persist {}, false_alarm {}, taught {} x {} frames, extra {}, views {}-{}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
+            self.persist, self.false_alarm, set.taught, set.teach, set.extra, set.views.0, set.views.1, "seed", "unseen", "founded", "detected", "false", "purity"
         );
         for w in &self.walks {
             s.push_str(&format!(
@@ -413,18 +484,23 @@ impl Report {
             .iter()
             .filter(|w| w.founded == w.unseen.len())
             .count();
+        let one_each = self.walks.iter().filter(|w| w.one_each()).count();
         let purity = self
             .walks
             .iter()
             .map(|w| w.purity)
             .fold(f64::INFINITY, f64::min);
         s.push_str(&format!(
-            "exactly k new classes in {exact} of {} walks; lowest purity {purity:.3}; median delay {}\n",
+            "exactly k new classes in {exact} of {} walks (one in each unseen context and none in taught ones in {one_each}); lowest purity {purity:.3}; median delay {}\n",
             self.walks.len(),
             self.median_delay().map_or("-".into(), |d| d.to_string())
         ));
         s.push_str("classify --reject on the tours (taught model):\n");
-        for (i, fa) in ROC_RATES.iter().enumerate() {
+        let rates: Vec<f64> = self
+            .walks
+            .first()
+            .map_or(Vec::new(), |w| w.roc.iter().map(|r| r.0).collect());
+        for (i, fa) in rates.iter().enumerate() {
             let n = self.walks.len().max(1) as f64;
             let acc: f64 = self.walks.iter().map(|w| w.roc[i].1).sum::<f64>() / n;
             let rej: f64 = self.walks.iter().map(|w| w.roc[i].2).sum::<f64>() / n;

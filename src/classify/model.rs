@@ -155,6 +155,28 @@ impl Model {
         Ok(())
     }
 
+    /// Merges the newest class into the older class `into` (on-line clustering found them
+    /// one context, `novelty.merge`): its samples join `into`'s, and it is removed.
+    pub fn merge_newest_into(&mut self, into: usize) -> Result<()> {
+        let n = self.stats.classes.len();
+        if into + 1 >= n {
+            return Err(Error::Classifier(format!(
+                "cannot merge the newest class into class {into}: not an older class of the {n}"
+            )));
+        }
+        let c = self.stats.classes.pop().expect("two classes");
+        let t = &mut self.stats.classes[into];
+        t.count += c.count;
+        for (a, b) in t.sum.iter_mut().zip(&c.sum) {
+            *a += b;
+        }
+        for (a, b) in t.scatter.iter_mut().zip(&c.scatter) {
+            *a += b;
+        }
+        self.changed();
+        Ok(())
+    }
+
     /// Forgets what was derived from the statistics (they changed).
     pub(super) fn changed(&mut self) {
         self.lda = None;

@@ -138,6 +138,24 @@ impl NoveltyTest {
             .collect()
     }
 
+    /// (a − b)ᵀ W_α⁻¹ (a − b) / 2: the statistic of two samples of one class.
+    pub fn pair(&self, a: &[f64], b: &[f64]) -> f64 {
+        let w = |x: &[f64]| -> Vec<f64> {
+            let y: Vec<f64> = x
+                .iter()
+                .zip(&self.shift)
+                .map(|(&v, c)| signed_power(v, self.power) - c)
+                .collect();
+            project(&self.whiten, &y)
+        };
+        let (za, zb) = (w(a), w(b));
+        za.iter()
+            .zip(&zb)
+            .map(|(p, q)| (p - q) * (p - q))
+            .sum::<f64>()
+            / 2.0
+    }
+
     /// The verdict on a sample (its length and finiteness checked by the caller).
     pub fn test(&self, x: &[f64]) -> Novelty {
         let (nearest, statistic) =

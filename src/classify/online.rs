@@ -10,6 +10,18 @@
 //! a caller that answers each frame at once (the service) reports them pending and later
 //! reports how they were resolved; the CLI writes every frame's final status.
 //!
+//! Frames of a stream are alike from one to the next; the novelty border uses that
+//! (*continuity*, [`NoveltyTest::pair`]: two consecutive frames pass the test as two samples
+//! of one class):
+//!
+//! - **hold**: a novel frame continuous with the previous frame stays in that frame's class
+//!   ([`Status::Held`]) while its statistic is at most `novelty.hold` times the threshold — a
+//!   context drifts as the camera moves, without becoming another;
+//! - **merge**: a class founded within a continuous stretch of frames that then returns
+//!   within an older class (passing the test against it for `persist` consecutive frames)
+//!   was an unseen part of that class's context: it is merged into it (`novelty.merge`;
+//!   [`Decided::merged`] says so, and [`relabel`] rewrites earlier decisions).
+//!
 //! `extra` frames after each founding are trained into the new class (the thesis trained 5
 //! views per new class). Reaching `max_classes` never fails: a run that would found a class
 //! is assigned to the nearest class instead, not trained, flagged [`Status::Capped`].
@@ -18,6 +30,7 @@
 //! is novel, and the first run needs at least two frames, so the class it founds has spread.
 
 use super::model::Model;
+use super::novelty::NoveltyTest;
 use crate::config::{ClusterBorder, ClusterConfig, NoveltyConfig, Update};
 use crate::error::{Error, Result};
 
@@ -35,6 +48,12 @@ pub enum Status {
     /// Novel, in a run that ended before it was long enough: reported with its nearest class,
     /// not trained.
     Novel,
+    /// Novel, but continuous with the previous frame and within `novelty.hold` times the
+    /// threshold of that frame's class: kept in it (trained as a known frame is).
+    Held,
+    /// Founded a class (or was trained into it as `extra`) that was later merged into the
+    /// class it names.
+    Merged,
     /// Would have founded a class but the model has `max_classes`: assigned to the nearest
     /// class, not trained.
     Capped,
@@ -49,6 +68,8 @@ impl Status {
             Status::Extra => "extra",
             Status::Pending => "pending",
             Status::Novel => "novel",
+            Status::Held => "held",
+            Status::Merged => "merged",
             Status::Capped => "capped",
         }
     }
@@ -77,6 +98,42 @@ pub struct Decided<Id> {
     pub border: Option<f64>,
     /// The novelty statistic T² and its threshold (novelty border, while the test is defined).
     pub novelty: Option<(f64, f64)>,
+    /// The merge this frame decided: earlier decisions of the merged class now name the
+    /// class it was merged into ([`relabel`]).
+    pub merged: Option<Merged>,
+}
+
+/// A class merged into an older one (`novelty.merge`). The merged class was the model's
+/// newest; its index is free again afterwards.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Merged {
+    /// The merged class's index and name.
+    pub class: usize,
+    /// See [`Merged::class`].
+    pub name: String,
+    /// The class it was merged into.
+    pub into: usize,
+}
+
+/// Rewrites an earlier decision after a merge: its class becomes the one merged into, and a
+/// frame that founded the merged class or was trained into it as `extra` becomes
+/// [`Status::Merged`].
+pub fn relabel<Id>(d: &mut Decided<Id>, m: &Merged) {
+    if d.class == Some(m.class) {
+        d.class = Some(m.into);
+        if matches!(d.status, Status::Founded | Status::Extra) {
+            d.status = Status::Merged;
+            d.new = false;
+        }
+    }
+}
+
+/// The class founded in the current continuous stretch of frames, and the older class the
+/// stretch has returned within for `toward.1` consecutive frames.
+#[derive(Clone, Copy, Debug)]
+struct Stretch {
+    class: usize,
+    toward: Option<(usize, u32)>,
 }
 
 /// Clusters a stream of frames into a model (module docs).
@@ -91,6 +148,12 @@ pub struct Clusterer<Id> {
     extra_left: Option<(usize, usize)>,
     /// Frames flagged capped so far.
     pub capped: usize,
+    /// The previous frame's sample (novelty border: continuity is judged against it).
+    last: Option<Vec<f64>>,
+    /// The class the previous frame was decided into (known, held, founded or extra).
+    last_class: Option<usize>,
+    /// The class founded in the current continuous stretch.
+    stretch: Option<Stretch>,
 }
 
 impl<Id: Clone> Clusterer<Id> {
@@ -105,6 +168,9 @@ impl<Id: Clone> Clusterer<Id> {
             run: Vec::new(),
             extra_left: None,
             capped: 0,
+            last: None,
+            last_class: None,
+            stretch: None,
         })
     }
 
@@ -127,6 +193,8 @@ impl<Id: Clone> Clusterer<Id> {
             let distances = model.cluster_distances(&x, source)?;
             model.train_index(k, &x, source)?;
             self.extra_left = Some((k, left - 1));
+            self.last_class = Some(k);
+            self.last = Some(x);
             return Ok(vec![Decided {
                 id,
                 class: Some(k),
@@ -137,6 +205,7 @@ impl<Id: Clone> Clusterer<Id> {
                 distances,
                 border: None,
                 novelty: None,
+                merged: None,
             }]);
         }
         if self.cluster.border != ClusterBorder::Novelty {
@@ -174,10 +243,11 @@ impl<Id: Clone> Clusterer<Id> {
             distance: c.distance,
             border: Some(c.border),
             novelty: None,
+            merged: None,
         })
     }
 
-    /// The novelty border: runs of novel frames found classes.
+    /// The novelty border: runs of novel frames found classes; continuity holds and merges.
     fn novel_run(
         &mut self,
         model: &mut Model,
@@ -187,10 +257,27 @@ impl<Id: Clone> Clusterer<Id> {
     ) -> Result<Vec<Decided<Id>>> {
         let distances = model.cluster_distances(&x, source)?;
         let nearest = nearest(&distances);
-        let verdict = match model.novelty_test(&self.novelty) {
-            Ok(t) => Some(t.test(&x)),
+        let last = self.last.replace(x.clone());
+        let last_class = self.last_class.take();
+        let (verdict, held, older) = match model.novelty_test(&self.novelty) {
+            Ok(t) => {
+                let v = t.test(&x);
+                let continuous = last.as_ref().is_some_and(|l| t.pair(&x, l) <= t.threshold);
+                if !continuous {
+                    self.stretch = None;
+                }
+                let held = match (v.novel && continuous, last_class) {
+                    (true, Some(c)) => self.holds(t, &x, c).then_some(c),
+                    _ => None,
+                };
+                let older = self.stretch.and_then(|s| older_class(t, &x, s.class));
+                (Some(v), held, older)
+            }
             // No class with spread yet: every frame is novel.
-            Err(Error::Classifier(_)) | Err(Error::NonFinite { .. }) => None,
+            Err(Error::Classifier(_)) | Err(Error::NonFinite { .. }) => {
+                self.stretch = None;
+                (None, None, None)
+            }
             Err(e) => return Err(e),
         };
         let distance = nearest.map_or(f64::INFINITY, |k| distances[k]);
@@ -205,12 +292,19 @@ impl<Id: Clone> Clusterer<Id> {
             distance,
             border: None,
             novelty,
+            merged: None,
         };
-        if let Some(v) = verdict.filter(|v| !v.novel) {
-            // Known: the open run ends, its frames stay novel.
+        let known = verdict.filter(|v| !v.novel);
+        if known.is_some() || held.is_some() {
+            // Known (or held): the open run ends, its frames stay novel.
             let mut out = self.end_run();
-            // The configured mode's nearest class; the test's when that space is undefined.
-            let k = nearest.unwrap_or(v.nearest);
+            // A held frame stays in its class; a known one joins the configured mode's
+            // nearest class (the test's when that space is undefined).
+            let (k, status) = match (held, known) {
+                (Some(c), _) => (c, Status::Held),
+                (None, Some(v)) => (nearest.unwrap_or(v.nearest), Status::Known),
+                (None, None) => unreachable!("known or held"),
+            };
             let trained = match self.cluster.update {
                 Update::All => true,
                 Update::New => model.stats().classes[k].clustered,
@@ -218,10 +312,22 @@ impl<Id: Clone> Clusterer<Id> {
             if trained {
                 model.train_index(k, &x, source)?;
             }
-            let mut d = decided(Some(k), Status::Known);
+            let mut d = decided(Some(k), status);
             d.trained = trained;
+            // A held frame is no return within an older class.
+            let older = older.filter(|_| status == Status::Known);
+            d.merged = self.merge_toward(model, older)?;
+            let k = match &d.merged {
+                Some(m) if m.class == k => m.into,
+                _ => k,
+            };
+            d.class = Some(k);
+            self.last_class = Some(k);
             out.push(d);
             return Ok(out);
+        }
+        if let Some(s) = self.stretch.as_mut() {
+            s.toward = None;
         }
         self.run
             .push((decided(nearest, Status::Pending), x, source.to_string()));
@@ -234,6 +340,49 @@ impl<Id: Clone> Clusterer<Id> {
             return Ok(vec![last.0.clone()]);
         }
         self.found(model)
+    }
+
+    /// Whether a novel sample continuous with a frame of class `c` stays in it: its T²_c is
+    /// at most `hold` times the threshold.
+    fn holds(&self, t: &NoveltyTest, x: &[f64], c: usize) -> bool {
+        self.novelty.hold > 1.0
+            && t.statistics(x)
+                .into_iter()
+                .any(|(k, s)| k == c && s <= self.novelty.hold * t.threshold)
+    }
+
+    /// A known frame of the stretch that founded a class passes the test against the older
+    /// class `older` (if any): `persist` such frames in a row merge the founded class into it.
+    fn merge_toward(&mut self, model: &mut Model, older: Option<usize>) -> Result<Option<Merged>> {
+        let Some(stretch) = self.stretch.as_mut() else {
+            return Ok(None);
+        };
+        // Only the newest class merges: no other class's index moves.
+        let newest = model.stats().classes.len() - 1;
+        let Some(j) = older.filter(|_| self.novelty.merge && stretch.class == newest) else {
+            stretch.toward = None;
+            return Ok(None);
+        };
+        let n = match stretch.toward {
+            Some((k, n)) if k == j => n + 1,
+            _ => 1,
+        };
+        stretch.toward = Some((j, n));
+        if n < self.novelty.persist {
+            return Ok(None);
+        }
+        let class = stretch.class;
+        let name = model.class_names()[class].clone();
+        model.merge_newest_into(j)?;
+        self.stretch = None;
+        if self.extra_left.is_some_and(|(k, _)| k == class) {
+            self.extra_left = None;
+        }
+        Ok(Some(Merged {
+            class,
+            name,
+            into: j,
+        }))
     }
 
     /// The open run founds a class (or, at `max_classes`, is capped).
@@ -267,6 +416,11 @@ impl<Id: Clone> Clusterer<Id> {
         }
         if let Some(k) = class {
             self.extra_left = Some((k, self.extra));
+            self.last_class = Some(k);
+            self.stretch = Some(Stretch {
+                class: k,
+                toward: None,
+            });
         }
         Ok(out)
     }
@@ -286,6 +440,15 @@ impl<Id: Clone> Clusterer<Id> {
     pub fn finish(&mut self) -> Vec<Decided<Id>> {
         self.end_run()
     }
+}
+
+/// The class other than `founded` whose test `x` passes with the smallest statistic.
+fn older_class(t: &NoveltyTest, x: &[f64], founded: usize) -> Option<usize> {
+    t.statistics(x)
+        .into_iter()
+        .filter(|&(k, s)| k != founded && s <= t.threshold)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, _)| k)
 }
 
 /// The nearest class with a finite distance.

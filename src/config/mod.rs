@@ -36,6 +36,8 @@
 //! false_alarm = 0.01      # 0 < rate < 1: known-class samples called novel
 //! persist = 3             # consecutive novel frames that found a class
 //! shrinkage = 0.05        # alpha of the covariance the test uses
+//! hold = 2.0              # a continuous stream stays in its class up to hold x threshold
+//! merge = true            # a class founded in a stretch that returns to an older class merges
 //!
 //! [stabilize]     # SPEC §6, for streams: beta, or tau_filter with dt
 //! beta = 0.2              # 0 < beta <= 1
@@ -524,6 +526,12 @@ pub struct NoveltyConfig {
     pub persist: u32,
     /// Shrinkage α of the covariance the test measures with (0 ≤ α < 1).
     pub shrinkage: f64,
+    /// `border = "novelty"`: a novel frame continuous with the previous frame stays in that
+    /// frame's class while its statistic is at most `hold` times the threshold (1: off).
+    pub hold: f64,
+    /// `border = "novelty"`: a class founded in a continuous stretch of frames that then
+    /// returns within an older class for `persist` frames is merged into that class.
+    pub merge: bool,
 }
 
 impl Default for NoveltyConfig {
@@ -532,6 +540,8 @@ impl Default for NoveltyConfig {
             false_alarm: 0.01,
             persist: 3,
             shrinkage: 0.05,
+            hold: 2.0,
+            merge: true,
         }
     }
 }
@@ -558,6 +568,13 @@ impl NoveltyConfig {
                 "novelty.shrinkage",
                 self.shrinkage,
                 "a number 0 <= alpha < 1",
+            ));
+        }
+        if !(1.0..=1e6).contains(&self.hold) {
+            return Err(Error::invalid(
+                "novelty.hold",
+                self.hold,
+                "a factor 1 <= hold <= 1e6 of the threshold (1: off)",
             ));
         }
         Ok(())

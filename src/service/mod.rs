@@ -421,7 +421,7 @@ impl Service {
                         .clusterer
                         .push(&mut s.model, req.id.clone(), x.clone(), name)?;
                 let (this, earlier) = decided.split_last().expect("a decision per frame");
-                s.dirty |= decided.iter().any(|d| d.trained);
+                s.dirty |= decided.iter().any(|d| d.trained || d.merged.is_some());
                 let names = s.model.class_names();
                 let stable = stream
                     .stab
@@ -440,6 +440,10 @@ impl Service {
                 let mut out = decision_json(this, &names);
                 out["stable_class"] = json!(stable);
                 out["pending"] = json!(stream.clusterer.pending());
+                if let Some(m) = &this.merged {
+                    // The stream's earlier frames of the merged class are of `into` now.
+                    out["merged"] = json!({"class": m.name, "into": names[m.into]});
+                }
                 if !earlier.is_empty() {
                     out["resolved"] = Value::Array(
                         earlier

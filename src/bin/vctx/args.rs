@@ -260,6 +260,9 @@ pub enum Command {
         /// Contexts taught (the rest are unseen), of the 8 photos.
         #[arg(long, default_value_t = 4)]
         taught: usize,
+        /// Frames taught per taught context, taken evenly along a walk of 192 frames (2-192).
+        #[arg(long, default_value_t = 48)]
+        teach: usize,
         /// Frames trained into each class founded (the thesis trained 5 views per new class).
         #[arg(long, default_value_t = 5)]
         extra: usize,

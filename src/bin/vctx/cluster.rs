@@ -1,12 +1,13 @@
 //! `vctx cluster`: on-line unsupervised learning over images in the given order (SPEC §5,
 //! §5.1), through [`vctx::Clusterer`]. Every image's final decision is written, so frames of a
 //! novelty run show the class the run founded (status `founded`) or `novel` when it ended
-//! too soon.
+//! too soon, and the frames of a class later merged into an older one name that class
+//! (status `merged` for the frames that founded it or were trained into it as extra).
 
 use std::path::{Path, PathBuf};
 use vctx::app::dataset::extract_one_each;
 use vctx::app::io::{self, Output};
-use vctx::classify::{Clusterer, Decided, Status};
+use vctx::classify::{relabel, Clusterer, Decided, Status};
 use vctx::error::Result;
 use vctx::service::logs::Logs;
 use vctx::{Backend, Config, Extractor, Model};
@@ -41,6 +42,11 @@ pub fn run(
             };
             logs.distances(&source, &names, &d.distances)?;
             logs.decision(mode, &source, class, d.new, d.distance)?;
+        }
+        // A merge rewrites the earlier frames of the merged class (the log keeps them as
+        // they were decided).
+        if let Some(m) = &d.merged {
+            rows.iter_mut().flatten().for_each(|r| relabel(r, m));
         }
         let id = d.id;
         rows[id] = Some(d);

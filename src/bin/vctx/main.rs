@@ -424,12 +424,19 @@ fn run(cli: Cli) -> Result<()> {
             config,
             seeds,
             taught,
+            teach,
             extra,
             views,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
-            let report = vctx::app::walks::evaluate(&cfg, seeds, taught, extra, views)?;
+            let set = vctx::app::walks::Settings {
+                taught,
+                teach,
+                extra,
+                views,
+            };
+            let report = vctx::app::walks::evaluate(&cfg, seeds, &set)?;
             print!("{}", report.table());
             if json {
                 println!("{}", serde_json::json!(report));
