@@ -582,4 +582,87 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn continuity_finds_one_class_per_unseen_context_where_runs_alone_do_not() {
+        // docs/NOVELTY.md's 3x3 configuration, views of 80-100%, six walks.
+        let mut cfg = Config::default();
+        cfg.features.intensity = crate::config::Intensity::Rms;
+        cfg.classifier.power = 0.5;
+        cfg.novelty.false_alarm = 1e-4;
+        let set = Settings {
+            views: (0.8, 1.0),
+            ..Settings::default()
+        };
+        let with = evaluate(&cfg, 6, &set).unwrap();
+        cfg.novelty.hold = 1.0;
+        cfg.novelty.merge = false;
+        let without = evaluate(&cfg, 6, &set).unwrap();
+        let one_each = |r: &Report| r.walks.iter().filter(|w| w.one_each()).count();
+        let false_foundings = |r: &Report| r.walks.iter().map(|w| w.false_foundings).sum::<usize>();
+        assert!(
+            one_each(&with) >= 4 && one_each(&without) <= 2,
+            "{} vs {}",
+            one_each(&with),
+            one_each(&without)
+        );
+        assert!(false_foundings(&with) < false_foundings(&without));
+        // Detection takes the persistence.
+        assert_eq!(with.median_delay(), Some(cfg.novelty.persist as usize));
+    }
+
+    #[test]
+    fn walk_settings_out_of_range_are_errors() {
+        let ok = Settings::default();
+        assert!(ok.validate().is_ok());
+        for (bad, key) in [
+            (
+                Settings {
+                    taught: 0,
+                    ..ok.clone()
+                },
+                "taught",
+            ),
+            (
+                Settings {
+                    taught: 9,
+                    ..ok.clone()
+                },
+                "taught",
+            ),
+            (
+                Settings {
+                    teach: 1,
+                    ..ok.clone()
+                },
+                "teach",
+            ),
+            (
+                Settings {
+                    teach: TEACH_WALK + 1,
+                    ..ok.clone()
+                },
+                "teach",
+            ),
+            (
+                Settings {
+                    views: (0.0, 0.5),
+                    ..ok.clone()
+                },
+                "views",
+            ),
+            (
+                Settings {
+                    views: (0.6, 0.5),
+                    ..ok.clone()
+                },
+                "views",
+            ),
+        ] {
+            let e = evaluate(&Config::default(), 1, &bad)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("walks {key}")), "{e}");
+        }
+    }
 }
