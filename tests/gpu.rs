@@ -515,6 +515,42 @@ fn the_ring_keeps_every_frame_in_its_place() {
     }
 }
 
+/// A batch of 9 camera-sized frames (319x240 after the crop, strided rows), as u8 and as f64
+/// planes: each frame gets the features it gets alone, in its place.
+#[test]
+fn a_batch_of_strided_cropped_frames_keeps_every_frame_in_its_place() {
+    let Some(ctx) = gpu() else { return };
+    let cfg = FeatureConfig {
+        crop: [2, 1, 3, 0],
+        ..FeatureConfig::default()
+    };
+    let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
+    let (w, h, stride) = (322usize, 243usize, 330usize);
+    let pixels: Vec<Vec<u8>> = (0..9)
+        .map(|s| {
+            (0..stride * h)
+                .map(|i| ((i * 37 + i / 7 + s * 101) % 251) as u8)
+                .collect()
+        })
+        .collect();
+    let frames: Vec<vctx::Frame> = pixels
+        .iter()
+        .map(|px| vctx::Frame::mono8(w, h, stride, px).unwrap())
+        .collect();
+    let planes: Vec<Plane> = frames.iter().map(|f| f.to_plane()).collect();
+    let d = g.descriptor_len();
+    let alone: Vec<Vec<f64>> = frames.iter().map(|f| g.extract(f).unwrap()).collect();
+    let mut out = vec![0.0; frames.len() * d];
+    g.set_max_batch(9);
+    g.extract_batch(&frames, &mut out).unwrap();
+    let mut out_f = vec![0.0; frames.len() * d];
+    g.extract_batch(&planes, &mut out_f).unwrap();
+    for (i, a) in alone.iter().enumerate() {
+        assert_eq!(&out[i * d..(i + 1) * d], &a[..], "u8 frame {i}");
+        assert_eq!(&out_f[i * d..(i + 1) * d], &a[..], "f64 plane {i}");
+    }
+}
+
 /// A device whose storage buffers hold fewer frames than the batch asked for: the engine
 /// submits what fits (several submissions through the ring) and every frame's features are the
 /// ones it gets alone.
