@@ -161,8 +161,8 @@ pub struct WalkReport {
     pub delays: Vec<usize>,
     /// Purity of the classes over the tour's frames assigned to them.
     pub purity: f64,
-    /// Per false-alarm rate of [`ROC_RATES`] and the configured one: (rate, accepted of taught contexts' frames, rejected of
-    /// unseen contexts' frames) by the taught model.
+    /// Per false-alarm rate of [`ROC_RATES`] and the configured one: (rate, accepted of taught
+    /// contexts' frames, rejected of unseen contexts' frames) by the taught model.
     pub roc: Vec<(f64, f64, f64)>,
     /// Per tour frame: (of a taught context, its statistic over the threshold of
     /// false_alarm 0.01), for [`Report::separation`].

@@ -158,13 +158,22 @@ impl NoveltyTest {
 
     /// The verdict on a sample (its length and finiteness checked by the caller).
     pub fn test(&self, x: &[f64]) -> Novelty {
+        self.verdict(&self.statistics(x))
+    }
+
+    /// The verdict from a sample's [`Self::statistics`].
+    pub fn verdict(&self, statistics: &[(usize, f64)]) -> Novelty {
         let (nearest, statistic) =
-            self.statistics(x)
-                .into_iter()
-                .fold(
-                    (0, f64::INFINITY),
-                    |best, (k, t)| if t < best.1 { (k, t) } else { best },
-                );
+            statistics.iter().fold(
+                (0, f64::INFINITY),
+                |best, &(k, t)| {
+                    if t < best.1 {
+                        (k, t)
+                    } else {
+                        best
+                    }
+                },
+            );
         Novelty {
             statistic,
             threshold: self.threshold,

@@ -11,7 +11,7 @@
 //! reports how they were resolved; the CLI writes every frame's final status.
 //!
 //! Frames of a stream are alike from one to the next; the novelty border uses that
-//! (*continuity*, [`NoveltyTest::pair`]: two consecutive frames pass the test as two samples
+//! (*continuity*, [`super::novelty::NoveltyTest::pair`]: two consecutive frames pass the test as two samples
 //! of one class):
 //!
 //! - **hold**: a novel frame continuous with the previous frame stays in that frame's class
@@ -30,7 +30,6 @@
 //! is novel, and the first run needs at least two frames, so the class it founds has spread.
 
 use super::model::Model;
-use super::novelty::NoveltyTest;
 use crate::config::{ClusterBorder, ClusterConfig, NoveltyConfig, Update};
 use crate::error::{Error, Result};
 
@@ -261,16 +260,22 @@ impl<Id: Clone> Clusterer<Id> {
         let last_class = self.last_class.take();
         let (verdict, held, older) = match model.novelty_test(&self.novelty) {
             Ok(t) => {
-                let v = t.test(&x);
+                let st = t.statistics(&x);
+                let v = t.verdict(&st);
                 let continuous = last.as_ref().is_some_and(|l| t.pair(&x, l) <= t.threshold);
                 if !continuous {
                     self.stretch = None;
                 }
-                let held = match (v.novel && continuous, last_class) {
-                    (true, Some(c)) => self.holds(t, &x, c).then_some(c),
-                    _ => None,
-                };
-                let older = self.stretch.and_then(|s| older_class(t, &x, s.class));
+                // Hold: T²_c within hold x the threshold, c the previous frame's class.
+                let hold = self.novelty.hold * t.threshold;
+                let held = last_class.filter(|&c| {
+                    v.novel && continuous && self.novelty.hold > 1.0 && {
+                        st.iter().any(|&(k, s)| k == c && s <= hold)
+                    }
+                });
+                let older = self
+                    .stretch
+                    .and_then(|s| older_class(&st, t.threshold, s.class));
                 (Some(v), held, older)
             }
             // No class with spread yet: every frame is novel.
@@ -294,17 +299,16 @@ impl<Id: Clone> Clusterer<Id> {
             novelty,
             merged: None,
         };
-        let known = verdict.filter(|v| !v.novel);
-        if known.is_some() || held.is_some() {
+        // A held frame stays in its class; a known one joins the configured mode's nearest
+        // class (the test's when that space is undefined).
+        let decided_now = match (held, verdict.filter(|v| !v.novel)) {
+            (Some(c), _) => Some((c, Status::Held)),
+            (None, Some(v)) => Some((nearest.unwrap_or(v.nearest), Status::Known)),
+            (None, None) => None,
+        };
+        if let Some((k, status)) = decided_now {
             // Known (or held): the open run ends, its frames stay novel.
             let mut out = self.end_run();
-            // A held frame stays in its class; a known one joins the configured mode's
-            // nearest class (the test's when that space is undefined).
-            let (k, status) = match (held, known) {
-                (Some(c), _) => (c, Status::Held),
-                (None, Some(v)) => (nearest.unwrap_or(v.nearest), Status::Known),
-                (None, None) => unreachable!("known or held"),
-            };
             let trained = match self.cluster.update {
                 Update::All => true,
                 Update::New => model.stats().classes[k].clustered,
@@ -340,15 +344,6 @@ impl<Id: Clone> Clusterer<Id> {
             return Ok(vec![last.0.clone()]);
         }
         self.found(model)
-    }
-
-    /// Whether a novel sample continuous with a frame of class `c` stays in it: its T²_c is
-    /// at most `hold` times the threshold.
-    fn holds(&self, t: &NoveltyTest, x: &[f64], c: usize) -> bool {
-        self.novelty.hold > 1.0
-            && t.statistics(x)
-                .into_iter()
-                .any(|(k, s)| k == c && s <= self.novelty.hold * t.threshold)
     }
 
     /// A known frame of the stretch that founded a class passes the test against the older
@@ -442,13 +437,14 @@ impl<Id: Clone> Clusterer<Id> {
     }
 }
 
-/// The class other than `founded` whose test `x` passes with the smallest statistic.
-fn older_class(t: &NoveltyTest, x: &[f64], founded: usize) -> Option<usize> {
-    t.statistics(x)
-        .into_iter()
-        .filter(|&(k, s)| k != founded && s <= t.threshold)
+/// The class other than `founded` whose test a sample with `statistics` passes (T²_k ≤
+/// `threshold`) with the smallest statistic.
+fn older_class(statistics: &[(usize, f64)], threshold: f64, founded: usize) -> Option<usize> {
+    statistics
+        .iter()
+        .filter(|&&(k, s)| k != founded && s <= threshold)
         .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(k, _)| k)
+        .map(|&(k, _)| k)
 }
 
 /// The nearest class with a finite distance.
