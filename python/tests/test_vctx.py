@@ -220,3 +220,25 @@ def test_sharded_training_on_dask_equals_one_process():
     ex = vctx.Extractor()
     X = features_of(items, ex)
     assert merged.classify(X)["classes"] == single.classify(X)["classes"]
+
+
+def test_cluster_merges_a_class_founded_in_an_unseen_part_of_a_context():
+    # A camera enters context "a" far from where it was taught, stays, then drifts back: the
+    # class its first frames founded is merged into "a" (docs/NOVELTY.md, merge).
+    rng = np.random.default_rng(4)
+    m = vctx.Model()
+    mu = {k: rng.normal(size=35) * 20 for k in "ab"}
+    for k, c in mu.items():
+        m.train(c + rng.normal(size=(80, 35)), [k] * 80)
+    tau = m.classify(mu["a"][None], reject=True)["threshold"]
+    axis = np.zeros(35)
+    axis[0] = 1.0
+    start = np.sqrt(3.0 * tau)
+    rows = [mu["a"] + (start + 0.01 * i) * axis for i in range(3)]
+    rows += [mu["a"] + d * axis for d in np.arange(start, -0.01, -0.25)]
+    decided = m.cluster(np.array(rows), border="novelty")
+    statuses = [d["status"] for d in decided]
+    assert statuses[:3] == ["merged"] * 3, statuses
+    assert all(d["class"] == "a" for d in decided), decided
+    assert "held" in statuses or "known" in statuses
+    assert m.classes == ["a", "b"]
