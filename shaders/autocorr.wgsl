@@ -205,6 +205,7 @@ fn tile_sums(
     // BEGIN SUBGROUP BUILTINS
     // END SUBGROUP BUILTINS
 ) {
+    // BEGIN TILE SUMS
     let tile = tiles[wid.x];
     let frame = wid.y;
     let bd = bands[tile.band];
@@ -246,6 +247,7 @@ fn tile_sums(
         partials[(frame * p.num_tiles + wid.x) * p.masks + m0 + lid] = total;
     }
     // END REDUCE
+    // END TILE SUMS
 }
 
 // Partial sums of a band's pixels (all h·w of them) per mean tile.

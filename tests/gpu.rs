@@ -136,8 +136,8 @@ fn generic_and_specialised_sums_kernels_agree() {
 }
 
 /// Every kernel shape (the GPU's, the CPU adapter's, odd steps that leave a walk's last step
-/// part-filled, with and without subgroup reductions) agrees with the CPU; the octave kernel's
-/// workgroup size changes no bit.
+/// part-filled, with and without subgroup reductions, 5x5 sums from a shared tile or per chunk) agrees
+/// with the CPU; the octave kernel's workgroup size changes no bit.
 #[test]
 fn every_kernel_shape_agrees_with_the_cpu() {
     use vctx::gpu::Tuning;
@@ -149,11 +149,13 @@ fn every_kernel_shape_agrees_with_the_cpu() {
             octave_invocations: 64,
             sums_rows_3x3: 3,
             subgroups: false,
+            shared_tile_sums: true,
         },
         Tuning {
             octave_invocations: 128,
             sums_rows_3x3: 1,
             subgroups: true,
+            shared_tile_sums: true,
         },
         Tuning {
             subgroups: false,
@@ -220,9 +222,18 @@ fn every_kernel_shape_agrees_with_the_cpu() {
                 let mut g = GpuExtractor::with_context(Arc::clone(ctx), &cfg).unwrap();
                 let gv = g.extract(&img).unwrap();
                 assert_agree(&cfg, &img, &gv, &cv, &format!("{t:?} {}", cfg.summary()));
+                // Three octave kernels and the sums: one shared-tile dispatch, or one per chunk
+                // of 40 masks (5x5: six); acv adds the two band-mean passes.
+                let sums = match grid {
+                    Grid::G5x5 if !t.shared_tile_sums => 6,
+                    _ => 1,
+                };
+                let means = if features == FeatureKind::Acv { 2 } else { 0 };
+                assert_eq!(g.dispatches(), 3 + means + sums, "{t:?} {}", cfg.summary());
                 results.push(((t.sums_rows(grid.radius()), ctx.subgroups()), gv));
             }
-            // The same sums walk with another octave workgroup size: the same bits.
+            // The same sums walk with another octave workgroup size, shared tile or not: the same
+            // bits.
             for (i, (ra, a)) in results.iter().enumerate() {
                 for (rb, b) in &results[i + 1..] {
                     assert!(ra != rb || a == b, "{ra:?}: {}", cfg.summary());

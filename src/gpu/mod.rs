@@ -192,10 +192,16 @@ impl GpuContext {
         if let Some((_, p)) = cache.iter().find(|(m, _)| *m == key) {
             return p.clone();
         }
+        let rows = self.tuning.sums_rows(radius);
+        // A table of several chunks (5x5) is summed by one shared_tile kernel where the shapes say
+        // so: the band's values loaded once for all chunks.
+        let shared_tile =
+            self.tuning.shared_tile_sums && masks.is_some_and(|m| m.len() > CHUNK as usize);
         let src = match masks {
-            Some(m) => {
-                shaders::autocorr_for(m, radius, self.tuning.sums_rows(radius), self.subgroups())
+            Some(m) if shared_tile => {
+                shaders::autocorr_shared_tile(m, radius, rows, self.subgroups())
             }
+            Some(m) => shaders::autocorr_for(m, radius, rows, self.subgroups()),
             None => shaders::AUTOCORR.to_string(),
         };
         let module = self
@@ -204,10 +210,12 @@ impl GpuContext {
                 label: Some("autocorr.wgsl (specialised)"),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             });
-        // The generic kernel takes the chunk from the dispatch (CHUNK_ID = NONE).
-        let chunks: Vec<u32> = match masks {
-            Some(m) => (0..(m.len() as u32).div_ceil(CHUNK)).collect(),
-            None => vec![uniforms::NONE],
+        // The generic kernel takes the chunk from the dispatch (CHUNK_ID = NONE); the shared_tile
+        // one sums them all (no CHUNK_ID).
+        let chunks: Vec<Option<u32>> = match masks {
+            Some(_) if shared_tile => vec![None],
+            Some(m) => (0..(m.len() as u32).div_ceil(CHUNK)).map(Some).collect(),
+            None => vec![Some(uniforms::NONE)],
         };
         let pipelines: Vec<_> = chunks
             .iter()
@@ -223,8 +231,8 @@ impl GpuContext {
                                 ("ZERO_BORDER", reads.zero_border as u8 as f64),
                                 ("DIFFERENCE", reads.difference as u8 as f64),
                                 ("CENTRED", reads.centred as u8 as f64),
-                                ("CHUNK_ID", chunk as f64),
-                            ],
+                                ("CHUNK_ID", chunk.unwrap_or(0) as f64),
+                            ][..3 + chunk.is_some() as usize],
                             zero_initialize_workgroup_memory: true,
                         },
                         cache: None,

@@ -75,6 +75,8 @@ pub(super) struct GpuPlan {
     timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, Vec<String>)>,
     /// Bytes per frame in the upload buffer, and the readback layout.
     frame_bytes: usize,
+    /// The sums kernels are specialised for the mask table (one dispatch per pipeline).
+    specialised: bool,
     partial_bytes: u64,
     orders: Vec<usize>,
     band_sums: Vec<f64>,
@@ -359,6 +361,7 @@ impl GpuPlan {
             g_reduce_means,
             timestamps,
             frame_bytes,
+            specialised,
             partial_bytes: (batch * layout.num_tiles as usize * nm * 4) as u64,
             layout,
             passes: Vec::new(),
@@ -563,9 +566,13 @@ impl GpuPlan {
                 cp.dispatch_workgroups(nb, nf, 1);
             });
         }
-        // A pipeline per chunk (one dispatch each), or the generic one over all chunks (z).
+        // Specialised: a pipeline per chunk or one for all (one dispatch each); generic: one
+        // pipeline over all chunks (z).
         let tiles = self.layout.num_tiles;
-        let z = self.layout.chunks / tile_sums.len() as u32;
+        let z = match self.specialised {
+            true => 1,
+            false => self.layout.chunks,
+        };
         pass(&mut enc, &mut |cp| {
             for (t, g) in tile_sums.iter().zip(&self.g_tile_sums) {
                 cp.set_pipeline(t);

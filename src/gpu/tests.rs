@@ -86,6 +86,29 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                     let caps = naga::valid::Capabilities::SUBGROUP;
                     shaders::validate_with(&name, &src, caps).unwrap_or_else(|e| panic!("{e}"));
                     assert!(shaders::validate(&name, &src).is_err(), "{name}");
+                    // Several chunks (5x5): the shared-tile kernel reads the band once, in the
+                    // staging loop, and walks the copied tile once per chunk.
+                    let chunks = rows.len().div_ceil(super::uniforms::CHUNK as usize);
+                    if chunks > 1 {
+                        let src = shaders::autocorr_shared_tile(&rows, grid.radius(), steps, false);
+                        let name = format!("shared-tile {name}");
+                        shaders::validate(&name, &src).unwrap_or_else(|e| panic!("{e}"));
+                        assert_eq!(src.matches("band_value(bd, frame, y").count(), 0, "{name}");
+                        assert_eq!(src.matches("band_value(bd, frame, by, bx").count(), 1);
+                        let reads = src.matches("tile_value(y + ").count() as i32;
+                        assert_eq!(
+                            reads,
+                            2 * r * (2 * r + 1) + chunks as i32 * steps * (2 * r + 1)
+                        );
+                        assert_eq!(src.matches("(*acc)[").count(), rows.len(), "{name}");
+                        assert_eq!(src.matches("walk_").count(), 2 * chunks, "{name}");
+                        // Its workgroup memory fits what the engine asks of a device.
+                        let (sw, sh) = shaders::shared_tile_size(grid.radius(), steps);
+                        assert!((sw * sh + 2624) * 4 <= 7376 * 4, "{name}");
+                        let src = shaders::autocorr_shared_tile(&rows, grid.radius(), steps, true);
+                        let caps = naga::valid::Capabilities::SUBGROUP;
+                        shaders::validate_with(&name, &src, caps).unwrap_or_else(|e| panic!("{e}"));
+                    }
                 }
             }
         }

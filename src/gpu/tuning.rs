@@ -5,7 +5,9 @@
 //! SwiftShader) runs a workgroup as a loop over its SIMD vectors, keeps a loop's carried values
 //! in memory and loads per lane: fewer invocations doing more each, and more points per step,
 //! cost less there. Where the device has subgroup operations, the sums' per-mask totals are added
-//! with them. The features are the same either way (the octave kernel's values are
+//! with them. A mask table of several chunks (5x5) is summed on a GPU by one shared-tile kernel that
+//! loads each band value once for all chunks; on a CPU adapter, where a load is a cached memory
+//! read, by one pipeline per chunk (the copy cost 7–13% of the sums' time on lavapipe). The features are the same either way (the octave kernel's values are
 //! bit-identical; the sums are added in another order, within SPEC §3's tolerance).
 
 /// The kernel shapes of one device context.
@@ -19,6 +21,9 @@ pub struct Tuning {
     pub sums_rows_3x3: u32,
     /// Add the sums' per-mask totals with subgroup operations where the device has them.
     pub subgroups: bool,
+    /// Sum a table of several mask chunks in one workgroup from the band tile copied into
+    /// workgroup memory ([`super::shaders::autocorr_shared_tile`]), not one pipeline per chunk.
+    pub shared_tile_sums: bool,
 }
 
 impl Tuning {
@@ -27,12 +32,14 @@ impl Tuning {
         octave_invocations: 256,
         sums_rows_3x3: 4,
         subgroups: true,
+        shared_tile_sums: true,
     };
     /// For CPU adapters.
     pub const CPU_ADAPTER: Tuning = Tuning {
         octave_invocations: 64,
         sums_rows_3x3: 8,
         subgroups: true,
+        shared_tile_sums: false,
     };
 
     /// Whether the kernels can take these shapes; the error says what they can.
