@@ -220,6 +220,12 @@ impl GpuContext {
         let pipelines: Vec<_> = chunks
             .iter()
             .map(|&chunk| {
+                let mut constants = vec![
+                    ("ZERO_BORDER", reads.zero_border as u8 as f64),
+                    ("DIFFERENCE", reads.difference as u8 as f64),
+                    ("CENTRED", reads.centred as u8 as f64),
+                ];
+                constants.extend(chunk.map(|c| ("CHUNK_ID", c as f64)));
                 self.device
                     .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                         label: Some("tile_sums"),
@@ -227,12 +233,7 @@ impl GpuContext {
                         module: &module,
                         entry_point: Some("tile_sums"),
                         compilation_options: wgpu::PipelineCompilationOptions {
-                            constants: &[
-                                ("ZERO_BORDER", reads.zero_border as u8 as f64),
-                                ("DIFFERENCE", reads.difference as u8 as f64),
-                                ("CENTRED", reads.centred as u8 as f64),
-                                ("CHUNK_ID", chunk.unwrap_or(0) as f64),
-                            ][..3 + chunk.is_some() as usize],
+                            constants: &constants,
                             zero_initialize_workgroup_memory: true,
                         },
                         cache: None,

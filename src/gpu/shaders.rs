@@ -40,15 +40,35 @@ pub fn validate_with(
     Ok(module)
 }
 
-/// Replaces the text between `// BEGIN {marker}` and `// END {marker}` (exclusive) with `code`.
-fn replace_block(src: &str, marker: &str, code: &str) -> String {
+/// Where the text between `// BEGIN {marker}` and `// END {marker}` lies (exclusive; up to
+/// the END line's indentation).
+fn block_range(src: &str, marker: &str) -> (usize, usize) {
     let begin = format!("// BEGIN {marker}\n");
     let end = format!("// END {marker}\n");
     let i = src.find(&begin).expect("shader block begins") + begin.len();
     let j = src[i..].find(&end).expect("shader block ends") + i;
     // Keep the END line's indentation.
-    let j = src[..j].rfind('\n').map_or(j, |k| k + 1);
+    (i, src[..j].rfind('\n').map_or(j, |k| k + 1))
+}
+
+/// Replaces the text between `// BEGIN {marker}` and `// END {marker}` (exclusive) with `code`.
+fn replace_block(src: &str, marker: &str, code: &str) -> String {
+    let (i, j) = block_range(src, marker);
     format!("{}{}{}", &src[..i], code, &src[j..])
+}
+
+/// The text between `// BEGIN {marker}` and `// END {marker}`.
+fn block(src: &str, marker: &str) -> String {
+    let (i, j) = block_range(src, marker);
+    src[i..j].to_string()
+}
+
+/// The mask table's chunks of CHUNK masks, with their indices.
+fn chunks_of(masks: &[[i32; 4]]) -> Vec<(usize, &[[i32; 4]])> {
+    masks
+        .chunks(super::uniforms::CHUNK as usize)
+        .enumerate()
+        .collect()
 }
 
 /// `autocorr.wgsl` specialised for one mask table (rows of (order, i1, i2, 0) as the plan
@@ -63,10 +83,7 @@ fn replace_block(src: &str, marker: &str, code: &str) -> String {
 /// subgroup order: deterministic on a device, in another order than the pairwise form.
 pub fn autocorr_for(masks: &[[i32; 4]], radius: usize, rows: i32, subgroups: bool) -> String {
     let r = radius as i32;
-    let chunks: Vec<(usize, &[[i32; 4]])> = masks
-        .chunks(super::uniforms::CHUNK as usize)
-        .enumerate()
-        .collect();
+    let chunks = chunks_of(masks);
     let read = |y: String, x: String| format!("band_value(bd, frame, {y}, {x}, mean)");
     let window = window_code(r, rows, &read);
     let walk = walk_code(&chunks, r, rows, &read);
@@ -99,7 +116,8 @@ pub fn autocorr_shared_tile(
     let src = specialise(&window, "", r, rows);
     let mut extra = format!(
         "
-// The band tile `tile_sums` copies into workgroup memory: band rows from tile_y0, columns from tile_x0, {sw} a row.
+// The band tile `tile_sums` copies into workgroup memory: band rows from tile_y0, columns
+// from tile_x0, {sw} a row.
 var<workgroup> tile_cache: array<f32, {}>;
 var<private> tile_y0: i32;
 var<private> tile_x0: i32;
@@ -110,10 +128,7 @@ fn tile_value(y: i32, x: i32) -> f32 {{
 ",
         sw * sh
     );
-    let chunks: Vec<(usize, &[[i32; 4]])> = masks
-        .chunks(super::uniforms::CHUNK as usize)
-        .enumerate()
-        .collect();
+    let chunks = chunks_of(masks);
     for &(k, chunk) in &chunks {
         let body = walk_code(&[(k, chunk)], r, rows, &read);
         let _ = write!(
@@ -196,16 +211,6 @@ pub fn shared_tile_size(radius: usize, rows: i32) -> (i32, i32) {
 /// generic kernel's 25).
 fn window_len(r: i32, rows: i32) -> i32 {
     ((2 * r + rows) * (2 * r + 1)).max(25)
-}
-
-/// The text between `// BEGIN {marker}` and `// END {marker}`.
-fn block(src: &str, marker: &str) -> String {
-    let begin = format!("// BEGIN {marker}\n");
-    let end = format!("// END {marker}\n");
-    let i = src.find(&begin).expect("shader block begins") + begin.len();
-    let j = src[i..].find(&end).expect("shader block ends") + i;
-    let j = src[..j].rfind('\n').map_or(j, |k| k + 1);
-    src[i..j].to_string()
 }
 
 /// The first window rows' loads (`read` gives a band value's expression for (row, column)):
