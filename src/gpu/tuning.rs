@@ -22,7 +22,7 @@ pub struct Tuning {
     /// Add the sums' per-mask totals with subgroup operations where the device has them.
     pub subgroups: bool,
     /// Sum a table of several mask chunks in one workgroup from the band tile copied into
-    /// workgroup memory ([`super::shaders::autocorr_shared_tile`]), not one pipeline per chunk.
+    /// workgroup memory (`shaders::autocorr_shared_tile`), not one pipeline per chunk.
     pub shared_tile_sums: bool,
 }
 
