@@ -451,13 +451,7 @@ fn decide(
     let mut cl = vctx::Clusterer::new(c, nov, 0).unwrap();
     let mut out: Vec<Option<vctx::Decided<usize>>> = vec![None; xs.len()];
     let take = |d: vctx::Decided<usize>, out: &mut Vec<Option<vctx::Decided<usize>>>| {
-        if let Some(mg) = &d.merged {
-            out.iter_mut()
-                .flatten()
-                .for_each(|e| vctx::classify::relabel(e, mg));
-        }
-        let id = d.id;
-        out[id] = Some(d);
+        vctx::classify::record(out, d)
     };
     for (i, x) in xs.iter().enumerate() {
         for d in cl.push(m, i, x.clone(), "s").unwrap() {

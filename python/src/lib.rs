@@ -524,14 +524,7 @@ impl Model {
                 .push(&mut self.inner, i, v, &format!("row {i}"))
                 .map_err(err)?
             {
-                if let Some(m) = &d.merged {
-                    decided
-                        .iter_mut()
-                        .flatten()
-                        .for_each(|e| vctx::classify::relabel(e, m));
-                }
-                let id = d.id;
-                decided[id] = Some(d);
+                vctx::classify::record(&mut decided, d);
             }
         }
         for d in cl.finish() {

@@ -14,7 +14,7 @@
 //! how `classify --reject` treats the tour's frames (accepted of taught contexts, rejected of
 //! unseen ones).
 
-use crate::classify::{relabel, Clusterer, Decided, Model, Status};
+use crate::classify::{record, Clusterer, Decided, Model, Status};
 use crate::config::{ClusterBorder, Config};
 use crate::cpu::CpuExtractor;
 use crate::error::{Error, Result};
@@ -336,15 +336,13 @@ pub fn one(
     for (i, (_, x)) in stream.iter().enumerate() {
         for d in clusterer.push(&mut model, i, x.clone(), "tour")? {
             if let Some(m) = &d.merged {
-                decided.iter_mut().flatten().for_each(|e| relabel(e, m));
                 founding.retain(|f: &(usize, usize, usize)| f.0 != m.class);
             }
             if d.new {
                 // Founded at frame i (the run's last), its first frame d.id.
                 founding.push((d.class.unwrap_or(0), i, d.id));
             }
-            let id = d.id;
-            decided[id] = Some(d);
+            record(&mut decided, d);
         }
     }
     for d in clusterer.finish() {

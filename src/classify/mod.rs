@@ -14,5 +14,5 @@ pub use cluster::Clustered;
 pub use lda::{Decision, Lda, Space};
 pub use model::Model;
 pub use novelty::{Novelty, NoveltyTest};
-pub use online::{relabel, Clusterer, Decided, Merged, Status};
+pub use online::{record, relabel, Clusterer, Decided, Merged, Status};
 pub use stats::Stats;

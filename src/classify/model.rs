@@ -164,14 +164,8 @@ impl Model {
                 "cannot merge the newest class into class {into}: not an older class of the {n}"
             )));
         }
-        let c = self.stats.classes.pop().expect("two classes");
-        let t = &mut self.stats.classes[into];
-        t.count += c.count;
-        for (a, b) in t.sum.iter_mut().zip(&c.sum) {
-            *a += b;
-        }
-        for (a, b) in t.scatter.iter_mut().zip(&c.scatter) {
-            *a += b;
+        if let Some(c) = self.stats.classes.pop() {
+            self.stats.classes[into].absorb(&c);
         }
         self.changed();
         Ok(())

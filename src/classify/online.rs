@@ -127,6 +127,16 @@ pub fn relabel<Id>(d: &mut Decided<Id>, m: &Merged) {
     }
 }
 
+/// Stores decision `d` at its id among a caller's decisions of the stream (ids 0, 1, ...),
+/// first rewriting the earlier ones ([`relabel`]) when it merged a class.
+pub fn record(decided: &mut [Option<Decided<usize>>], d: Decided<usize>) {
+    if let Some(m) = &d.merged {
+        decided.iter_mut().flatten().for_each(|e| relabel(e, m));
+    }
+    let id = d.id;
+    decided[id] = Some(d);
+}
+
 /// The class founded in the current continuous stretch of frames, and the older class the
 /// stretch has returned within for `toward.1` consecutive frames.
 #[derive(Clone, Copy, Debug)]

@@ -30,6 +30,21 @@ pub struct ClassStats {
     pub scatter: Vec<f64>,
 }
 
+impl ClassStats {
+    /// Adds another class's samples (statistics about the same shift): counts, sums and
+    /// scatters add; the class stays `clustered` only if both were.
+    pub fn absorb(&mut self, other: &ClassStats) {
+        self.count += other.count;
+        self.clustered &= other.clustered;
+        for (a, b) in self.sum.iter_mut().zip(&other.sum) {
+            *a += b;
+        }
+        for (a, b) in self.scatter.iter_mut().zip(&other.scatter) {
+            *a += b;
+        }
+    }
+}
+
 /// The training state of a classifier over D-dimensional features.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stats {
@@ -154,15 +169,7 @@ impl Stats {
         }
         for oc in &other.classes {
             let i = self.class_or_new(&oc.name, oc.clustered);
-            let c = &mut self.classes[i];
-            c.count += oc.count;
-            c.clustered &= oc.clustered;
-            for (a, b) in c.sum.iter_mut().zip(&oc.sum) {
-                *a += b;
-            }
-            for (a, b) in c.scatter.iter_mut().zip(&oc.scatter) {
-                *a += b;
-            }
+            self.classes[i].absorb(oc);
         }
         Ok(())
     }

@@ -193,8 +193,8 @@ impl GpuContext {
             return p.clone();
         }
         let rows = self.tuning.sums_rows(radius);
-        // A table of several chunks (5x5) is summed by one shared_tile kernel where the shapes say
-        // so: the band's values loaded once for all chunks.
+        // A table of several chunks (5x5) is summed by one shared-tile kernel where the shapes
+        // say so: the band's values loaded once for all chunks.
         let shared_tile =
             self.tuning.shared_tile_sums && masks.is_some_and(|m| m.len() > CHUNK as usize);
         let src = match masks {
@@ -210,8 +210,8 @@ impl GpuContext {
                 label: Some("autocorr.wgsl (specialised)"),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             });
-        // The generic kernel takes the chunk from the dispatch (CHUNK_ID = NONE); the shared_tile
-        // one sums them all (no CHUNK_ID).
+        // The generic kernel takes the chunk from the dispatch (CHUNK_ID = NONE); the
+        // shared-tile one sums them all (no CHUNK_ID).
         let chunks: Vec<Option<u32>> = match masks {
             Some(_) if shared_tile => vec![None],
             Some(m) => (0..(m.len() as u32).div_ceil(CHUNK)).map(Some).collect(),

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use vctx::app::dataset::extract_one_each;
 use vctx::app::io::{self, Output};
-use vctx::classify::{relabel, Clusterer, Decided, Status};
+use vctx::classify::{record, Clusterer, Decided, Status};
 use vctx::error::Result;
 use vctx::service::logs::Logs;
 use vctx::{Backend, Config, Extractor, Model};
@@ -45,11 +45,7 @@ pub fn run(
         }
         // A merge rewrites the earlier frames of the merged class (the log keeps them as
         // they were decided).
-        if let Some(m) = &d.merged {
-            rows.iter_mut().flatten().for_each(|r| relabel(r, m));
-        }
-        let id = d.id;
-        rows[id] = Some(d);
+        record(&mut rows, d);
         Ok(())
     };
     for (i, (p, x)) in images.iter().zip(feats).enumerate() {
