@@ -16,6 +16,7 @@
 
 mod plan;
 mod shaders;
+mod stream_store;
 mod submit;
 mod tuning;
 /// Moved to the crate root (the f32 CPU engine is held to the same tolerance).

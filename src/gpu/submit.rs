@@ -12,7 +12,7 @@
 
 use super::plan::{Layout, OpKind, OCTAVE_TILE};
 use super::uniforms::{OctaveOp, Params, KIND_F32, KIND_U16, KIND_U8};
-use super::{bind, bind_layout, check_size, GpuContext, Pipelines};
+use super::{bind, bind_layout, check_size, stream_store, GpuContext, Pipelines};
 use crate::error::{Error, Result};
 use crate::frame::{Encoding, Frame, Pixels};
 use crate::spec::FeatureSpec;
@@ -441,7 +441,7 @@ impl GpuPlan {
             let mut bytes = view.slice(..);
             // Row by row into the (possibly write-combined) mapped memory, never read back.
             let mut put =
-                |at: usize, row: &[u8]| bytes.slice(at..at + row.len()).copy_from_slice(row);
+                |at: usize, row: &[u8]| stream_store::copy(bytes.slice(at..at + row.len()), row);
             let mut f32_row: Vec<u8> = Vec::new();
             for (f, img) in frames.iter().enumerate() {
                 let base = f * self.frame_bytes;
@@ -471,6 +471,7 @@ impl GpuPlan {
                     }
                 }
             }
+            stream_store::fence();
         }
         self.host.prepare += t.elapsed().as_secs_f64();
         let t = Instant::now();
