@@ -7,8 +7,8 @@
 #   3. GPU-vs-CPU agreement (SPEC §3 tolerance) at 640x480, 1280x960 and 1920x1080 on the
 #      bundled photos and synthetic frames, 3x3 and 5x5, u8 and f64 pixels: verify.jsonl;
 #   4. `vctx bench --backend gpu` by size (320x240 ... 1920x1080) x batch (1, 8, 64, 256) with
-#      u8 camera frames, then streaming, the CPU adapter's kernel shapes, f64 frames, 5x5, and
-#      the CPU alongside: bench.jsonl
+#      u8 camera frames, then streaming, the CPU adapter's kernel shapes, f64 frames, 5x5 (with
+#      both shapes), and the CPU alongside: bench.jsonl
 #      (each line has dispatches, per-pass GPU ms and host ms per frame);
 #
 # every step under `timeout`, everything in OUT_DIR (default: $OUT, else KIT_DIR/out) with a
@@ -130,6 +130,10 @@ for s in "${grid_sizes[@]:1:1}" "${grid_sizes[@]: -1}"; do
     bench "f64 ${w}x${h} b$b" --backend gpu --pixels f64 --width "$w" --height "$h" --batch "$b" --frames $((b * 8))
     bench "5x5 u8 ${w}x${h} b1" --backend gpu --pixels u8 --config "$out/g5.toml" --width "$w" --height "$h" --batch 1 --frames 100
     bench "5x5 u8 ${w}x${h} b$b" --backend gpu --pixels u8 --config "$out/g5.toml" --width "$w" --height "$h" --batch "$b" --frames $((b * 8))
+    # 5x5 sums per chunk (the CPU adapter's shapes) against the GPU's one shared tile.
+    export VCTX_GPU_TUNING=cpu
+    bench "cpu-shaped 5x5 u8 ${w}x${h} b$b" --backend gpu --pixels u8 --config "$out/g5.toml" --width "$w" --height "$h" --batch "$b" --frames $((b * 8))
+    unset VCTX_GPU_TUNING
     bench "cpu u8 ${w}x${h} b16" --backend cpu --pixels u8 --width "$w" --height "$h" --batch 16 --frames 320
     bench "cpu 5x5 u8 ${w}x${h} b16" --backend cpu --pixels u8 --config "$out/g5.toml" --width "$w" --height "$h" --batch 16 --frames 160
 done

@@ -657,12 +657,20 @@ fn the_gpu_kit_stops_on_a_software_adapter() {
     assert_eq!(verify.len(), 16, "{log}");
     assert!(verify.iter().all(|c| c["agree"] == true));
     let bench = lines("bench.jsonl");
-    assert_eq!(bench.len(), 9, "{log}");
-    let shaped = bench
-        .iter()
-        .find(|b| b["run"].as_str().unwrap().starts_with("cpu-shaped"));
-    assert_eq!(shaped.unwrap()["tuning"], "cpu", "{log}");
-    assert!(shaped.unwrap()["subgroups"].is_boolean(), "{log}");
+    assert_eq!(bench.len(), 10, "{log}");
+    let run = |prefix: &str| {
+        bench
+            .iter()
+            .find(|b| b["run"].as_str().unwrap().starts_with(prefix))
+            .unwrap_or_else(|| panic!("no {prefix} line: {log}"))
+    };
+    let shaped = run("cpu-shaped u8");
+    assert_eq!(shaped["tuning"], "cpu", "{log}");
+    assert!(shaped["subgroups"].is_boolean(), "{log}");
+    // 5x5 with the CPU adapter's shapes: three octave kernels and a sums pipeline per chunk.
+    let shaped = run("cpu-shaped 5x5");
+    assert_eq!(shaped["tuning"], "cpu", "{log}");
+    assert_eq!(shaped["dispatches"], 9, "{log}");
     assert!(bench
         .iter()
         .all(|b| b["run"].is_string() && b["fps"].as_f64() > Some(0.0)));
