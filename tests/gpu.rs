@@ -526,8 +526,10 @@ fn the_ring_keeps_every_frame_in_its_place() {
     }
 }
 
-/// A batch of 9 camera-sized frames (319x240 after the crop, strided rows), as u8 and as f64
-/// planes: each frame gets the features it gets alone, in its place.
+/// A batch of 28 camera-sized frames (319x240 after the crop, strided rows), as u8 and as f64
+/// planes: each frame gets the features it gets alone, in its place. Both batches (2.1 MB of u8,
+/// 8.6 MB of f32) are packed on the host in parallel tasks whose runs of rows cut frames mid-way;
+/// a frame alone is packed in one.
 #[test]
 fn a_batch_of_strided_cropped_frames_keeps_every_frame_in_its_place() {
     let Some(ctx) = gpu() else { return };
@@ -537,7 +539,7 @@ fn a_batch_of_strided_cropped_frames_keeps_every_frame_in_its_place() {
     };
     let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
     let (w, h, stride) = (322usize, 243usize, 330usize);
-    let pixels: Vec<Vec<u8>> = (0..9)
+    let pixels: Vec<Vec<u8>> = (0..28)
         .map(|s| {
             (0..stride * h)
                 .map(|i| ((i * 37 + i / 7 + s * 101) % 251) as u8)
@@ -552,8 +554,9 @@ fn a_batch_of_strided_cropped_frames_keeps_every_frame_in_its_place() {
     let d = g.descriptor_len();
     let alone: Vec<Vec<f64>> = frames.iter().map(|f| g.extract(f).unwrap()).collect();
     let mut out = vec![0.0; frames.len() * d];
-    g.set_max_batch(9);
+    g.set_max_batch(28);
     g.extract_batch(&frames, &mut out).unwrap();
+    assert_eq!(g.submission_batch(), 28);
     let mut out_f = vec![0.0; frames.len() * d];
     g.extract_batch(&planes, &mut out_f).unwrap();
     for (i, a) in alone.iter().enumerate() {

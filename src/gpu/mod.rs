@@ -14,6 +14,7 @@
 //! buffers keeps batches in flight: the host packs one batch while the device runs another and
 //! the host finishes a third. Where the adapter has timestamp queries, every pass is timed.
 
+mod pack;
 mod plan;
 mod shaders;
 mod stream_store;

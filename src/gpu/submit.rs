@@ -12,9 +12,9 @@
 
 use super::plan::{Layout, OpKind, OCTAVE_TILE};
 use super::uniforms::{OctaveOp, Params, KIND_F32, KIND_U16, KIND_U8};
-use super::{bind, bind_layout, check_size, stream_store, GpuContext, Pipelines};
+use super::{bind, bind_layout, check_size, pack, GpuContext, Pipelines};
 use crate::error::{Error, Result};
-use crate::frame::{Encoding, Frame, Pixels};
+use crate::frame::{Encoding, Frame};
 use crate::spec::FeatureSpec;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -80,7 +80,6 @@ pub(super) struct GpuPlan {
     partial_bytes: u64,
     orders: Vec<usize>,
     band_sums: Vec<f64>,
-    row: Vec<f64>,
     /// The last batch's pass times (name, ms), and the host phases so far.
     pub passes: Vec<(String, f64)>,
     pub host: HostTimes,
@@ -344,7 +343,6 @@ impl GpuPlan {
         Ok(GpuPlan {
             orders: spec.masks.iter().map(|m| m.order()).collect(),
             band_sums: vec![0.0; nb * (spec.masks.len() + 1)],
-            row: Vec::new(),
             kind: KIND_F32,
             spec,
             batch,
@@ -438,40 +436,15 @@ impl GpuPlan {
                 .slice(..)
                 .get_mapped_range_mut()
                 .map_err(|e| Error::Gpu(format!("cannot write the upload buffer: {e}")))?;
-            let mut bytes = view.slice(..);
-            // Row by row into the (possibly write-combined) mapped memory, never read back.
-            let mut put =
-                |at: usize, row: &[u8]| stream_store::copy(bytes.slice(at..at + row.len()), row);
-            let mut f32_row: Vec<u8> = Vec::new();
-            for (f, img) in frames.iter().enumerate() {
-                let base = f * self.frame_bytes;
-                match (kind, img.pixels()) {
-                    (KIND_U8, Pixels::U8(px)) => {
-                        for y in 0..h {
-                            let row = (y + ct) * img.stride() + cl;
-                            put(base + y * w, &px[row..row + w]);
-                        }
-                    }
-                    (KIND_U16, Pixels::U16(px)) => {
-                        for y in 0..h {
-                            let row = (y + ct) * img.stride() + cl;
-                            put(base + 2 * y * w, bytemuck::cast_slice(&px[row..row + w]));
-                        }
-                    }
-                    _ => {
-                        self.row.resize(w, 0.0);
-                        f32_row.resize(4 * w, 0);
-                        for y in 0..h {
-                            img.gray_row(y + ct, cl, &mut self.row);
-                            for (o, v) in f32_row.chunks_exact_mut(4).zip(&self.row) {
-                                o.copy_from_slice(&(*v as f32).to_le_bytes());
-                            }
-                            put(base + 4 * y * w, &f32_row);
-                        }
-                    }
-                }
-            }
-            stream_store::fence();
+            let packing = pack::Packing {
+                kind,
+                left: cl,
+                top: ct,
+                w,
+                h,
+                frame_bytes: self.frame_bytes,
+            };
+            pack::pack(view.slice(..), frames, &packing);
         }
         self.host.prepare += t.elapsed().as_secs_f64();
         let t = Instant::now();
