@@ -526,6 +526,51 @@ fn the_ring_keeps_every_frame_in_its_place() {
     }
 }
 
+/// A device that does not finish within the context's timeout makes the call an error saying
+/// so (not a wait for ever); the abandoned batches never reach a later call, which gets every
+/// frame's own features once the limit allows the device its time.
+#[test]
+fn a_device_past_its_timeout_is_an_error_and_loses_nothing() {
+    let Some(_) = gpu() else { return };
+    let ctx = Arc::new(GpuContext::new().unwrap());
+    assert_eq!(ctx.timeout(), vctx::gpu::DEFAULT_TIMEOUT);
+    let cfg = FeatureConfig::default();
+    let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
+    let pixels: Vec<Vec<u8>> = (0..8)
+        .map(|s| {
+            (0..640 * 480)
+                .map(|i| ((i * 31 + s * 7) % 253) as u8)
+                .collect()
+        })
+        .collect();
+    let frames: Vec<vctx::Frame> = pixels
+        .iter()
+        .map(|px| vctx::Frame::mono8(640, 480, 640, px).unwrap())
+        .collect();
+    let alone: Vec<Vec<f64>> = frames.iter().map(|f| g.extract(f).unwrap()).collect();
+    let d = g.descriptor_len();
+    // Nothing may wait: every batch still on the device is a timeout (a batch of eight
+    // 640x480 frames takes lavapipe many milliseconds; tried thrice in case one is done first).
+    ctx.set_timeout(std::time::Duration::ZERO);
+    let mut timed_out = 0;
+    for _ in 0..3 {
+        let mut out = vec![0.0; frames.len() * d];
+        if let Err(e) = g.extract_batch(&frames, &mut out) {
+            let e = e.to_string();
+            assert!(e.contains("did not finish a batch within 0ns"), "{e}");
+            assert!(e.contains("set_timeout"), "{e}");
+            timed_out += 1;
+        }
+    }
+    assert!(timed_out > 0, "no call timed out");
+    ctx.set_timeout(vctx::gpu::DEFAULT_TIMEOUT);
+    let mut out = vec![0.0; frames.len() * d];
+    g.extract_batch(&frames, &mut out).unwrap();
+    for (i, a) in alone.iter().enumerate() {
+        assert_eq!(&out[i * d..(i + 1) * d], &a[..], "frame {i}");
+    }
+}
+
 /// A batch of 28 camera-sized frames (319x240 after the crop, strided rows), as u8 and as f64
 /// planes: each frame gets the features it gets alone, in its place. Both batches (2.1 MB of u8,
 /// 8.6 MB of f32) are packed on the host in parallel tasks whose runs of rows cut frames mid-way;

@@ -31,7 +31,9 @@ use crate::config::{FeatureConfig, Stereo};
 use crate::error::{Error, Result};
 use crate::frame::{AsFrame, Frame};
 use crate::spec::FeatureSpec;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 use submit::GpuPlan;
 pub use submit::HostTimes;
 pub use tuning::Tuning;
@@ -42,6 +44,10 @@ type SumsCache = Vec<((Vec<[i32; 4]>, plan::BandReads), Vec<wgpu::ComputePipelin
 
 /// Largest batch one plan takes; longer batches are processed in chunks of this size.
 pub const DEFAULT_MAX_BATCH: usize = 64;
+
+/// How long a call waits for the device to finish a batch before it gives up with an error
+/// ([`GpuContext::set_timeout`]): long enough for large batches on a software adapter.
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// A device and queue, made here or handed in by the host application, and the compiled
 /// pipelines (built once per context, shared by its extractors).
@@ -56,6 +62,8 @@ pub struct GpuContext {
     pub timestamps: bool,
     /// The kernels' shapes ([`Self::with_tuning`]).
     tuning: Tuning,
+    /// The longest wait for the device in nanoseconds ([`Self::set_timeout`]).
+    timeout_ns: AtomicU64,
     pipelines: std::sync::OnceLock<Arc<Pipelines>>,
     /// `tile_sums` specialised per mask table (see [`shaders::autocorr_for`]).
     sums_pipelines: std::sync::Mutex<SumsCache>,
@@ -112,6 +120,7 @@ impl GpuContext {
         Ok(GpuContext {
             timestamps,
             tuning: Tuning::for_adapter(info.device_type)?,
+            timeout_ns: AtomicU64::new(DEFAULT_TIMEOUT.as_nanos() as u64),
             device,
             queue,
             adapter: format!("{} ({:?})", info.name, info.backend),
@@ -131,6 +140,7 @@ impl GpuContext {
         GpuContext {
             timestamps: device.features().contains(wgpu::Features::TIMESTAMP_QUERY),
             tuning: Tuning::GPU,
+            timeout_ns: AtomicU64::new(DEFAULT_TIMEOUT.as_nanos() as u64),
             device,
             queue,
             adapter: adapter.into(),
@@ -160,15 +170,61 @@ impl GpuContext {
         self.tuning.subgroups && self.device.features().contains(wgpu::Features::SUBGROUP)
     }
 
-    /// Blocks until submission `index` has run.
-    pub(crate) fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
-        self.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(index),
-                timeout: None,
-            })
-            .map(|_| ())
-            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))
+    /// Waits at most `timeout` for the device to finish a batch (default [`DEFAULT_TIMEOUT`];
+    /// every extractor of the context): a device that hangs or is lost then makes a call fail
+    /// with an error saying so instead of blocking it for ever. The extractor drops that call's
+    /// buffers; a later call starts afresh (and fails again if the device is gone).
+    pub fn set_timeout(&self, timeout: Duration) {
+        let ns = u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX);
+        self.timeout_ns.store(ns, Ordering::Relaxed);
+    }
+
+    /// The longest wait for the device.
+    pub fn timeout(&self) -> Duration {
+        Duration::from_nanos(self.timeout_ns.load(Ordering::Relaxed))
+    }
+
+    /// Waits until submission `index` has run (`None`: every submission so far), at most until
+    /// `deadline`.
+    pub(crate) fn wait_until(
+        &self,
+        index: Option<wgpu::SubmissionIndex>,
+        deadline: Instant,
+    ) -> Result<()> {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match self.device.poll(wgpu::PollType::Wait {
+            submission_index: index,
+            timeout: Some(left),
+        }) {
+            Ok(_) => Ok(()),
+            Err(wgpu::PollError::Timeout) => Err(self.timed_out()),
+            Err(e) => Err(Error::Gpu(format!("waiting for the device failed: {e}"))),
+        }
+    }
+
+    /// The error of a wait that reached its deadline.
+    pub(crate) fn timed_out(&self) -> Error {
+        Error::Gpu(format!(
+            "the device did not finish a batch within {:?} (hung, lost or too slow for the \
+             batch; GpuContext::set_timeout sets the limit)",
+            self.timeout()
+        ))
+    }
+
+    /// Runs `f` (work on the device: buffers, pipelines, a submission) and returns the first
+    /// validation, out-of-memory or internal error the device reports for it, as an error
+    /// naming `what`, instead of leaving it to the device's handler (which panics by default).
+    pub(crate) fn scoped<T>(&self, what: &str, f: impl FnOnce() -> T) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let invalid = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
+        let value = f();
+        // Popped in reverse order of pushing.
+        let errors = [internal.pop(), invalid.pop(), oom.pop()].map(pollster::block_on);
+        match errors.into_iter().flatten().next() {
+            Some(e) => Err(Error::Gpu(format!("{what}: {e}"))),
+            None => Ok(value),
+        }
     }
 
     /// The `tile_sums` pipelines for a mask table, one per chunk of CHUNK masks, compiled once
@@ -485,13 +541,15 @@ impl GpuExtractor {
     ) -> Result<GpuExtractor> {
         config.validate()?;
         check_limits(&ctx.device)?;
-        let pipelines = ctx.pipelines();
         let rows = plan::mask_rows(config);
-        let tile_sums = ctx.sums_pipelines(
-            specialised.then_some(&rows[..]),
-            config.grid.radius(),
-            plan::BandReads::of(config),
-        );
+        let (pipelines, tile_sums) = ctx.scoped("compiling the GPU kernels", || {
+            let tile_sums = ctx.sums_pipelines(
+                specialised.then_some(&rows[..]),
+                config.grid.radius(),
+                plan::BandReads::of(config),
+            );
+            (ctx.pipelines(), tile_sums)
+        })?;
         Ok(GpuExtractor {
             ctx,
             pipelines,
@@ -538,14 +596,17 @@ impl GpuExtractor {
         if self.plans.len() >= 4 {
             self.plans.remove(0);
         }
-        let plan = GpuPlan::new(
-            &self.ctx,
-            &self.pipelines,
-            &self.tile_sums,
-            self.specialised,
-            spec,
-            batch,
-        )?;
+        let what = format!("allocating a {width}x{height} batch of {batch}");
+        let plan = self.ctx.scoped(&what, || {
+            GpuPlan::new(
+                &self.ctx,
+                &self.pipelines,
+                &self.tile_sums,
+                self.specialised,
+                spec,
+                batch,
+            )
+        })??;
         self.dispatches = plan.dispatches();
         self.plans.push(plan);
         Ok(self.plans.len() - 1)
@@ -569,25 +630,21 @@ impl GpuExtractor {
         let pi = self.plan(first.width(), first.height(), batch)?;
         let ctx = Arc::clone(&self.ctx);
         let plan = &mut self.plans[pi];
-        let mut result = Ok(());
-        for (c, chunk) in images.chunks(batch).enumerate() {
-            let s = c % submit::SLOTS;
-            // The slot's earlier batch finishes (into `out`) before its buffers are reused.
-            if let Err(e) = plan.drain(&ctx, s, out) {
-                result = Err(e);
-                break;
+        let mut run = || -> Result<()> {
+            for (c, chunk) in images.chunks(batch).enumerate() {
+                let s = c % submit::SLOTS;
+                // The slot's earlier batch finishes (into `out`) before its buffers are reused.
+                plan.drain(&ctx, s, out)?;
+                plan.submit(&ctx, &self.pipelines, &self.tile_sums, chunk, c * batch)?;
             }
-            if let Err(e) = plan.submit(&ctx, &self.pipelines, &self.tile_sums, chunk, c * batch) {
-                result = Err(e);
-                break;
-            }
-        }
-        // Every batch read back, also after an error (no slot keeps a stale batch).
-        for s in 0..submit::SLOTS {
-            let r = plan.drain(&ctx, s, out);
-            if result.is_ok() {
-                result = r;
-            }
+            (0..submit::SLOTS).try_for_each(|s| plan.drain(&ctx, s, out))
+        };
+        let result = run();
+        if result.is_err() {
+            // Its batches in flight are abandoned with its buffers (the device keeps them
+            // until it is done): no slot keeps a stale batch, and a hung device is not waited
+            // for again. A later call makes a new plan.
+            self.plans.remove(pi);
         }
         result
     }

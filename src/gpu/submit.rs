@@ -16,7 +16,7 @@ use super::{bind, bind_layout, check_size, pack, GpuContext, Pipelines};
 use crate::error::{Error, Result};
 use crate::frame::{Encoding, Frame};
 use crate::spec::FeatureSpec;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use wgpu::util::DeviceExt;
@@ -41,13 +41,63 @@ pub struct HostTimes {
     pub frames: u64,
 }
 
+/// A buffer's mapping, as its map callback leaves it.
+#[derive(Clone, Default)]
+struct MapState(Arc<AtomicU8>);
+
+impl MapState {
+    const PENDING: u8 = 0;
+    const MAPPED: u8 = 1;
+    const FAILED: u8 = 2;
+
+    fn mapped() -> MapState {
+        MapState(Arc::new(AtomicU8::new(Self::MAPPED)))
+    }
+
+    fn set_pending(&self) {
+        self.0.store(Self::PENDING, Ordering::Release);
+    }
+
+    /// The callback of `map_async`.
+    fn callback(&self) -> impl FnOnce(std::result::Result<(), wgpu::BufferAsyncError>) + use<> {
+        let state = Arc::clone(&self.0);
+        move |r| {
+            let v = if r.is_ok() {
+                Self::MAPPED
+            } else {
+                Self::FAILED
+            };
+            state.store(v, Ordering::Release)
+        }
+    }
+
+    /// Waits (polling the device, until `ctx`'s timeout) for the mapping; a failed one is an
+    /// error naming the `buffer`.
+    fn wait(&self, ctx: &GpuContext, buffer: &str) -> Result<()> {
+        let deadline = Instant::now() + ctx.timeout();
+        loop {
+            match self.0.load(Ordering::Acquire) {
+                Self::MAPPED => return Ok(()),
+                Self::FAILED => {
+                    return Err(Error::Gpu(format!(
+                        "the {buffer} buffer could not be mapped (device lost?)"
+                    )))
+                }
+                _ if Instant::now() >= deadline => return Err(ctx.timed_out()),
+                // The callback runs in a poll once the device is done with the buffer.
+                _ => ctx.wait_until(None, deadline)?,
+            }
+        }
+    }
+}
+
 /// One slot of the ring: its host-visible buffers and the batch it holds.
 struct Slot {
     upload: wgpu::Buffer,
-    /// Set by the map callback once the upload buffer is writable again.
-    writable: Arc<AtomicBool>,
+    /// Mapped again (writable) once the device is done with the upload buffer.
+    writable: MapState,
     readback: wgpu::Buffer,
-    readable: Arc<AtomicBool>,
+    readable: MapState,
     /// The submission using this slot, the first frame's index and the frame count.
     pending: Option<(wgpu::SubmissionIndex, usize, usize)>,
 }
@@ -199,14 +249,14 @@ impl GpuPlan {
                     U::MAP_WRITE | U::COPY_SRC,
                     true,
                 ),
-                writable: Arc::new(AtomicBool::new(true)),
+                writable: MapState::mapped(),
                 readback: buffer(
                     &format!("readback {i}"),
                     readback_len,
                     U::MAP_READ | U::COPY_DST,
                     false,
                 ),
-                readable: Arc::new(AtomicBool::new(false)),
+                readable: MapState::default(),
                 pending: None,
             })
             .collect();
@@ -390,24 +440,16 @@ impl GpuPlan {
     /// Waits until slot `s`'s buffers are free: its batch (if any) read back into `out` (the
     /// caller's feature rows of the whole call) and its upload buffer mapped again.
     pub fn drain(&mut self, ctx: &GpuContext, s: usize, out: &mut [f64]) -> Result<()> {
+        let t = Instant::now();
         if let Some((index, start, n)) = self.slots[s].pending.take() {
-            let t = Instant::now();
-            ctx.wait(index)?;
+            ctx.wait_until(Some(index), t + ctx.timeout())?;
             self.host.wait += t.elapsed().as_secs_f64();
             let len = self.spec.image_len();
             self.collect(ctx, s, n, &mut out[start * len..(start + n) * len])?;
         }
-        let slot = &self.slots[s];
-        if !slot.writable.load(Ordering::Acquire) {
-            let t = Instant::now();
-            // The map callback runs in a poll once the device is done with the buffer.
-            while !slot.writable.load(Ordering::Acquire) {
-                ctx.device
-                    .poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
-            }
-            self.host.wait += t.elapsed().as_secs_f64();
-        }
+        let t = Instant::now();
+        self.slots[s].writable.wait(ctx, "upload")?;
+        self.host.wait += t.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -449,7 +491,7 @@ impl GpuPlan {
         self.host.prepare += t.elapsed().as_secs_f64();
         let t = Instant::now();
         self.slots[s].upload.unmap();
-        self.slots[s].writable.store(false, Ordering::Release);
+        self.slots[s].writable.set_pending();
         if fused && kind != self.kind {
             let mut op = self.layout.octaves[0];
             op.kind = kind;
@@ -569,21 +611,18 @@ impl GpuPlan {
                 (n * 8) as u64,
             );
         }
-        let index = ctx.queue.submit([enc.finish()]);
-        // Both buffers map once the device is done with this submission.
-        let writable = Arc::clone(&slot.writable);
-        slot.upload
-            .slice(..)
-            .map_async(wgpu::MapMode::Write, move |r| {
-                writable.store(r.is_ok(), Ordering::Release)
-            });
-        let readable = Arc::clone(&slot.readable);
-        slot.readable.store(false, Ordering::Release);
-        slot.readback
-            .slice(..)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                readable.store(r.is_ok(), Ordering::Release)
-            });
+        let index = ctx.scoped("submitting a batch", || {
+            let index = ctx.queue.submit([enc.finish()]);
+            // Both buffers map once the device is done with this submission.
+            slot.upload
+                .slice(..)
+                .map_async(wgpu::MapMode::Write, slot.writable.callback());
+            slot.readable.set_pending();
+            slot.readback
+                .slice(..)
+                .map_async(wgpu::MapMode::Read, slot.readable.callback());
+            index
+        })?;
         self.slots[s].pending = Some((index, start, frames.len()));
         self.host.upload += t.elapsed().as_secs_f64();
         self.host.frames += frames.len() as u64;
@@ -595,11 +634,7 @@ impl GpuPlan {
     fn collect(&mut self, ctx: &GpuContext, s: usize, n: usize, out: &mut [f64]) -> Result<()> {
         let t = Instant::now();
         let slot = &self.slots[s];
-        while !slot.readable.load(Ordering::Acquire) {
-            ctx.device
-                .poll(wgpu::PollType::wait_indefinitely())
-                .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))?;
-        }
+        slot.readable.wait(ctx, "readback")?;
         let nm = self.layout.masks.len();
         let nm_cpu = self.orders.len();
         let nt = self.layout.num_tiles as usize;

@@ -117,3 +117,27 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
     let e = shaders::validate("broken.wgsl", "fn f() -> u32 { return 1.5; }").unwrap_err();
     assert!(e.contains("broken.wgsl"), "{e}");
 }
+
+/// A device error inside `scoped` (here a buffer both mapped for reading and for writing,
+/// which WebGPU forbids) comes back as an error naming the work, not as the device handler's
+/// panic; work without errors gives its value.
+#[test]
+fn device_errors_inside_a_scope_are_errors() {
+    let ctx = match super::GpuContext::new() {
+        Ok(ctx) => ctx,
+        Err(e) if std::env::var_os("VCTX_REQUIRE_GPU").is_some() => panic!("{e}"),
+        Err(_) => return,
+    };
+    let bad = ctx.scoped("making a test buffer", || {
+        ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: 16,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::MAP_WRITE,
+            mapped_at_creation: false,
+        })
+    });
+    let e = bad.expect_err("an invalid buffer is an error").to_string();
+    assert!(e.contains("making a test buffer"), "{e}");
+    let good = ctx.scoped("making a test buffer", || 7);
+    assert_eq!(good.unwrap(), 7);
+}
