@@ -563,7 +563,8 @@ fn a_device_past_its_timeout_is_an_error_and_loses_nothing() {
         }
     }
     assert!(timed_out > 0, "no call timed out");
-    ctx.set_timeout(vctx::gpu::DEFAULT_TIMEOUT);
+    // No limit at all (a timeout no clock can add) waits as long as it takes.
+    ctx.set_timeout(std::time::Duration::MAX);
     let mut out = vec![0.0; frames.len() * d];
     g.extract_batch(&frames, &mut out).unwrap();
     for (i, a) in alone.iter().enumerate() {

@@ -184,6 +184,13 @@ impl GpuContext {
         Duration::from_nanos(self.timeout_ns.load(Ordering::Relaxed))
     }
 
+    /// The end of a wait that starts now (a timeout past what an `Instant` holds: 136 years).
+    pub(crate) fn deadline(&self) -> Instant {
+        let now = Instant::now();
+        now.checked_add(self.timeout())
+            .unwrap_or(now + Duration::from_secs(u32::MAX as u64))
+    }
+
     /// Waits until submission `index` has run (`None`: every submission so far), at most until
     /// `deadline`.
     pub(crate) fn wait_until(

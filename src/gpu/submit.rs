@@ -74,7 +74,7 @@ impl MapState {
     /// Waits (polling the device, until `ctx`'s timeout) for the mapping; a failed one is an
     /// error naming the `buffer`.
     fn wait(&self, ctx: &GpuContext, buffer: &str) -> Result<()> {
-        let deadline = Instant::now() + ctx.timeout();
+        let deadline = ctx.deadline();
         loop {
             match self.0.load(Ordering::Acquire) {
                 Self::MAPPED => return Ok(()),
@@ -442,7 +442,7 @@ impl GpuPlan {
     pub fn drain(&mut self, ctx: &GpuContext, s: usize, out: &mut [f64]) -> Result<()> {
         let t = Instant::now();
         if let Some((index, start, n)) = self.slots[s].pending.take() {
-            ctx.wait_until(Some(index), t + ctx.timeout())?;
+            ctx.wait_until(Some(index), ctx.deadline())?;
             self.host.wait += t.elapsed().as_secs_f64();
             let len = self.spec.image_len();
             self.collect(ctx, s, n, &mut out[start * len..(start + n) * len])?;
