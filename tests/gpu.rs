@@ -572,6 +572,52 @@ fn a_device_past_its_timeout_is_an_error_and_loses_nothing() {
     }
 }
 
+/// A device that is gone (destroyed here, as a driver reset would lose it) makes every call an
+/// error, never a panic or a hang: on a context of its own the error says the device was lost
+/// and new extractors are refused; on a host application's device, a call that allocates new
+/// buffers and one on the old ones are errors too.
+#[test]
+fn a_lost_device_makes_every_call_an_error() {
+    use vctx::wgpu;
+    let Some(_) = gpu() else { return };
+    let cfg = FeatureConfig::default();
+    let small = vec![90u8; 64 * 48];
+    let larger = vec![90u8; 96 * 72];
+    let small = vctx::Frame::mono8(64, 48, 64, &small).unwrap();
+    let larger = vctx::Frame::mono8(96, 72, 96, &larger).unwrap();
+
+    let ctx = Arc::new(GpuContext::new().unwrap());
+    let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
+    assert_eq!(g.extract(&small).unwrap().len(), 35);
+    assert_eq!(ctx.lost(), None);
+    ctx.device.destroy();
+    for (frame, what) in [(&small, "its plan"), (&larger, "a new plan")] {
+        let e = g.extract(frame).unwrap_err().to_string();
+        assert!(e.contains("device was lost (Destroyed)"), "{what}: {e}");
+    }
+    assert!(ctx.lost().is_some());
+    let Err(e) = GpuExtractor::with_context(Arc::clone(&ctx), &cfg) else {
+        panic!("an extractor on a lost device");
+    };
+    let e = e.to_string();
+    assert!(e.contains("make a new GpuContext"), "{e}");
+
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.request_adapter(&Default::default())).unwrap();
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        required_limits: adapter.limits(),
+        ..Default::default()
+    }))
+    .unwrap();
+    let host = Arc::new(GpuContext::from_device(device, queue, "host"));
+    let mut g = GpuExtractor::with_context(Arc::clone(&host), &cfg).unwrap();
+    assert_eq!(g.extract(&small).unwrap().len(), 35);
+    host.device.destroy();
+    assert!(g.extract(&small).is_err());
+    assert!(g.extract(&larger).is_err());
+}
+
 /// A batch of 28 camera-sized frames (319x240 after the crop, strided rows), as u8 and as f64
 /// planes: each frame gets the features it gets alone, in its place. Both batches (2.1 MB of u8,
 /// 8.6 MB of f32) are packed on the host in parallel tasks whose runs of rows cut frames mid-way;

@@ -32,7 +32,7 @@ use crate::error::{Error, Result};
 use crate::frame::{AsFrame, Frame};
 use crate::spec::FeatureSpec;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use submit::GpuPlan;
 pub use submit::HostTimes;
@@ -64,6 +64,8 @@ pub struct GpuContext {
     tuning: Tuning,
     /// The longest wait for the device in nanoseconds ([`Self::set_timeout`]).
     timeout_ns: AtomicU64,
+    /// Why the device was lost, once it was ([`Self::lost`]).
+    lost: Arc<Mutex<Option<String>>>,
     pipelines: std::sync::OnceLock<Arc<Pipelines>>,
     /// `tile_sums` specialised per mask table (see [`shaders::autocorr_for`]).
     sums_pipelines: std::sync::Mutex<SumsCache>,
@@ -117,7 +119,17 @@ impl GpuContext {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| Error::Gpu(format!("cannot open {}: {e}", info.name)))?;
+        let lost: Arc<Mutex<Option<String>>> = Default::default();
+        let why = Arc::clone(&lost);
+        device.set_device_lost_callback(move |reason, message| {
+            let text = match message.is_empty() {
+                true => format!("{reason:?}"),
+                false => format!("{reason:?}: {message}"),
+            };
+            *why.lock().unwrap_or_else(|e| e.into_inner()) = Some(text);
+        });
         Ok(GpuContext {
+            lost,
             timestamps,
             tuning: Tuning::for_adapter(info.device_type)?,
             timeout_ns: AtomicU64::new(DEFAULT_TIMEOUT.as_nanos() as u64),
@@ -141,6 +153,7 @@ impl GpuContext {
             timestamps: device.features().contains(wgpu::Features::TIMESTAMP_QUERY),
             tuning: Tuning::GPU,
             timeout_ns: AtomicU64::new(DEFAULT_TIMEOUT.as_nanos() as u64),
+            lost: Default::default(),
             device,
             queue,
             adapter: adapter.into(),
@@ -182,6 +195,23 @@ impl GpuContext {
     /// The longest wait for the device.
     pub fn timeout(&self) -> Duration {
         Duration::from_nanos(self.timeout_ns.load(Ordering::Relaxed))
+    }
+
+    /// Why the device was lost, once it was: for contexts made by [`Self::new`] (a host
+    /// application's device reports to the host's own callback; calls on it still fail with
+    /// errors).
+    pub fn lost(&self) -> Option<String> {
+        self.lost.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// An error saying the device is gone, if it is.
+    fn check_lost(&self) -> Result<()> {
+        match self.lost() {
+            Some(why) => Err(Error::Gpu(format!(
+                "the GPU device was lost ({why}): make a new GpuContext"
+            ))),
+            None => Ok(()),
+        }
     }
 
     /// The end of a wait that starts now (a timeout past what an `Instant` holds: 136 years).
@@ -547,6 +577,7 @@ impl GpuExtractor {
         specialised: bool,
     ) -> Result<GpuExtractor> {
         config.validate()?;
+        ctx.check_lost()?;
         check_limits(&ctx.device)?;
         let rows = plan::mask_rows(config);
         let (pipelines, tile_sums) = ctx.scoped("compiling the GPU kernels", || {
@@ -628,6 +659,7 @@ impl GpuExtractor {
         for im in images {
             im.check_len()?;
         }
+        self.ctx.check_lost()?;
         crate::spec::check_frames(images.iter().copied(), false)?;
         // Submissions as large as asked and as the device's buffer limits allow.
         let spec = FeatureSpec::new(&self.config, first.width(), first.height())?;
@@ -646,8 +678,12 @@ impl GpuExtractor {
             }
             (0..submit::SLOTS).try_for_each(|s| plan.drain(&ctx, s, out))
         };
-        let result = run();
+        let mut result = run();
         if result.is_err() {
+            // Said plainly when the device is gone (a wait on it fails obscurely); a poll runs
+            // a lost-device callback still pending.
+            let _ = self.ctx.device.poll(wgpu::PollType::Poll);
+            result = self.ctx.check_lost().and(result);
             // Its batches in flight are abandoned with its buffers (the device keeps them
             // until it is done): no slot keeps a stale batch, and a hung device is not waited
             // for again. A later call makes a new plan.

@@ -19,7 +19,6 @@ use crate::spec::FeatureSpec;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
-use wgpu::util::DeviceExt;
 
 /// Batches in flight per plan.
 pub const SLOTS: usize = 3;
@@ -201,12 +200,19 @@ impl GpuPlan {
                 mapped_at_creation: mapped,
             })
         };
-        let init = |label: &str, contents: &[u8], usage: U| {
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents,
-                usage,
-            })
+        // wgpu's `create_buffer_init`, but a new buffer the device cannot map (it was lost) is
+        // an error, not a panic.
+        let init = |label: &str, contents: &[u8], usage: U| -> Result<wgpu::Buffer> {
+            let align = wgpu::COPY_BUFFER_ALIGNMENT;
+            let size = (contents.len() as u64).next_multiple_of(align).max(align);
+            let b = buffer(label, size, usage, true);
+            b.slice(..)
+                .get_mapped_range_mut()
+                .map_err(|e| Error::Gpu(format!("cannot fill the {label} buffer: {e}")))?
+                .slice(..contents.len())
+                .copy_from_slice(contents);
+            b.unmap();
+            Ok(b)
         };
         let planes = buffer("planes", planes_len, U::STORAGE | U::COPY_DST, false);
         let input = buffer("input", input_len, U::STORAGE | U::COPY_DST, false);
@@ -265,7 +271,7 @@ impl GpuPlan {
             .map(|v| (v as f64 / 255.0) as f32)
             .chain((0..65536u32).map(|v| (v as f64 / 65535.0) as f32))
             .collect();
-        let lut = init("pixel values", bytemuck::cast_slice(&lut), U::STORAGE);
+        let lut = init("pixel values", bytemuck::cast_slice(&lut), U::STORAGE)?;
         let align = device.limits().min_uniform_buffer_offset_alignment as usize;
         let slot_of = |size: usize| size.next_multiple_of(align);
         let oslot = slot_of(std::mem::size_of::<OctaveOp>());
@@ -274,7 +280,7 @@ impl GpuPlan {
             obytes[i * oslot..i * oslot + std::mem::size_of::<OctaveOp>()]
                 .copy_from_slice(bytemuck::bytes_of(o));
         }
-        let octave_ops = init("octave ops", &obytes, U::UNIFORM | U::COPY_DST);
+        let octave_ops = init("octave ops", &obytes, U::UNIFORM | U::COPY_DST)?;
         let octave_groups = (0..layout.octaves.len())
             .map(|i| {
                 bind_layout(
@@ -302,7 +308,7 @@ impl GpuPlan {
         for (i, (_, o)) in layout.ops.iter().enumerate() {
             op_bytes[i * pslot..i * pslot + 32].copy_from_slice(bytemuck::bytes_of(o));
         }
-        let op_buf = init("plane ops", &op_bytes, U::UNIFORM);
+        let op_buf = init("plane ops", &op_bytes, U::UNIFORM)?;
         let op_groups = layout
             .ops
             .iter()
@@ -333,9 +339,9 @@ impl GpuPlan {
             .collect();
         let nb = layout.bands.len();
         let means = buffer("means", storage_bytes(batch * nb), U::STORAGE, false);
-        let bands = init("bands", bytemuck::cast_slice(&layout.bands), U::STORAGE);
-        let tiles = init("tiles", bytemuck::cast_slice(&layout.tiles), U::STORAGE);
-        let masks = init("masks", bytemuck::cast_slice(&layout.masks), U::STORAGE);
+        let bands = init("bands", bytemuck::cast_slice(&layout.bands), U::STORAGE)?;
+        let tiles = init("tiles", bytemuck::cast_slice(&layout.tiles), U::STORAGE)?;
+        let masks = init("masks", bytemuck::cast_slice(&layout.masks), U::STORAGE)?;
         let params = Params {
             frame_stride: layout.frame_stride,
             num_bands: nb as u32,
@@ -346,7 +352,7 @@ impl GpuPlan {
             use_mean: layout.use_mean as u32,
             frames: batch as u32,
         };
-        let params = init("params", bytemuck::bytes_of(&params), U::UNIFORM);
+        let params = init("params", bytemuck::bytes_of(&params), U::UNIFORM)?;
         let mut entries = vec![
             (0, params.as_entire_binding()),
             (1, planes.as_entire_binding()),
