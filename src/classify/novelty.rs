@@ -121,14 +121,19 @@ impl NoveltyTest {
         })
     }
 
-    /// T²_k(x) of every class with samples, as (index into the statistics' classes, T²_k).
-    pub fn statistics(&self, x: &[f64]) -> Vec<(usize, f64)> {
+    /// A sample in the test's whitened space: powered, shifted, projected.
+    fn whitened(&self, x: &[f64]) -> Vec<f64> {
         let y: Vec<f64> = x
             .iter()
             .zip(&self.shift)
             .map(|(&v, c)| signed_power(v, self.power) - c)
             .collect();
-        let z = project(&self.whiten, &y);
+        project(&self.whiten, &y)
+    }
+
+    /// T²_k(x) of every class with samples, as (index into the statistics' classes, T²_k).
+    pub fn statistics(&self, x: &[f64]) -> Vec<(usize, f64)> {
+        let z = self.whitened(x);
         self.classes
             .iter()
             .map(|(k, zk, inflate)| {
@@ -140,15 +145,7 @@ impl NoveltyTest {
 
     /// (a − b)ᵀ W_α⁻¹ (a − b) / 2: the statistic of two samples of one class.
     pub fn pair(&self, a: &[f64], b: &[f64]) -> f64 {
-        let w = |x: &[f64]| -> Vec<f64> {
-            let y: Vec<f64> = x
-                .iter()
-                .zip(&self.shift)
-                .map(|(&v, c)| signed_power(v, self.power) - c)
-                .collect();
-            project(&self.whiten, &y)
-        };
-        let (za, zb) = (w(a), w(b));
+        let (za, zb) = (self.whitened(a), self.whitened(b));
         za.iter()
             .zip(&zb)
             .map(|(p, q)| (p - q) * (p - q))
