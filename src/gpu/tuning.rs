@@ -5,10 +5,11 @@
 //! SwiftShader) runs a workgroup as a loop over its SIMD vectors, keeps a loop's carried values
 //! in memory and loads per lane: fewer invocations doing more each, and more points per step,
 //! cost less there. Where the device has subgroup operations, the sums' per-mask totals are added
-//! with them. A mask table of several chunks (5x5) is summed on a GPU by one shared-tile kernel that
-//! loads each band value once for all chunks; on a CPU adapter, where a load is a cached memory
-//! read, by one pipeline per chunk (the copy cost 7–13% of the sums' time on lavapipe). The features are the same either way (the octave kernel's values are
-//! bit-identical; the sums are added in another order, within SPEC §3's tolerance).
+//! with them. A mask table of several chunks (5x5) is summed on a GPU by one shared-tile kernel
+//! that loads each band value once for all chunks; on a CPU adapter, where a load is a cached
+//! memory read, by one pipeline per chunk (the copy cost 7–13% of the sums' time on lavapipe).
+//! The features are the same either way (the octave kernel's values are bit-identical; the sums
+//! are added in another order, within SPEC §3's tolerance).
 
 /// The kernel shapes of one device context.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
