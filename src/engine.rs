@@ -121,6 +121,12 @@ impl Extractor {
         each!(self, e => e.descriptor_len())
     }
 
+    /// Whether a frame of the last call had a band without contrast (a constant frame, e.g.
+    /// a black camera frame): see [`CpuExtractor::degenerate`].
+    pub fn degenerate(&self) -> bool {
+        each!(self, e => e.degenerate())
+    }
+
     /// The feature vector of one mono image: an f64 [`crate::Plane`] or a camera [`crate::Frame`].
     pub fn extract<F: AsFrame + Sync>(&mut self, image: &F) -> Result<Vec<f64>> {
         each!(self, e => e.extract(image))

@@ -7,6 +7,10 @@
 //! A process killed between creating and renaming its temporary file leaves it behind; the
 //! next write to the same target removes such files of processes that no longer run.
 //!
+//! The new file keeps the replaced file's mode (a 0600 model stays 0600) and, where the
+//! process may, its owner; a target that is a symlink is followed and its target replaced
+//! (the link stays).
+//!
 //! For fault-injection tests, `VCTX_TEST_FAULT=enospc` makes every write fail as a full disk
 //! would, after the temporary file was created.
 
@@ -71,8 +75,62 @@ fn injected_fault() -> Option<std::io::Error> {
     }
 }
 
-/// Writes `bytes` to `path` atomically (module docs). Errors name `path`.
+/// The file a write to `path` replaces: `path` itself, or, when `path` is a symlink, the file
+/// it points to (followed to the end; a dangling link's target is created), so that a model
+/// reached through a link is updated where it lives and the link stays a link.
+fn write_target(path: &Path) -> Result<PathBuf> {
+    let mut target = path.to_path_buf();
+    // At most 40 links, as the kernel's ELOOP limit.
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&target) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let link = std::fs::read_link(&target).map_err(|e| Error::io(&target, e))?;
+                target = match target.parent() {
+                    Some(dir) => dir.join(link),
+                    None => link,
+                };
+            }
+            _ => return Ok(target),
+        }
+    }
+    Err(Error::io(
+        path,
+        std::io::Error::other("too many levels of symbolic links"),
+    ))
+}
+
+/// Creates the temporary file: with the mode of the file it replaces when there is one (a
+/// 0600 model stays 0600, from the first byte on), else the umask's.
+fn create_temp(tmp: &Path, replaced: Option<&std::fs::Metadata>) -> std::io::Result<std::fs::File> {
+    let mut opts = std::fs::OpenOptions::new();
+    opts.write(true).create_new(true);
+    #[cfg(unix)]
+    if let Some(m) = replaced {
+        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+        opts.mode(m.permissions().mode() & 0o7777);
+    }
+    let f = opts.open(tmp)?;
+    #[cfg(unix)]
+    if let Some(m) = replaced {
+        use std::os::unix::fs::{MetadataExt, PermissionsExt};
+        // The umask applies to create's mode: set it exactly. The owner is kept where this
+        // process may (root, or a group it is in); elsewhere the file is the writer's.
+        let mode = std::fs::Permissions::from_mode(m.permissions().mode() & 0o7777);
+        if let Err(e) = f.set_permissions(mode) {
+            let _ = std::fs::remove_file(tmp);
+            return Err(e);
+        }
+        let _ = std::os::unix::fs::fchown(&f, Some(m.uid()), Some(m.gid()));
+    }
+    Ok(f)
+}
+
+/// Writes `bytes` to `path` atomically (module docs). Errors name `path`. The new file keeps
+/// the mode (and, where permitted, the owner) of the file it replaces; a `path` that is a
+/// symlink is followed, and its target replaced.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let target = write_target(path)?;
+    let path = target.as_path();
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -88,11 +146,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         std::process::id(),
         random_tag()
     ));
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .map_err(|e| Error::io(&tmp, e))?;
+    let replaced = std::fs::metadata(path).ok().filter(|m| m.is_file());
+    let mut f = create_temp(&tmp, replaced.as_ref()).map_err(|e| Error::io(&tmp, e))?;
     let write = || -> std::io::Result<()> {
         if let Some(e) = injected_fault() {
             return Err(e);

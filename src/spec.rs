@@ -69,6 +69,14 @@ impl FeatureSpec {
         self.masks.len()
     }
 
+    /// The index of the mask {0, 0} (Σ b², order 1 without displacement), when the
+    /// configuration's orders include 1.
+    pub fn square_mask(&self) -> Option<usize> {
+        self.masks
+            .iter()
+            .position(|m| m.disps.as_slice() == [(0, 0)])
+    }
+
     /// Length of one image's feature vector: masks, times scales with `combine = "concat"`.
     pub fn image_len(&self) -> usize {
         let per_band = self.masks.len();
@@ -86,8 +94,11 @@ impl FeatureSpec {
     /// Normalises per-band sums into one image's feature vector (SPEC §3.2-§3.3), the step the
     /// CPU and GPU engines share. `band_sums` holds, per band, the raw sums of the masks then
     /// Σ b² over the reference points (used by `intensity = "rms"`); `orders` gives each mask's
-    /// order; `out` has [`Self::image_len`] values.
-    pub fn finish(&self, band_sums: &[f64], orders: &[usize], out: &mut [f64]) -> Result<()> {
+    /// order; `out` has [`Self::image_len`] values. Returns the number of *degenerate* bands:
+    /// bands without contrast (Σ b² = 0, e.g. every band of a constant frame). Under
+    /// `intensity = "rms"` such a band's normalised features are 0/0: it contributes zeros
+    /// (docs/ARCHITECTURE.md), never NaN, and callers report the frame as degenerate.
+    pub fn finish(&self, band_sums: &[f64], orders: &[usize], out: &mut [f64]) -> usize {
         self.finish_bands(band_sums, orders, 0..self.bands.len(), out)
     }
 
@@ -100,7 +111,7 @@ impl FeatureSpec {
         orders: &[usize],
         bands: std::ops::Range<usize>,
         out: &mut [f64],
-    ) -> Result<()> {
+    ) -> usize {
         let cfg = &self.config;
         let r = cfg.grid.radius();
         let nm = orders.len();
@@ -108,6 +119,7 @@ impl FeatureSpec {
         let rms = cfg.intensity == Intensity::Rms;
         let base_pixels = (self.base.0 * self.base.1) as f64;
         out.fill(0.0);
+        let mut degenerate = 0;
         let first = bands.start;
         for (b, &(w, h)) in self.bands.iter().enumerate().take(bands.end).skip(first) {
             let n = match cfg.border {
@@ -120,13 +132,19 @@ impl FeatureSpec {
                 Normalize::Sum => base_pixels,
             };
             let rms_value = (sums[nm] / n).sqrt();
-            if rms && (rms_value.is_nan() || rms_value <= 0.0) {
-                return Err(Error::NonFinite {
-                    source_name: "image".into(),
-                    message: format!(
-                        "band {b} ({w}x{h}) is constant (rms 0), so intensity = \"rms\" is undefined"
-                    ),
-                });
+            // Σ b²: the rms's sums (computed with intensity = "rms"), else the order-1 mask
+            // {0, 0} when the table has it (else a band's contrast is not known: not flagged).
+            // Exactly zero: a NaN (from non-finite pixels) is not degenerate and stays NaN, so
+            // the engines' finite checks still name the pixels.
+            let energy = match rms {
+                true => Some(sums[nm]),
+                false => self.square_mask().map(|i| sums[i]),
+            };
+            if energy == Some(0.0) {
+                degenerate += 1;
+                if rms {
+                    continue;
+                }
             }
             let dst = match cfg.combine {
                 Combine::Add => &mut out[..nm],
@@ -140,7 +158,7 @@ impl FeatureSpec {
                 *d += v;
             }
         }
-        Ok(())
+        degenerate
     }
 
     /// Column names of a feature vector: `f{i}`, `s{band}_f{i}` (combine concat), with `l_`/`r_`

@@ -1,16 +1,30 @@
 //! A built extractor allocates nothing per frame (the library contract for a robot service):
 //! every plan, ring, plane and scratch buffer is made when a size is first seen.
+//!
+//! Allocations are counted on the calling thread only: the test harness's own threads (its
+//! main thread waits on the test with timeouts, and prints) allocate at moments of their own,
+//! which made a process-wide count fail about one run in ten. With one thread the extractor
+//! does all its work on the calling thread, so nothing it does escapes the count.
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 use vctx::config::Grid;
 use vctx::{CpuExtractor, FeatureConfig, Plane};
 
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // `const` initialisation: reading it never allocates (no lazy init inside `alloc`).
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // `try_with`: a thread being torn down has no slot left; its allocations are not ours.
+        let _ = ALLOCS.try_with(|n| n.set(n.get() + 1));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -46,10 +60,10 @@ fn extract_into_allocates_nothing_after_the_first_frame() {
         let mut ex = CpuExtractor::with_threads(&cfg, 1).unwrap();
         let mut out = vec![0.0; ex.descriptor_len()];
         ex.extract_into(&frame, &mut out).unwrap();
-        let before = ALLOCS.load(Ordering::Relaxed);
+        let before = allocs();
         for _ in 0..3 {
             ex.extract_into(&frame, &mut out).unwrap();
         }
-        assert_eq!(ALLOCS.load(Ordering::Relaxed) - before, 0, "{cfg:?}");
+        assert_eq!(allocs() - before, 0, "{cfg:?}");
     }
 }

@@ -452,3 +452,55 @@ fn lda_matches_sklearn_on_ill_conditioned_features() {
         );
     }
 }
+
+/// A model file of format 2 (one shift for all classes, stored before them) loads into the
+/// per-class form of format 3 with the same statistics, and classifies the same.
+#[test]
+fn a_format_2_model_file_loads_with_the_same_statistics() {
+    let mut m = model_with_dim(6);
+    train_all(&mut m, &blobs(6, 3, 12, 1.0, 21));
+    let s = m.stats();
+    let d = s.dim();
+    let r = s.reference().unwrap().to_vec();
+    // The version-2 layout: header with has_shift, data = shift, then per class sum and
+    // scatter about that shift.
+    let v3 = m.to_bytes();
+    let u64_at = |o: usize| u64::from_le_bytes(v3[o..o + 8].try_into().unwrap()) as usize;
+    let hlen = u64_at(12);
+    let mut header: serde_json::Value = serde_json::from_slice(&v3[20..20 + hlen]).unwrap();
+    header["has_shift"] = serde_json::json!(true);
+    let mut data: Vec<f64> = r.clone();
+    for c in &s.classes {
+        let mut about_r = c.clone();
+        about_r.reshift(&r);
+        data.extend(&about_r.sum);
+        data.extend(&about_r.scatter);
+    }
+    let h = serde_json::to_vec(&header).unwrap();
+    let mut v2 = b"VCTXMDL\0".to_vec();
+    v2.extend_from_slice(&2u32.to_le_bytes());
+    v2.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    v2.extend_from_slice(&h);
+    v2.extend_from_slice(&((data.len() * 8) as u64).to_le_bytes());
+    for v in &data {
+        v2.extend_from_slice(&v.to_le_bytes());
+    }
+    let mut f: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in &v2 {
+        f ^= *b as u64;
+        f = f.wrapping_mul(0x0100_0000_01b3);
+    }
+    v2.extend_from_slice(&f.to_le_bytes());
+    let mut old = Model::from_bytes(&v2, std::path::Path::new("v2.vctx")).unwrap();
+    assert_eq!(old.class_names(), m.class_names());
+    for (a, b) in old.stats().classes.iter().zip(&s.classes) {
+        assert_eq!(a.count, b.count);
+        let (ma, mb) = (a.mean(), b.mean());
+        let (e, i) = common::max_rel_err(&ma, &mb, 1e-12);
+        assert!(e < 1e-12, "{}: mean {i} off by {e}", a.name);
+        assert_eq!(a.shift, r, "format 2 classes keep the one shift");
+        assert_eq!(a.scatter.len(), d * (d + 1) / 2);
+    }
+    let probes = blobs(6, 3, 4, 1.0, 99);
+    assert_same_classifier(&mut old, &mut m, &probes);
+}

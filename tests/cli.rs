@@ -512,7 +512,7 @@ fn train_classify_eval_merge_end_to_end() {
         "classify",
         "--model",
         onem.to_str().unwrap(),
-        "--mode",
+        "--distance",
         "euclidean",
         &bricks[2],
     ]);
@@ -533,7 +533,8 @@ fn train_classify_eval_merge_end_to_end() {
     ]);
     assert!(ok, "{err}");
     let img = image::open(&png).unwrap();
-    assert_eq!((img.width(), img.height()), (900, 650));
+    // 900 for the chart, 210 for the legend beside it (it never covers the data).
+    assert_eq!((img.width(), img.height()), (1110, 650));
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Configuration: TOML and legacy recog.cfg forms, and every error of SPEC §8 and §1.
 
+mod common;
 use vctx::config::*;
 use vctx::{Config, CpuExtractor, Error, FeatureConfig, FeatureSpec, Plane};
 
@@ -175,7 +176,7 @@ fn too_small_images_are_an_error_with_the_smallest_accepted_size() {
 }
 
 #[test]
-fn non_finite_pixels_and_constant_bands_under_rms_are_errors() {
+fn non_finite_pixels_are_errors_and_constant_frames_are_degenerate() {
     let mut img = Plane::zeros(20, 20);
     img.data[5] = f64::NAN;
     let mut ex = CpuExtractor::new(&FeatureConfig::default()).unwrap();
@@ -190,15 +191,28 @@ fn non_finite_pixels_and_constant_bands_under_rms_are_errors() {
     let mut out = vec![0.0; 2 * two.descriptor_len()];
     let e = two.extract_batch(&batch, &mut out).unwrap_err();
     assert!(e.to_string().contains("batch image 1"), "{e}");
+    // A constant frame (a black camera frame at night) is an answer, not an error: under
+    // intensity = "rms" its bands (rms 0) contribute zeros, and the frame is flagged; a frame
+    // with contrast is not. The same in the default configuration (flagged from Σ b²).
     let rms = FeatureConfig {
         intensity: Intensity::Rms,
         ..FeatureConfig::default()
     };
-    let e = CpuExtractor::new(&rms)
-        .unwrap()
-        .extract(&Plane::zeros(20, 20))
-        .unwrap_err();
-    assert!(e.to_string().contains("rms"), "{e}");
+    for cfg in [rms, FeatureConfig::default()] {
+        let mut ex = CpuExtractor::with_threads(&cfg, 1).unwrap();
+        for level in [0.0, 0.5] {
+            let v = ex.extract(&Plane::from_u8(24, 20, &[(level * 255.0) as u8; 480]).unwrap());
+            let v = v.unwrap();
+            assert!(ex.degenerate(), "{cfg:?} level {level}");
+            assert!(v.iter().all(|x| x.is_finite()), "{v:?}");
+            if cfg.intensity == Intensity::Rms {
+                assert!(v.iter().all(|&x| x == 0.0), "{v:?}");
+            }
+        }
+        let textured = ex.extract(&common::random_plane(24, 20, 3)).unwrap();
+        assert!(!ex.degenerate());
+        assert!(textured.iter().all(|x| x.is_finite()));
+    }
 }
 
 /// The CPU extractor finds a non-finite pixel from the features when there is no crop (see

@@ -3,69 +3,15 @@
 //! files, a full disk, kill -9 during saves, crafted model files; and frames sent in requests.
 
 mod common;
-use common::{tempdir, texture, vctx};
+use common::{texture, vctx};
 use serde_json::{json, Value};
 use std::io::{BufRead, BufReader, Read, Write};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::spawn_serve as serve;
-
-/// Sends lines on stdin (then EOF) and returns the responses and the exit status.
-fn serve_stdin(args: &[&str], input: &[u8]) -> (Vec<Value>, bool, String) {
-    let mut child = serve(args);
-    child.stdin.take().unwrap().write_all(input).unwrap();
-    let out = child.wait_with_output().unwrap();
-    let resp = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}")))
-        .collect();
-    (
-        resp,
-        out.status.success(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn trained(name: &str) -> (PathBuf, PathBuf) {
-    let d = tempdir(name);
-    let m = d.join("m.vctx");
-    common::train_textures(&m);
-    (d, m)
-}
-
-/// The address a `--listen 127.0.0.1:0` service prints.
-fn address(child: &mut Child) -> String {
-    let mut err = BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    while !line.contains("listening on") {
-        line.clear();
-        assert!(err.read_line(&mut line).unwrap() > 0, "serve ended");
-    }
-    // Keep draining stderr so the service never blocks on it.
-    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
-    line.trim().rsplit(' ').next().unwrap().to_string()
-}
-
-fn ask(conn: &mut std::net::TcpStream, req: &Value) -> Value {
-    writeln!(conn, "{req}").unwrap();
-    let mut r = BufReader::new(conn.try_clone().unwrap());
-    let mut line = String::new();
-    r.read_line(&mut line).unwrap();
-    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{line:?}: {e}"))
-}
-
-fn term(child: &mut Child) -> Duration {
-    let t = Instant::now();
-    Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    let st = child.wait().unwrap();
-    assert!(st.success(), "{st:?}");
-    t.elapsed()
-}
+use common::{address, ask, serve_stdin, term, trained};
 
 #[test]
 fn fifos_devices_and_paths_outside_the_root_are_refused_without_blocking() {
@@ -91,13 +37,21 @@ fn fifos_devices_and_paths_outside_the_root_are_refused_without_blocking() {
     let addr = address(&mut child);
     let mut a = std::net::TcpStream::connect(&addr).unwrap();
     let t = Instant::now();
+    std::os::unix::fs::symlink("/nonexistent/x.png", root.join("dangling.png")).unwrap();
+    let outside = "refused: not inside the service's root";
     let cases = [
         ("fifo", "not a regular file"),
         ("sub", "not a regular file"),
-        ("escape.png", "outside the service's root"),
-        ("../m.vctx", "outside the service's root"),
-        ("/etc/passwd", "absolute paths are refused"),
-        ("sub/../../m.vctx", "outside the service's root"),
+        // Outside the root: one answer whether or not a file exists there.
+        ("escape.png", outside),
+        ("dangling.png", outside),
+        ("../m.vctx", outside),
+        ("../no-such-file.png", outside),
+        ("/etc/passwd", outside),
+        ("/no/such/file.png", outside),
+        ("sub/../../m.vctx", outside),
+        // Inside it, a missing file is said to be missing.
+        ("sub/missing.png", "No such file"),
     ];
     for (p, want) in cases {
         let r = ask(&mut a, &json!({"id": p, "mode": "classify", "image": p}));
@@ -107,15 +61,16 @@ fn fifos_devices_and_paths_outside_the_root_are_refused_without_blocking() {
     assert!(t.elapsed() < Duration::from_secs(5), "a refusal blocked");
     // Another client is answered meanwhile, and a file in the root is read.
     let mut b = std::net::TcpStream::connect(&addr).unwrap();
-    let r = ask(
-        &mut b,
-        &json!({"id": 1, "mode": "classify", "image": "ok.png"}),
-    );
-    assert_eq!(
-        (r["ok"].clone(), r["class"].clone()),
-        (json!(true), json!("brick")),
-        "{r}"
-    );
+    // A relative path, and an absolute path that resolves inside the root, are read.
+    let inside = root.canonicalize().unwrap().join("sub/../ok.png");
+    for p in ["ok.png", inside.to_str().unwrap()] {
+        let r = ask(&mut b, &json!({"id": 1, "mode": "classify", "image": p}));
+        assert_eq!(
+            (r["ok"].clone(), r["class"].clone()),
+            (json!(true), json!("brick")),
+            "{p}: {r}"
+        );
+    }
     assert!(term(&mut child) < Duration::from_secs(1));
 
     // Without a root, paths are refused unless --allow-any-path; devices stay refused.
@@ -464,7 +419,8 @@ fn crafted_models_are_refused_with_a_reason() {
         vctx::Model::from_bytes(&craft(&bytes, |_, _| {}), p).is_ok(),
         "the crafting itself is sound"
     );
-    let d35 = 35 + 35 * 36 / 2;
+    // Per class (format 3): shift (35), sum (35), packed scatter (630).
+    let d35 = 2 * 35 + 35 * 36 / 2;
     type Edit = Box<dyn FnOnce(&mut Value, &mut Vec<f64>)>;
     let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|_, v| v[0] = f64::NAN), "shift value 0"),
@@ -497,8 +453,12 @@ fn crafted_models_are_refused_with_a_reason() {
         ),
         (Box::new(move |_, v| v[35 + 35] = -1e3), "negative variance"),
         (
-            Box::new(move |_, v| v[35 + d35 + 3] = f64::INFINITY),
+            Box::new(move |_, v| v[d35 + 35 + 3] = f64::INFINITY),
             "not finite",
+        ),
+        (
+            Box::new(move |_, v| v[d35 + 3] = f64::INFINITY),
+            "shift value 3 is inf",
         ),
     ];
     for (edit, want) in cases {

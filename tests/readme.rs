@@ -59,6 +59,19 @@ fn every_readme_console_example_runs_and_prints_what_it_shows() {
         }
     }
     assert!(examples.len() >= 8, "{} examples", examples.len());
+    // What the machine decides (its ISA, its cores) is written `...`: the examples must hold
+    // on an AVX2-only machine as on an AVX-512 one.
+    for (cmd, want) in &examples {
+        for w in want {
+            for word in ["avx512", "avx2", "baseline", "neon", " threads,"] {
+                let shown = w.replace("... threads,", "");
+                assert!(
+                    !shown.contains(word),
+                    "{cmd}: the expected line {w:?} names {word:?}, which depends on the machine: write it as ..."
+                );
+            }
+        }
+    }
     for (cmd, want) in &examples {
         if cmd.contains("vctx walks") {
             continue; // docs/NOVELTY.md's evaluation: minutes (its parts: src/app/walks.rs tests)

@@ -290,6 +290,13 @@ impl Extractor {
         self.inner.descriptor_len()
     }
 
+    /// Whether a frame of the last call had a band without contrast (a constant frame, such
+    /// as a black camera frame): its features are finite but say little.
+    #[getter]
+    fn degenerate(&self) -> bool {
+        self.inner.degenerate()
+    }
+
     /// "cpu" or "gpu".
     #[getter]
     fn backend(&self) -> &'static str {
@@ -302,6 +309,91 @@ impl Extractor {
         Config {
             inner: self.config.clone(),
         }
+    }
+}
+
+/// What `Model.classify` returns: per row the class (or "unknown"), the distances and
+/// posteriors to every class and, with `reject`, the novelty statistic and verdict. Read it by
+/// attribute (`r.classes[0]`) or by key (`r["classes"][0]`, as a dict).
+#[pyclass(module = "vctx", name = "Classification", frozen)]
+struct Classification {
+    /// Per row: the class name, or "unknown" for a novel row with `reject`.
+    #[pyo3(get)]
+    classes: Vec<String>,
+    /// N x M distances, model class order.
+    #[pyo3(get)]
+    distances: Py<PyArray2<f64>>,
+    /// N x M posteriors, model class order.
+    #[pyo3(get)]
+    posteriors: Py<PyArray2<f64>>,
+    /// With `reject`: per row the novelty statistic (else None).
+    #[pyo3(get)]
+    novelty: Option<Py<PyArray1<f64>>>,
+    /// With `reject`: per row whether it is novel (else None).
+    #[pyo3(get)]
+    novel: Option<Vec<bool>>,
+    /// With `reject`: the novelty threshold (else None).
+    #[pyo3(get)]
+    threshold: Option<f64>,
+    /// The model's class names (the columns of `distances` and `posteriors`).
+    #[pyo3(get)]
+    names: Vec<String>,
+}
+
+const CLASSIFICATION_KEYS: &[&str] = &[
+    "classes",
+    "distances",
+    "posteriors",
+    "novelty",
+    "novel",
+    "threshold",
+    "names",
+];
+
+#[pymethods]
+impl Classification {
+    /// The field `key` (KeyError for another key, and for the reject fields without reject).
+    fn __getitem__<'py>(slf: &Bound<'py, Self>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+        let value = match CLASSIFICATION_KEYS.contains(&key) {
+            true => slf.getattr(key)?,
+            false => return Err(pyo3::exceptions::PyKeyError::new_err(key.to_string())),
+        };
+        if value.is_none() {
+            return Err(pyo3::exceptions::PyKeyError::new_err(format!(
+                "{key} (only with reject=True)"
+            )));
+        }
+        Ok(value)
+    }
+
+    /// The keys `__getitem__` answers (the reject fields only with reject).
+    fn keys(&self) -> Vec<&'static str> {
+        CLASSIFICATION_KEYS
+            .iter()
+            .copied()
+            .filter(|k| {
+                self.threshold.is_some() || !matches!(*k, "novelty" | "novel" | "threshold")
+            })
+            .collect()
+    }
+
+    fn __contains__(&self, key: &str) -> bool {
+        self.keys().contains(&key)
+    }
+
+    /// Rows classified.
+    fn __len__(&self) -> usize {
+        self.classes.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "vctx.Classification({} rows, classes {:?}{})",
+            self.classes.len(),
+            self.classes.iter().take(8).collect::<Vec<_>>(),
+            self.threshold
+                .map_or(String::new(), |t| format!(", threshold {t}"))
+        )
     }
 }
 
@@ -407,9 +499,10 @@ impl Model {
         Ok(())
     }
 
-    /// Classifies the rows of `features`: a dict with `classes` (N names; "unknown" for
-    /// novel rows with `reject`), `distances` and `posteriors` (N x M, model order) and, with
-    /// `reject`, `novelty` (N statistics), `threshold` and `novel` (N booleans).
+    /// Classifies the rows of `features`: a `Classification` with `classes` (N names;
+    /// "unknown" for novel rows with `reject`), `distances` and `posteriors` (N x M, model
+    /// order) and, with `reject`, `novelty` (N statistics), `threshold` and `novel` (N
+    /// booleans); by attribute or by key.
     #[pyo3(signature = (features, mode = None, reject = false, false_alarm = None))]
     fn classify<'py>(
         &mut self,
@@ -418,7 +511,7 @@ impl Model {
         mode: Option<&str>,
         reject: bool,
         false_alarm: Option<f64>,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<Classification> {
         let mode = mode_of(mode, &self.inner)?;
         let mut nov = self.inner.config.novelty.clone();
         if let Some(fa) = false_alarm {
@@ -458,16 +551,15 @@ impl Model {
             }
             classes.push(class);
         }
-        let out = PyDict::new(py);
-        out.set_item("classes", classes)?;
-        out.set_item("distances", dist.into_pyarray(py))?;
-        out.set_item("posteriors", post.into_pyarray(py))?;
-        if reject {
-            out.set_item("novelty", stat.into_pyarray(py))?;
-            out.set_item("novel", novel)?;
-            out.set_item("threshold", threshold)?;
-        }
-        Ok(out)
+        Ok(Classification {
+            classes,
+            distances: dist.into_pyarray(py).unbind(),
+            posteriors: post.into_pyarray(py).unbind(),
+            novelty: reject.then(|| stat.into_pyarray(py).unbind()),
+            novel: reject.then_some(novel),
+            threshold: reject.then_some(threshold),
+            names,
+        })
     }
 
     /// The rows of `features` in the LDA space (N x q).
@@ -558,9 +650,10 @@ impl Model {
         let out = PyList::empty(py);
         for c in &s.classes {
             let n = c.count as f64;
-            let mean: Vec<f64> = (0..d)
-                .map(|i| s.shift.get(i).copied().unwrap_or(0.0) + c.sum[i] / n.max(1.0))
-                .collect();
+            let mean = match c.count {
+                0 => vec![0.0; d],
+                _ => c.mean(),
+            };
             let mut scatter = Array2::<f64>::zeros((d, d));
             for i in 0..d {
                 for j in 0..d {
@@ -595,6 +688,7 @@ fn _vctx(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Config>()?;
     m.add_class::<Extractor>()?;
     m.add_class::<Model>()?;
+    m.add_class::<Classification>()?;
     m.add("VctxError", m.py().get_type::<VctxError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

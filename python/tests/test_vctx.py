@@ -242,3 +242,31 @@ def test_cluster_merges_a_class_founded_in_an_unseen_part_of_a_context():
     assert all(d["class"] == "a" for d in decided), decided
     assert "held" in statuses or "known" in statuses
     assert m.classes == ["a", "b"]
+
+
+def test_classify_returns_a_classification_read_by_attribute_or_key():
+    rng = np.random.default_rng(5)
+    m = vctx.Model()
+    X = np.vstack([rng.normal(size=(12, 35)), rng.normal(size=(12, 35)) + 4.0])
+    m.train(X, ["a"] * 12 + ["b"] * 12)
+    r = m.classify(X[:3])
+    assert isinstance(r, vctx.Classification) and len(r) == 3
+    assert r.classes == r["classes"] == ["a", "a", "a"] and r.names == ["a", "b"]
+    assert r.distances.shape == r.posteriors.shape == (3, 2)
+    assert r.novelty is None and r.threshold is None and "novel" not in r
+    assert sorted(r.keys()) == ["classes", "distances", "names", "posteriors"]
+    with pytest.raises(KeyError, match="reject"):
+        r["threshold"]
+    with pytest.raises(KeyError):
+        r["nonsense"]
+    r = m.classify(np.vstack([X[:1], X[:1] + 1e3]), reject=True)
+    assert r.novel == r["novel"] == [False, True] and r.classes == ["a", "unknown"]
+    assert r.novelty[1] > r.threshold > r.novelty[0]
+
+
+def test_a_constant_frame_is_degenerate_not_an_error():
+    ex = vctx.Extractor("[features]\nintensity = \"rms\"\n")
+    v = ex.extract(np.zeros((48, 64), np.uint8))
+    assert ex.degenerate and np.all(v == 0)
+    ex.extract(frame())
+    assert not ex.degenerate

@@ -9,9 +9,9 @@ are the same files as the ``vctx`` command line's.
     >>> ex.extract(np.full((48, 64), 128, np.uint8)).shape
     (35,)
 """
-from ._vctx import Config, Extractor, Model, VctxError, __version__
+from ._vctx import Classification, Config, Extractor, Model, VctxError, __version__
 
 #: The feature part of a configuration is a ``Config`` too (its ``[features]`` section).
 FeatureConfig = Config
 
-__all__ = ["Config", "FeatureConfig", "Extractor", "Model", "VctxError", "__version__"]
+__all__ = ["Classification", "Config", "FeatureConfig", "Extractor", "Model", "VctxError", "__version__"]

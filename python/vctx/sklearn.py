@@ -62,16 +62,16 @@ class VctxClassifier(ClassifierMixin, BaseEstimator):
         return a[:, [names.index(n) for n in self._names]]
 
     def predict(self, X):
-        names = self._classify(X)["classes"]
+        names = self._classify(X).classes
         lookup = dict(zip(self._names, self.classes_))
         return np.array([lookup[n] for n in names])
 
     def predict_proba(self, X):
-        return self._reorder(self._classify(X)["posteriors"])
+        return self._reorder(self._classify(X).posteriors)
 
     def decision_function(self, X):
         """Minus the distance to each class (larger is nearer), in ``classes_`` order."""
-        return -self._reorder(self._classify(X)["distances"])
+        return -self._reorder(self._classify(X).distances)
 
     def transform(self, X):
         """The rows of X in the LDA space (the first M - 1 discriminant axes)."""

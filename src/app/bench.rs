@@ -95,8 +95,10 @@ pub struct BenchReport {
     pub adapter: Option<String>,
     /// Worker threads (CPU).
     pub threads: usize,
-    /// Frames per call.
+    /// Frames per submission asked for (`--batch`).
     pub batch: usize,
+    /// Frames per timed call: `batch`, times `stream` when streamed.
+    pub frames_per_call: usize,
     /// Frames timed.
     pub frames: usize,
     /// Per-frame times of the timed calls (a call's time over its batch): fastest, median and
@@ -178,7 +180,11 @@ impl BenchReport {
             self.batch,
             match self.stream {
                 0 => String::new(),
-                n => format!(" x {n} in flight"),
+                n => format!(
+                    " streamed ({n} submissions of {} frames per call, up to {} in flight)",
+                    self.submitted.unwrap_or(self.batch),
+                    SLOTS_IN_FLIGHT
+                ),
             },
             self.pixels,
             self.fps,
@@ -190,6 +196,12 @@ impl BenchReport {
         )
     }
 }
+
+/// Submissions a streamed GPU call keeps in flight.
+#[cfg(feature = "gpu")]
+const SLOTS_IN_FLIGHT: usize = crate::gpu::SLOTS;
+#[cfg(not(feature = "gpu"))]
+const SLOTS_IN_FLIGHT: usize = 3;
 
 /// Runs the workload's frames (in batches) after a short warm-up and reports the rate.
 pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
@@ -257,6 +269,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
     if let Extractor::Gpu(g) = extractor {
         g.take_host_times();
     }
+    let asked = batch;
     let batch = per_call;
     let rounds = frames.div_ceil(batch).max(1);
     let mut calls = Vec::with_capacity(rounds);
@@ -280,7 +293,8 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         backend: extractor.backend_name().to_string(),
         adapter: extractor.adapter().map(str::to_string),
         threads: extractor.threads(),
-        batch,
+        batch: asked,
+        frames_per_call: per_call,
         frames: done,
         ms_min: calls[0],
         ms_median: rank(0.5),

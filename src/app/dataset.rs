@@ -195,6 +195,7 @@ pub fn extract_files(
         ));
     }
     let mut out = Vec::with_capacity(paths.len());
+    let mut degenerate: Vec<&Path> = Vec::new();
     let bar = progress(what, paths.len());
     for chunk in paths.chunks(32) {
         let refs: Vec<&Path> = chunk.iter().map(PathBuf::as_path).collect();
@@ -203,11 +204,22 @@ pub fn extract_files(
             let v = ex
                 .extract_shifts(&img, shifts)
                 .map_err(|e| e.for_source(&p.display().to_string()))?;
+            if ex.degenerate() {
+                degenerate.push(p);
+            }
             out.push(v);
         }
         bar.inc(chunk.len() as u64);
     }
     bar.finish_and_clear();
+    if let Some(first) = degenerate.first() {
+        log::warn!(
+            "{} of {} images are degenerate (a band without contrast, e.g. a constant frame; first: {}): their features are finite but say little",
+            degenerate.len(),
+            paths.len(),
+            first.display()
+        );
+    }
     Ok(out)
 }
 

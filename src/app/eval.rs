@@ -79,20 +79,33 @@ impl EvalReport {
             .max()
             .unwrap_or(4)
             .max(6);
+        // One column per predicted class, headed by its name, as wide as the widest name.
+        let cw = self
+            .classes
+            .iter()
+            .map(|c| c.len())
+            .chain(self.confusion.iter().flatten().map(|v| v.to_string().len()))
+            .max()
+            .unwrap_or(1)
+            + 1;
         s.push_str(&format!(
-            "{:>w$}  {:>7}  confusion (rows: true, columns: predicted)\n",
+            "confusion: rows are the true class, columns the predicted class\n{:>w$}  {:>7}  ",
             "class", "rate"
         ));
+        for c in &self.classes {
+            s.push_str(&format!("{c:>cw$}"));
+        }
+        s.push('\n');
         for (i, c) in self.classes.iter().enumerate() {
             let rate = self
                 .per_class
                 .get(c)
                 .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r));
-            let row: Vec<String> = self.confusion[i]
+            let row: String = self.confusion[i]
                 .iter()
-                .map(|v| format!("{v:>4}"))
+                .map(|v| format!("{v:>cw$}"))
                 .collect();
-            s.push_str(&format!("{c:>w$}  {rate:>7}  {}\n", row.join("")));
+            s.push_str(&format!("{c:>w$}  {rate:>7}  {row}\n"));
         }
         s
     }

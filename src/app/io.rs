@@ -3,10 +3,30 @@
 //! output (outputs).
 
 use crate::error::{Error, Result};
-use crate::image::{decode_gray, load_gray};
+use crate::image::{decode_gray_with, load_gray_with, Limits};
 use crate::plane::Plane;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
+use std::sync::RwLock;
+
+/// The limits every image file the command line reads is decoded under: the defaults until
+/// the command sets its own (`[input]` of `--config`, `--max-pixels`, `--lenient`) with
+/// [`set_input_limits`]. One setting for the whole process, as a command reads its images
+/// under one policy wherever it reads them.
+static INPUT_LIMITS: RwLock<Option<Limits>> = RwLock::new(None);
+
+/// Sets the limits of [`load`] and [`load_many`] (see [`INPUT_LIMITS`]).
+pub fn set_input_limits(limits: Limits) {
+    *INPUT_LIMITS.write().unwrap_or_else(|e| e.into_inner()) = Some(limits);
+}
+
+/// The limits images are read under now.
+pub fn input_limits() -> Limits {
+    INPUT_LIMITS
+        .read()
+        .unwrap_or_else(|e| e.into_inner())
+        .unwrap_or_default()
+}
 
 pub use crate::service::logs::{csv_field, fmt_f64};
 
@@ -60,15 +80,27 @@ pub fn row(name: &str, values: &[f64]) -> String {
     line
 }
 
-/// Decodes an image file (`-`: the bytes of standard input).
+/// Decodes an image file (`-`: the bytes of standard input) under [`input_limits`].
 pub fn load(path: &Path) -> Result<Plane> {
+    let limits = input_limits();
     if is_dash(path) {
         let mut bytes = Vec::new();
-        std::io::Read::read_to_end(&mut std::io::stdin(), &mut bytes)
-            .map_err(|e| Error::io("<stdin>", e))?;
-        return decode_gray(&bytes).map_err(|e| e.for_source("<stdin>"));
+        std::io::Read::read_to_end(
+            &mut std::io::Read::take(std::io::stdin(), limits.max_bytes.saturating_add(1)),
+            &mut bytes,
+        )
+        .map_err(|e| Error::io("<stdin>", e))?;
+        if bytes.len() as u64 > limits.max_bytes {
+            return Err(Error::Limit {
+                what: "image on standard input".into(),
+                value: bytes.len() as u64,
+                limit: limits.max_bytes,
+                key: "input.max_image_bytes".into(),
+            });
+        }
+        return decode_gray_with(&bytes, &limits).map_err(|e| e.for_source("<stdin>"));
     }
-    load_gray(path)
+    load_gray_with(path, &limits)
 }
 
 /// Decodes images in parallel (decoding is the slow part of a file-based run), keeping order.

@@ -66,6 +66,58 @@ fn render(
     crate::write_atomic(path, &png)
 }
 
+/// A legend entry's mark.
+#[derive(Clone, Copy)]
+enum Mark {
+    Filled(RGBColor),
+    Hollow(RGBColor),
+    Cross,
+    Line(RGBColor, u32),
+    Band(RGBColor),
+}
+
+/// Width of the legend panel right of a chart: the legend never covers data.
+const LEGEND_W: u32 = 210;
+
+/// Draws `entries` top-down in `area` (a panel beside the chart), under a `heading`.
+fn legend_panel(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    heading: &str,
+    entries: &[(String, Mark)],
+) -> Result<()> {
+    let text = (FAMILY, 14).into_font().color(&BLACK);
+    let mut y = 48;
+    area.draw(&Text::new(
+        heading.to_string(),
+        (8, y - 20),
+        (FAMILY, 15).into_font(),
+    ))
+    .map_err(drawing)?;
+    for (label, mark) in entries {
+        let (x, cy) = (18, y + 7);
+        match *mark {
+            Mark::Filled(c) => area.draw(&Circle::new((x, cy), 5, c.filled())),
+            Mark::Hollow(c) => area.draw(&Circle::new((x, cy), 5, c.stroke_width(2))),
+            Mark::Cross => area.draw(&Cross::new((x, cy), 6, BLACK.stroke_width(2))),
+            Mark::Line(c, w) => area.draw(&PathElement::new(
+                vec![(x - 10, cy), (x + 10, cy)],
+                c.stroke_width(w),
+            )),
+            Mark::Band(c) => area.draw(&Rectangle::new(
+                [(x - 8, cy - 5), (x + 8, cy + 5)],
+                c.filled(),
+            )),
+        }
+        .map_err(drawing)?;
+        // Long class names are cut (the panel has a fixed width).
+        let shown: String = label.chars().take(26).collect();
+        area.draw(&Text::new(shown, (36, y), text.clone()))
+            .map_err(drawing)?;
+        y += 22;
+    }
+    Ok(())
+}
+
 /// Lower and upper bounds of finite values with 5% padding (−1..1 when there are none).
 fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -140,11 +192,10 @@ pub fn scatter_png(
         .map(|p| p.y)
         .chain(prototypes.iter().map(|p| p.1));
     let ((x0, x1), (y0, y1)) = (bounds(xs), bounds(ys));
-    // Room above the data for the legend.
-    let y1 = y1 + 0.35 * (y1 - y0);
-    render(path, (900, 650), |root| {
+    render(path, (900 + LEGEND_W, 650), |root| {
         root.fill(&WHITE).map_err(drawing)?;
-        let mut chart = ChartBuilder::on(root)
+        let (plot, side) = root.split_horizontally(900);
+        let mut chart = ChartBuilder::on(&plot)
             .caption(title, (FAMILY, 22))
             .margin(12)
             .x_label_area_size(45)
@@ -161,6 +212,7 @@ pub fn scatter_png(
             .draw()
             .map_err(drawing)?;
         let classes = names.len() + usize::from(points.iter().any(|p| p.class >= names.len()));
+        let mut legend = Vec::new();
         for k in 0..classes {
             let c = if k < names.len() {
                 colour(k)
@@ -176,28 +228,19 @@ pub fn scatter_png(
             let label = names.get(k).map_or("other", String::as_str);
             chart
                 .draw_series(mine(false).map(|xy| Circle::new(xy, 4, c.filled())))
-                .map_err(drawing)?
-                .label(label)
-                .legend(move |(x, y)| Circle::new((x + 8, y), 5, c.filled()));
+                .map_err(drawing)?;
             chart
                 .draw_series(mine(true).map(|xy| Circle::new(xy, 5, c.stroke_width(2))))
                 .map_err(drawing)?;
+            legend.push((label.to_string(), Mark::Filled(c)));
         }
-        // Legend entries for the marker kinds (empty series carry the labels).
+        // The marker kinds.
         let grey = RGBColor(60, 60, 60);
         if points.iter().any(|p| !p.hollow) {
-            chart
-                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                .map_err(drawing)?
-                .label("training sample (filled)")
-                .legend(move |(x, y)| Circle::new((x + 8, y), 5, grey.filled()));
+            legend.push(("--labels sample (filled)".into(), Mark::Filled(grey)));
         }
         if points.iter().any(|p| p.hollow) {
-            chart
-                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                .map_err(drawing)?
-                .label("held-out sample (hollow)")
-                .legend(move |(x, y)| Circle::new((x + 8, y), 5, grey.stroke_width(2)));
+            legend.push(("--test sample (hollow)".into(), Mark::Hollow(grey)));
         }
         chart
             .draw_series(
@@ -205,9 +248,8 @@ pub fn scatter_png(
                     .iter()
                     .map(|&(x, y, _)| Cross::new((x, y), 9, BLACK.stroke_width(3))),
             )
-            .map_err(drawing)?
-            .label("class prototype")
-            .legend(|(x, y)| Cross::new((x + 8, y), 6, BLACK.stroke_width(2)));
+            .map_err(drawing)?;
+        legend.push(("class prototype".into(), Mark::Cross));
         chart
             .draw_series(
                 prototypes
@@ -215,14 +257,7 @@ pub fn scatter_png(
                     .map(|&(x, y, k)| Circle::new((x, y), 3, colour(k).filled())),
             )
             .map_err(drawing)?;
-        chart
-            .configure_series_labels()
-            .label_font((FAMILY, 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(drawing)
+        legend_panel(&side, "class", &legend)
     })
 }
 
@@ -373,8 +408,9 @@ pub fn distances_png(
     let (_, y1) = bounds(raw.iter().chain(filtered).flatten().copied());
     let y1 = y1.max(1e-9);
     let x1 = frames.max(2) as f64 - 1.0;
-    render(path, (1000, 600), |root| {
+    render(path, (1000 + LEGEND_W, 600), |root| {
         root.fill(&WHITE).map_err(drawing)?;
+        let (root, side) = root.split_horizontally(1000);
         let (top, bottom) = root.split_vertically(520);
         let mut chart = ChartBuilder::on(&top)
             .caption(title, (FAMILY, 22))
@@ -392,6 +428,7 @@ pub fn distances_png(
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(drawing)?;
+        let mut legend = Vec::new();
         for (k, name) in names.iter().enumerate() {
             let c = colour(k);
             let line = |rows: &[Vec<f64>]| {
@@ -407,19 +444,17 @@ pub fn distances_png(
                 .map_err(drawing)?;
             chart
                 .draw_series(LineSeries::new(line(filtered), c.stroke_width(3)))
-                .map_err(drawing)?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3))
-                });
+                .map_err(drawing)?;
+            legend.push((name.clone(), Mark::Band(c)));
         }
-        chart
-            .configure_series_labels()
-            .label_font((FAMILY, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(drawing)?;
+        let grey = RGBColor(60, 60, 60);
+        legend.push((
+            "per frame (thin)".into(),
+            Mark::Line(RGBColor(160, 160, 160), 1),
+        ));
+        legend.push(("filtered (thick)".into(), Mark::Line(grey, 3)));
+        legend.push(("stable class (bottom)".into(), Mark::Band(grey)));
+        legend_panel(&side, "class", &legend)?;
         // The stable class of each frame as a coloured band.
         let mut band = ChartBuilder::on(&bottom)
             .margin_left(12)
@@ -431,7 +466,7 @@ pub fn distances_png(
             .disable_mesh()
             .x_labels(0)
             .y_labels(0)
-            .y_desc("stable")
+            .y_desc("stable class")
             .axis_desc_style((FAMILY, 13))
             .draw()
             .map_err(drawing)?;

@@ -402,6 +402,14 @@ pub fn one(
 /// Runs walks 1..=`seeds` under `cfg` and `set`.
 pub fn evaluate(cfg: &Config, seeds: u64, set: &Settings) -> Result<Report> {
     set.validate()?;
+    if seeds == 0 {
+        // No walk has a purity or a delay: an empty report would print "lowest purity inf".
+        return Err(crate::error::Error::invalid(
+            "seeds",
+            0,
+            "at least 1 walk (seeds 1..=N)",
+        ));
+    }
     let photos = photos()?;
     let walks = (1..=seeds)
         .map(|s| one(cfg, &photos, s, set))

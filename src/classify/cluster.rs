@@ -61,10 +61,8 @@ impl Model {
                 self.stats.classes.len()
             )));
         }
-        let x = self.prepared(x);
-        self.stats.train(class, &x, source)?;
-        self.changed();
-        Ok(())
+        let x = self.prepared(x).into_owned();
+        self.train_into(class, &x, source)
     }
 
     /// Trains a sample into a new class (named `name` or the next free id), as clustering does

@@ -66,11 +66,15 @@ impl Lda {
             .collect();
         let m = classes.len();
         let n: f64 = classes.iter().map(|&k| stats.classes[k].count as f64).sum();
+        // The space's origin is one class's shift; each class's mean relative to it.
+        let shift = stats
+            .reference()
+            .map_or_else(|| vec![0.0; d], <[f64]>::to_vec);
         let means: Vec<Vec<f64>> = classes
             .iter()
             .map(|&k| {
-                let c = &stats.classes[k];
-                c.sum.iter().map(|s| s / c.count as f64).collect()
+                let nk = stats.classes[k].count as f64;
+                stats.sum_about(k, &shift).iter().map(|t| t / nk).collect()
             })
             .collect();
         let log_priors = classes
@@ -82,7 +86,7 @@ impl Lda {
             .collect();
         Lda {
             dim: d,
-            shift: stats.shift.clone(),
+            shift,
             classes,
             log_priors,
             means,

@@ -2,8 +2,10 @@
 //! statistics, checksummed, written atomically (temporary file, then rename).
 //!
 //! Layout: magic `VCTXMDL\0`, u32 version, u64 header length, header (JSON: configuration,
-//! dimension, class names and counts), u64 data length, data (little-endian f64, bit-exact: the
-//! shift, then each class's sum and packed scatter), u64 FNV-1a checksum of everything before.
+//! dimension, class names and counts), u64 data length, data (little-endian f64, bit-exact: per
+//! class its shift, sum and packed scatter; a class without samples has a zero shift), u64
+//! FNV-1a checksum of everything before. Versions 1 and 2 stored one shift for all classes,
+//! before the classes; they are read into the same per-class form.
 
 use super::lda::{Decision, Lda};
 use super::novelty::{Novelty, NoveltyTest};
@@ -14,10 +16,10 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"VCTXMDL\0";
-/// Model format version. Version 2 decides the whitening rank on the correlation scale
-/// (`classifier.epsilon` is a multiple of numpy's tolerance); version 1 files are read with
-/// the default tolerance.
-pub const VERSION: u32 = 2;
+/// Model format version. Version 3 stores a shift per class; version 2 decides the
+/// whitening rank on the correlation scale (`classifier.epsilon` is a multiple of numpy's
+/// tolerance); version 1 files are read with the default tolerance.
+pub const VERSION: u32 = 3;
 /// Longest class name accepted, in bytes.
 pub const MAX_NAME_BYTES: usize = 256;
 
@@ -25,8 +27,9 @@ pub const MAX_NAME_BYTES: usize = 256;
 struct Header {
     config: Config,
     dim: usize,
-    /// Whether the shift (the first sample) is set.
-    has_shift: bool,
+    /// Versions 1 and 2: whether the model's one shift is stored (absent from version 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    has_shift: Option<bool>,
     classes: Vec<ClassStats>,
 }
 
@@ -101,10 +104,52 @@ impl Model {
                 "cannot add class {name:?}: the model already has max_classes = {max} classes"
             )));
         }
+        let existed = self.stats.class_index(name).is_some();
         let k = self.stats.class_or_new(name, clustered);
-        self.stats.train(k, &self.prepared(x), source)?;
-        self.changed();
+        let x = self.prepared(x).into_owned();
+        if let Err(e) = self.train_into(k, &x, source) {
+            if !existed {
+                self.stats.classes.pop();
+            }
+            return Err(e);
+        }
         Ok(k)
+    }
+
+    /// Trains a prepared sample into class `k`, and checks the class's statistics as a model
+    /// file's loader would: an update that would leave statistics the loader refuses (a
+    /// sample so large that its scatter overflows, or whose rounding breaks positive
+    /// semi-definiteness) is undone and an error: the model stays as it was, and every save
+    /// stays loadable.
+    pub(super) fn train_into(&mut self, k: usize, x: &[f64], source: &str) -> Result<()> {
+        let before = self.stats.classes[k].clone();
+        self.stats.train(k, x, source)?;
+        if let Err(why) = check_class(self.stats.dim(), &self.stats.classes[k]) {
+            self.stats.classes[k] = before;
+            return Err(Error::NonFinite {
+                source_name: source.to_string(),
+                message: format!(
+                    "training it would leave {why}: the sample is refused and the model unchanged"
+                ),
+            });
+        }
+        self.changed();
+        Ok(())
+    }
+
+    /// Runs `update` on the statistics; if they then fail the loader's checks, they are put
+    /// back as they were and the error says why.
+    fn update_checked(&mut self, update: impl FnOnce(&mut Stats) -> Result<()>) -> Result<()> {
+        let before = self.stats.clone();
+        let result = update(&mut self.stats).and_then(|()| {
+            validate(&self.stats, self.config.classifier.max_classes)
+                .map_err(|why| Error::Classifier(format!("the result would not load ({why})")))
+        });
+        if result.is_err() {
+            self.stats = before;
+        }
+        self.changed();
+        result
     }
 
     /// A sample as the statistics hold it: the configured signed power of each feature.
@@ -150,9 +195,7 @@ impl Model {
                 other.config.features.summary()
             )));
         }
-        self.stats.merge(&other.stats)?;
-        self.changed();
-        Ok(())
+        self.update_checked(|stats| stats.merge(&other.stats))
     }
 
     /// Merges the newest class into the older class `into` (on-line clustering found them
@@ -164,11 +207,12 @@ impl Model {
                 "cannot merge the newest class into class {into}: not an older class of the {n}"
             )));
         }
-        if let Some(c) = self.stats.classes.pop() {
-            self.stats.classes[into].absorb(&c);
-        }
-        self.changed();
-        Ok(())
+        self.update_checked(|stats| {
+            if let Some(c) = stats.classes.pop() {
+                stats.classes[into].absorb(&c);
+            }
+            Ok(())
+        })
     }
 
     /// Forgets what was derived from the statistics (they changed).
@@ -228,22 +272,27 @@ impl Model {
     /// Serialises the model to bytes.
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut config = self.config.clone();
-        // File paths and service settings are never stored in a model (see `from_bytes`).
+        // File paths, input limits and service settings are never stored in a model (see
+        // `from_bytes`).
         config.files = Default::default();
+        config.input = Default::default();
         config.service = Default::default();
+        let d = self.stats.dim();
         let header = Header {
             config,
-            dim: self.stats.dim(),
-            has_shift: !self.stats.shift.is_empty(),
+            dim: d,
+            has_shift: None,
             classes: self.stats.classes.clone(),
         };
         let hjson = serde_json::to_vec(&header).expect("header serialises");
         let mut data = Vec::new();
-        for v in &self.stats.shift {
-            data.extend_from_slice(&v.to_le_bytes());
-        }
+        let zero = vec![0.0; d];
         for c in &self.stats.classes {
-            for v in c.sum.iter().chain(&c.scatter) {
+            let shift = match c.count {
+                0 => &zero,
+                _ => &c.shift,
+            };
+            for v in shift.iter().chain(&c.sum).chain(&c.scatter) {
                 data.extend_from_slice(&v.to_le_bytes());
             }
         }
@@ -269,9 +318,9 @@ impl Model {
             return Err(bad("not a vctx model file (bad magic)".into()));
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != VERSION && version != 1 {
+        if !(1..=VERSION).contains(&version) {
             return Err(bad(format!(
-                "model format version {version}; this vctx reads versions 1 and {VERSION}"
+                "model format version {version}; this vctx reads versions 1 to {VERSION}"
             )));
         }
         let u64_at = |o: usize| -> Result<u64> {
@@ -307,15 +356,19 @@ impl Model {
             // Version 1's epsilon was relative to the largest raw eigenvalue.
             header.config.classifier.epsilon = crate::config::ClassifierConfig::default().epsilon;
         }
-        // Paths and service settings are only taken from the operator, never from a model.
-        if header.config.files != Default::default() || header.config.service != Default::default()
+        // Paths, input limits and service settings are only taken from the operator, never
+        // from a model.
+        if header.config.files != Default::default()
+            || header.config.service != Default::default()
+            || header.config.input != Default::default()
         {
             log::info!(
-                "{}: ignoring the [files] / [service] settings stored in the model",
+                "{}: ignoring the [files] / [input] / [service] settings stored in the model",
                 path.display()
             );
         }
         header.config.files = Default::default();
+        header.config.input = Default::default();
         header.config.service = Default::default();
         header
             .config
@@ -327,10 +380,21 @@ impl Model {
                 "dimension does not match the feature configuration".into()
             ));
         }
-        let per = d + d * (d + 1) / 2;
-        let shift_len = if header.has_shift { d } else { 0 };
-        if dlen != (shift_len + header.classes.len() * per) * 8
-            || (!header.classes.is_empty() && !header.has_shift)
+        let packed = d * (d + 1) / 2;
+        // Version 3: a shift per class; 1 and 2: one shift (when set) before the classes.
+        let (global, per) = match version {
+            3 => (0, 2 * d + packed),
+            _ => (
+                if header.has_shift.unwrap_or(false) {
+                    d
+                } else {
+                    0
+                },
+                d + packed,
+            ),
+        };
+        let classes_need_shift = version < 3 && !header.classes.is_empty();
+        if dlen != (global + header.classes.len() * per) * 8 || (classes_need_shift && global == 0)
         {
             return Err(bad("data length does not match the classes".into()));
         }
@@ -338,10 +402,23 @@ impl Model {
             .chunks_exact(8)
             .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")));
         let mut stats = Stats::new(d);
-        stats.shift = vals.by_ref().take(shift_len).collect();
+        let shared: Vec<f64> = vals.by_ref().take(global).collect();
         for mut c in header.classes {
+            c.shift = match version {
+                3 => vals.by_ref().take(d).collect(),
+                _ => shared.clone(),
+            };
             c.sum = vals.by_ref().take(d).collect();
-            c.scatter = vals.by_ref().take(d * (d + 1) / 2).collect();
+            c.scatter = vals.by_ref().take(packed).collect();
+            if c.count == 0 {
+                if c.shift.iter().any(|&v| v != 0.0) {
+                    return Err(bad(format!(
+                        "class {:?} has no samples but a shift",
+                        c.name.chars().take(40).collect::<String>()
+                    )));
+                }
+                c.shift.clear();
+            }
             stats.classes.push(c);
         }
         validate(&stats, header.config.classifier.max_classes).map_err(bad)?;
@@ -360,9 +437,18 @@ impl Model {
     }
 
     /// Writes the model atomically (see [`crate::persist::write_atomic`]): a failed save
-    /// leaves any previous file untouched.
+    /// leaves any previous file untouched. The bytes are read back as `load` would before
+    /// anything is written: a file that would not load is never written.
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::persist::write_atomic(path, &self.to_bytes())
+        let bytes = self.to_bytes();
+        Model::from_bytes(&bytes, path).map_err(|e| match e {
+            Error::Model { path, message } => Error::Model {
+                path,
+                message: format!("not saved, the previous file is kept: {message}"),
+            },
+            other => other,
+        })?;
+        crate::persist::write_atomic(path, &bytes)
     }
 }
 
@@ -393,9 +479,6 @@ fn validate(stats: &Stats, max_classes: u32) -> std::result::Result<(), String> 
             stats.classes.len()
         ));
     }
-    if let Some(i) = stats.shift.iter().position(|v| !v.is_finite()) {
-        return Err(format!("shift value {i} is {}", stats.shift[i]));
-    }
     let mut seen = std::collections::HashSet::new();
     let mut total: u64 = 0;
     for (k, c) in stats.classes.iter().enumerate() {
@@ -417,39 +500,53 @@ fn validate(stats: &Stats, max_classes: u32) -> std::result::Result<(), String> 
         total = total
             .checked_add(c.count)
             .ok_or_else(|| format!("the class counts overflow (class {shown:?})"))?;
-        if let Some(i) = c.sum.iter().chain(&c.scatter).position(|v| !v.is_finite()) {
-            return Err(format!("class {shown:?}: statistic {i} is not finite"));
+        check_class(d, c)?;
+    }
+    Ok(())
+}
+
+/// One class's statistics, as [`validate`] checks them: finite, zero without samples, and a
+/// centred scatter that is positive semi-definite within rounding.
+fn check_class(d: usize, c: &ClassStats) -> std::result::Result<(), String> {
+    let shown: String = c.name.chars().take(40).collect();
+    if let Some(i) = c.shift.iter().position(|v| !v.is_finite()) {
+        return Err(format!(
+            "class {shown:?}: shift value {i} is {}",
+            c.shift[i]
+        ));
+    }
+    if let Some(i) = c.sum.iter().chain(&c.scatter).position(|v| !v.is_finite()) {
+        return Err(format!("class {shown:?}: statistic {i} is not finite"));
+    }
+    let n = c.count as f64;
+    if c.count == 0 {
+        if c.sum.iter().chain(&c.scatter).any(|&v| v != 0.0) {
+            return Err(format!("class {shown:?} has no samples but nonzero sums"));
         }
-        let n = c.count as f64;
-        if c.count == 0 {
-            if c.sum.iter().chain(&c.scatter).any(|&v| v != 0.0) {
-                return Err(format!("class {shown:?} has no samples but nonzero sums"));
-            }
-            continue;
+        return Ok(());
+    }
+    let centred = |i: usize, j: usize| {
+        c.scatter[packed_index(d, i.min(j), i.max(j))] - c.sum[i] * c.sum[j] / n
+    };
+    let scale = |i: usize| c.scatter[packed_index(d, i, i)].abs() + c.sum[i] * c.sum[i] / n;
+    let tol = 1e-9;
+    let diag: Vec<f64> = (0..d).map(|i| centred(i, i)).collect();
+    for (i, &v) in diag.iter().enumerate() {
+        if v < -tol * scale(i) - f64::MIN_POSITIVE {
+            return Err(format!(
+                "class {shown:?}: its scatter has a negative variance ({v:e}) at feature {i}"
+            ));
         }
-        let centred = |i: usize, j: usize| {
-            c.scatter[packed_index(d, i.min(j), i.max(j))] - c.sum[i] * c.sum[j] / n
-        };
-        let scale = |i: usize| c.scatter[packed_index(d, i, i)].abs() + c.sum[i] * c.sum[i] / n;
-        let tol = 1e-9;
-        let diag: Vec<f64> = (0..d).map(|i| centred(i, i)).collect();
-        for (i, &v) in diag.iter().enumerate() {
-            if v < -tol * scale(i) - f64::MIN_POSITIVE {
+    }
+    for i in 0..d {
+        for j in i + 1..d {
+            let bound = (diag[i].max(0.0) * diag[j].max(0.0)).sqrt()
+                + tol * (scale(i) * scale(j)).sqrt()
+                + f64::MIN_POSITIVE;
+            if centred(i, j).abs() > bound {
                 return Err(format!(
-                    "class {shown:?}: its scatter has a negative variance ({v:e}) at feature {i}"
-                ));
-            }
-        }
-        for i in 0..d {
-            for j in i + 1..d {
-                let bound = (diag[i].max(0.0) * diag[j].max(0.0)).sqrt()
-                    + tol * (scale(i) * scale(j)).sqrt()
-                    + f64::MIN_POSITIVE;
-                if centred(i, j).abs() > bound {
-                    return Err(format!(
                         "class {shown:?}: its scatter is not positive semi-definite (features {i} and {j})"
                     ));
-                }
             }
         }
     }

@@ -100,16 +100,19 @@ impl NoveltyTest {
             ))
         })?;
         let threshold = p * (nu + nu0) / nu_pred * f.inverse_cdf(1.0 - cfg.false_alarm);
+        let shift = stats
+            .reference()
+            .map_or_else(|| vec![0.0; stats.dim()], <[f64]>::to_vec);
         let per_class = classes
             .iter()
             .map(|&k| {
-                let c = &stats.classes[k];
-                let mean: Vec<f64> = c.sum.iter().map(|s| s / c.count as f64).collect();
-                (k, project(&whiten, &mean), 1.0 + 1.0 / c.count as f64)
+                let n = stats.classes[k].count as f64;
+                let mean: Vec<f64> = stats.sum_about(k, &shift).iter().map(|t| t / n).collect();
+                (k, project(&whiten, &mean), 1.0 + 1.0 / n)
             })
             .collect();
         Ok(NoveltyTest {
-            shift: stats.shift.clone(),
+            shift,
             power: classifier.power,
             whiten,
             classes: per_class,

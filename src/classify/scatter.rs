@@ -10,14 +10,14 @@ use faer::{Mat, Side};
 
 /// The scatter of the classes with samples.
 pub(super) struct Scatter {
-    /// S_w = R − Σ_k s_k s_kᵀ / N_k.
+    /// S_w = Σ_k (R_k − s_k s_kᵀ / N_k).
     pub sw: Mat<f64>,
-    /// S_b = Σ_k s_k s_kᵀ / N_k − s sᵀ / N.
+    /// S_b = Σ_k t_k t_kᵀ / N_k − t tᵀ / N, with the classes' sums t_k about one origin.
     pub sb: Mat<f64>,
     /// Degrees of freedom of the pooled covariance: N − M (N − 1 for one class).
     pub dof: f64,
-    /// Per feature, the second moment about the shift over the degrees of freedom (the scale
-    /// against which a variance is rounding noise).
+    /// Per feature, the second moment about the classes' shifts over the degrees of freedom
+    /// (the scale against which a variance is rounding noise).
     pub moment: Vec<f64>,
 }
 
@@ -42,22 +42,27 @@ impl Scatter {
                 *t += v;
             }
         }
+        // Each R_k − s_k s_kᵀ / N_k is about the class's own shift (S_w does not depend on
+        // it); S_b takes the classes' sums about one common origin r, t_k = N_k (c_k − r) + s_k.
         let a = Mat::from_fn(d, m, |i, j| {
             let c = &stats.classes[classes[j]];
             c.sum[i] / (c.count as f64).sqrt()
         });
+        let r = stats
+            .reference()
+            .map_or_else(|| vec![0.0; d], <[f64]>::to_vec);
+        let t: Vec<Vec<f64>> = classes.iter().map(|&k| stats.sum_about(k, &r)).collect();
+        let b = Mat::from_fn(d, m, |i, j| {
+            t[j][i] / (stats.classes[classes[j]].count as f64).sqrt()
+        });
         let total = Mat::from_fn(d, 1, |i, _| {
-            classes
-                .iter()
-                .map(|&k| stats.classes[k].sum[i])
-                .sum::<f64>()
-                / n.sqrt()
+            t.iter().map(|tk| tk[i]).sum::<f64>() / n.sqrt()
         });
         let aat = &a * a.transpose();
         let dof = if m >= 2 { n - m as f64 } else { n - 1.0 };
         Scatter {
             sw: sym_from_packed(d, &r_total) - &aat,
-            sb: aat - &total * total.transpose(),
+            sb: &b * b.transpose() - &total * total.transpose(),
             dof,
             moment: (0..d)
                 .map(|i| r_total[packed_index(d, i, i)] / dof)

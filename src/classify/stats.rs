@@ -1,7 +1,8 @@
 //! Sufficient statistics of the training samples (SPEC §4.1): per class the count N_k, the sum
-//! s_k = Σ (x − c) and the scatter R_k = Σ (x − c)(x − c)ᵀ about one fixed shift c (the first
-//! sample), in f64, so features of any magnitude keep their precision. Training costs O(D²) per
-//! sample and stores no samples; two states merge by adding their statistics.
+//! s_k = Σ (x − c_k) and the scatter R_k = Σ (x − c_k)(x − c_k)ᵀ about a fixed shift c_k (the
+//! class's first sample), in f64, so features of any magnitude keep their precision, and
+//! classes far apart keep theirs too. Training costs O(D²) per sample and stores no samples;
+//! two states merge by adding their statistics.
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -22,24 +23,114 @@ pub struct ClassStats {
     pub count: u64,
     /// Created by on-line clustering rather than explicit training (SPEC §5 `update = "new"`).
     pub clustered: bool,
-    /// s_k = Σ (x − c), D values.
+    /// The class's shift c_k: its first sample (empty while the class has none). A shift per
+    /// class keeps every class's scatter about a point among its own samples, so its rounding
+    /// is relative to its own spread even when classes lie far apart (SPEC §4.1).
+    #[serde(skip)]
+    pub shift: Vec<f64>,
+    /// s_k = Σ (x − c_k), D values.
     #[serde(skip)]
     pub sum: Vec<f64>,
-    /// R_k = Σ (x − c)(x − c)ᵀ, packed upper triangle, D(D+1)/2 values.
+    /// R_k = Σ (x − c_k)(x − c_k)ᵀ, packed upper triangle, D(D+1)/2 values.
     #[serde(skip)]
     pub scatter: Vec<f64>,
 }
 
 impl ClassStats {
-    /// Adds another class's samples (statistics about the same shift): counts, sums and
-    /// scatters add; the class stays `clustered` only if both were.
+    /// An empty class of D-dimensional samples.
+    pub fn empty(name: &str, dim: usize, clustered: bool) -> ClassStats {
+        ClassStats {
+            name: name.to_string(),
+            count: 0,
+            clustered,
+            shift: Vec::new(),
+            sum: vec![0.0; dim],
+            scatter: vec![0.0; dim * (dim + 1) / 2],
+        }
+    }
+
+    /// Feature dimension D.
+    pub fn dim(&self) -> usize {
+        self.sum.len()
+    }
+
+    /// The class mean c_k + s_k / N_k (empty without samples).
+    pub fn mean(&self) -> Vec<f64> {
+        let n = self.count as f64;
+        self.shift
+            .iter()
+            .zip(&self.sum)
+            .map(|(c, s)| c + s / n)
+            .collect()
+    }
+
+    /// Adds one sample (finite, D values; the caller checks).
+    fn add(&mut self, x: &[f64]) {
+        if self.count == 0 {
+            self.shift = x.to_vec();
+        }
+        let d = self.dim();
+        let y: Vec<f64> = x.iter().zip(&self.shift).map(|(a, c)| a - c).collect();
+        self.count += 1;
+        for (s, v) in self.sum.iter_mut().zip(&y) {
+            *s += v;
+        }
+        let mut off = 0;
+        for i in 0..d {
+            let yi = y[i];
+            let row = &mut self.scatter[off..off + d - i];
+            for (r, yj) in row.iter_mut().zip(&y[i..]) {
+                *r += yi * yj;
+            }
+            off += d - i;
+        }
+    }
+
+    /// Re-expresses the statistics about a new shift `c2` (SPEC §4.1):
+    /// s' = s + N·δ, R' = R + δ sᵀ + s δᵀ + N δ δᵀ with δ = c_old − c2.
+    pub fn reshift(&mut self, c2: &[f64]) {
+        if self.count == 0 {
+            return;
+        }
+        let d = self.dim();
+        let delta: Vec<f64> = self.shift.iter().zip(c2).map(|(a, b)| a - b).collect();
+        let n = self.count as f64;
+        let mut off = 0;
+        for i in 0..d {
+            for j in i..d {
+                self.scatter[off + j - i] +=
+                    delta[i] * self.sum[j] + self.sum[i] * delta[j] + n * delta[i] * delta[j];
+            }
+            off += d - i;
+        }
+        for (s, dl) in self.sum.iter_mut().zip(&delta) {
+            *s += n * dl;
+        }
+        self.shift = c2.to_vec();
+    }
+
+    /// Adds another class's samples: counts, sums and scatters add, the other's first
+    /// re-expressed about this class's shift (both are samples of one class, so the move is
+    /// short and loses nothing). The class stays `clustered` only if both were.
     pub fn absorb(&mut self, other: &ClassStats) {
-        self.count += other.count;
         self.clustered &= other.clustered;
-        for (a, b) in self.sum.iter_mut().zip(&other.sum) {
+        if other.count == 0 {
+            return;
+        }
+        if self.count == 0 {
+            self.shift = other.shift.clone();
+            self.sum = other.sum.clone();
+            self.scatter = other.scatter.clone();
+            self.count = other.count;
+            return;
+        }
+        let mut o = other.clone();
+        o.reshift(&self.shift);
+        self.count += o.count;
+        for (a, b) in self.sum.iter_mut().zip(&o.sum) {
             *a += b;
         }
-        for (a, b) in self.scatter.iter_mut().zip(&other.scatter) {
+        for (a, b) in self.scatter.iter_mut().zip(&o.scatter) {
             *a += b;
         }
     }
@@ -49,8 +140,6 @@ impl ClassStats {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stats {
     dim: usize,
-    /// The shift c (empty until the first sample).
-    pub shift: Vec<f64>,
     /// Per class, in model order.
     pub classes: Vec<ClassStats>,
 }
@@ -60,7 +149,6 @@ impl Stats {
     pub fn new(dim: usize) -> Stats {
         Stats {
             dim,
-            shift: Vec::new(),
             classes: Vec::new(),
         }
     }
@@ -75,6 +163,28 @@ impl Stats {
         self.classes.iter().map(|c| c.count).sum()
     }
 
+    /// The common origin the derived spaces work about: the shift of the first class with
+    /// samples (None without samples).
+    pub fn reference(&self) -> Option<&[f64]> {
+        self.classes
+            .iter()
+            .find(|c| c.count > 0)
+            .map(|c| c.shift.as_slice())
+    }
+
+    /// Class `k`'s sum about `r`: t_k = N_k (c_k − r) + s_k, so that t_k / N_k is its mean
+    /// relative to `r`.
+    pub fn sum_about(&self, k: usize, r: &[f64]) -> Vec<f64> {
+        let c = &self.classes[k];
+        let n = c.count as f64;
+        c.shift
+            .iter()
+            .zip(r)
+            .zip(&c.sum)
+            .map(|((ck, rk), s)| n * (ck - rk) + s)
+            .collect()
+    }
+
     /// Index of the class called `name`.
     pub fn class_index(&self, name: &str) -> Option<usize> {
         self.classes.iter().position(|c| c.name == name)
@@ -85,14 +195,8 @@ impl Stats {
         match self.class_index(name) {
             Some(i) => i,
             None => {
-                let d = self.dim;
-                self.classes.push(ClassStats {
-                    name: name.to_string(),
-                    count: 0,
-                    clustered,
-                    sum: vec![0.0; d],
-                    scatter: vec![0.0; d * (d + 1) / 2],
-                });
+                self.classes
+                    .push(ClassStats::empty(name, self.dim, clustered));
                 self.classes.len() - 1
             }
         }
@@ -101,52 +205,8 @@ impl Stats {
     /// Adds one sample to class `class`. A sample with NaN or ±inf is an error naming `source`.
     pub fn train(&mut self, class: usize, x: &[f64], source: &str) -> Result<()> {
         check_sample(x, self.dim, source)?;
-        if self.shift.is_empty() {
-            self.shift = x.to_vec();
-        }
-        let d = self.dim;
-        let y: Vec<f64> = x.iter().zip(&self.shift).map(|(a, c)| a - c).collect();
-        let cls = &mut self.classes[class];
-        cls.count += 1;
-        for (s, v) in cls.sum.iter_mut().zip(&y) {
-            *s += v;
-        }
-        let mut off = 0;
-        for i in 0..d {
-            let yi = y[i];
-            let row = &mut cls.scatter[off..off + d - i];
-            for (r, yj) in row.iter_mut().zip(&y[i..]) {
-                *r += yi * yj;
-            }
-            off += d - i;
-        }
+        self.classes[class].add(x);
         Ok(())
-    }
-
-    /// Re-expresses the statistics about a new shift `c2` (SPEC §4.1):
-    /// s' = s + N·δ, R' = R + δ sᵀ + s δᵀ + N δ δᵀ with δ = c_old − c2.
-    pub fn reshift(&mut self, c2: &[f64]) {
-        if self.shift.is_empty() {
-            self.shift = c2.to_vec();
-            return;
-        }
-        let d = self.dim;
-        let delta: Vec<f64> = self.shift.iter().zip(c2).map(|(a, b)| a - b).collect();
-        for cls in &mut self.classes {
-            let n = cls.count as f64;
-            let mut off = 0;
-            for i in 0..d {
-                for j in i..d {
-                    cls.scatter[off + j - i] +=
-                        delta[i] * cls.sum[j] + cls.sum[i] * delta[j] + n * delta[i] * delta[j];
-                }
-                off += d - i;
-            }
-            for (s, dl) in cls.sum.iter_mut().zip(&delta) {
-                *s += n * dl;
-            }
-        }
-        self.shift = c2.to_vec();
     }
 
     /// Adds another state's statistics (classes matched by name, new names appended).
@@ -158,15 +218,6 @@ impl Stats {
                 format!("{} features like the first model", self.dim),
             ));
         }
-        if other.shift.is_empty() {
-            return Ok(());
-        }
-        let mut other = other.clone();
-        if self.shift.is_empty() {
-            self.shift = other.shift.clone();
-        } else {
-            other.reshift(&self.shift);
-        }
         for oc in &other.classes {
             let i = self.class_or_new(&oc.name, oc.clustered);
             self.classes[i].absorb(oc);
@@ -175,7 +226,12 @@ impl Stats {
     }
 }
 
-/// Checks a sample's length and finiteness.
+/// Largest feature magnitude a sample may have (SPEC §4.3): its squares and their sums over
+/// any number of samples stay far inside f64's range (1e100² · 2⁶⁴ ≈ 2e219), so no statistic
+/// a sample adds can overflow.
+pub const MAX_FEATURE: f64 = 1e100;
+
+/// Checks a sample's length, finiteness and magnitude (at most [`MAX_FEATURE`]).
 pub fn check_sample(x: &[f64], dim: usize, source: &str) -> Result<()> {
     if x.len() != dim {
         return Err(Error::Length {
@@ -188,6 +244,15 @@ pub fn check_sample(x: &[f64], dim: usize, source: &str) -> Result<()> {
         return Err(Error::NonFinite {
             source_name: source.to_string(),
             message: format!("feature {i} is {} (features must be finite)", x[i]),
+        });
+    }
+    if let Some(i) = x.iter().position(|v| v.abs() > MAX_FEATURE) {
+        return Err(Error::NonFinite {
+            source_name: source.to_string(),
+            message: format!(
+                "feature {i} is {:e}, beyond ±1e100 (its statistics would leave f64's range)",
+                x[i]
+            ),
         });
     }
     Ok(())

@@ -42,14 +42,19 @@
 //! [stabilize]     # SPEC §6, for streams: beta, or tau_filter with dt
 //! beta = 0.2              # 0 < beta <= 1
 //!
+//! [input]         # every image read (command line and service)
+//! max_pixels = 16777216   # 4096 x 4096, checked from the header before decoding
+//! max_image_bytes = 67108864  # files (regular files only) and raw frames
+//! lenient = false         # true: decode truncated images instead of refusing them
+//!
 //! [service]       # vctx serve: limits and file access
 //! root = "frames"         # image paths resolve inside this folder (default: none)
 //! allow_any_path = false  # without a root: read any path the client names
 //! max_line_bytes = 33554432
-//! max_image_bytes = 67108864
-//! max_pixels = 16777216   # 4096 x 4096
+//! # max_image_bytes, max_pixels: the service's own caps (default: [input]'s)
 //! max_connections = 64
-//! idle_timeout = 300      # seconds without a request before a connection is closed
+//! idle_timeout = 300      # seconds of silence before a connection is closed
+//! request_timeout = 10    # seconds a request may take to arrive once it has begun
 //! workers = 0             # extractors serving requests at once (0: one per two cores)
 //!
 //! [files]         # the legacy file keys; only from a configuration the operator passes,
@@ -628,6 +633,87 @@ impl StabilizeConfig {
     }
 }
 
+/// Limits on every image read, by the command line and the service alike (SPEC §8): files
+/// must be regular files of at most `max_image_bytes`, images at most `max_pixels` (checked
+/// from the header before anything is allocated), and a truncated image is an error unless
+/// `lenient`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InputConfig {
+    /// Most pixels of a decoded image or frame (default 4096 x 4096).
+    pub max_pixels: u64,
+    /// Largest image file, and largest raw frame of a service request, in bytes (64 MiB).
+    pub max_image_bytes: u64,
+    /// Decode truncated images (the missing part comes out gray) instead of refusing them.
+    pub lenient: bool,
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        InputConfig {
+            max_pixels: crate::image::DEFAULT_MAX_PIXELS,
+            max_image_bytes: crate::image::DEFAULT_MAX_BYTES,
+            lenient: false,
+        }
+    }
+}
+
+/// Largest `max_pixels` accepted: 2^32 pixels (a 65536 x 65536 image, 32 GiB as f64 planes).
+pub const MAX_PIXELS_LIMIT: u64 = 1 << 32;
+/// Largest `max_image_bytes` / `max_line_bytes` accepted: 16 GiB.
+pub const MAX_BYTES_LIMIT: u64 = 16 << 30;
+
+impl InputConfig {
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<()> {
+        check_range("input.max_pixels", self.max_pixels, 1, MAX_PIXELS_LIMIT)?;
+        check_range(
+            "input.max_image_bytes",
+            self.max_image_bytes,
+            1,
+            MAX_BYTES_LIMIT,
+        )
+    }
+
+    /// The limits images are read under.
+    pub fn limits(&self) -> crate::image::Limits {
+        crate::image::Limits {
+            max_pixels: self.max_pixels,
+            max_bytes: self.max_image_bytes,
+            lenient: self.lenient,
+        }
+    }
+}
+
+/// `key`'s value must be in `lo ..= hi`.
+fn check_range(key: &str, v: u64, lo: u64, hi: u64) -> Result<()> {
+    if !(lo..=hi).contains(&v) {
+        return Err(Error::invalid(
+            key,
+            v,
+            format!("an integer from {lo} to {hi}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Longest duration accepted for a timeout: 30 days (a `Duration` of it never overflows).
+pub const MAX_SECONDS: f64 = 30.0 * 86400.0;
+/// Shortest idle timeout accepted: 10 ms (shorter drops every connection before it can speak).
+pub const MIN_IDLE_SECONDS: f64 = 0.01;
+
+/// A duration setting in seconds, checked: finite, in `lo ..= MAX_SECONDS`.
+pub fn check_seconds(key: &str, v: f64, lo: f64) -> Result<std::time::Duration> {
+    if !(v.is_finite() && (lo..=MAX_SECONDS).contains(&v)) {
+        return Err(Error::invalid(
+            key,
+            v,
+            format!("a number of seconds from {lo} to {MAX_SECONDS} (30 days)"),
+        ));
+    }
+    Ok(std::time::Duration::from_secs_f64(v))
+}
+
 /// The recognition service's limits and file access (see `vctx serve`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -638,14 +724,19 @@ pub struct ServiceConfig {
     pub allow_any_path: bool,
     /// Longest request line in bytes (inline base64 frames count).
     pub max_line_bytes: u64,
-    /// Largest image file read, and largest raw frame of a `"bytes"` request.
-    pub max_image_bytes: u64,
-    /// Most pixels of a decoded image or inline frame, checked before allocation.
-    pub max_pixels: u64,
+    /// The service's own cap on image files and raw frames (default: `[input]
+    /// max_image_bytes`).
+    pub max_image_bytes: Option<u64>,
+    /// The service's own pixel cap (default: `[input] max_pixels`).
+    pub max_pixels: Option<u64>,
     /// Most connections served at once (socket and TCP); more are told so and closed.
     pub max_connections: u32,
-    /// Seconds a connection may stay silent before it is closed.
+    /// Seconds a connection may stay silent (before its next request's first byte) before it
+    /// is closed.
     pub idle_timeout: f64,
+    /// Seconds a request may take to arrive once its first byte has (its line and raw bytes):
+    /// a client sending a byte at a time cannot hold a connection.
+    pub request_timeout: f64,
     /// Extractors serving requests at once (0: one per two cores, each of two threads).
     pub workers: u32,
 }
@@ -656,10 +747,11 @@ impl Default for ServiceConfig {
             root: None,
             allow_any_path: false,
             max_line_bytes: 32 << 20,
-            max_image_bytes: 64 << 20,
-            max_pixels: 4096 * 4096,
+            max_image_bytes: None,
+            max_pixels: None,
             max_connections: 64,
             idle_timeout: 300.0,
+            request_timeout: 10.0,
             workers: 0,
         }
     }
@@ -668,14 +760,17 @@ impl Default for ServiceConfig {
 impl ServiceConfig {
     /// Checks every value's range.
     pub fn validate(&self) -> Result<()> {
-        for (key, v) in [
-            ("service.max_line_bytes", self.max_line_bytes),
-            ("service.max_image_bytes", self.max_image_bytes),
-            ("service.max_pixels", self.max_pixels),
-        ] {
-            if v == 0 {
-                return Err(Error::invalid(key, v, "a positive number"));
-            }
+        check_range(
+            "service.max_line_bytes",
+            self.max_line_bytes,
+            1,
+            MAX_BYTES_LIMIT,
+        )?;
+        if let Some(v) = self.max_image_bytes {
+            check_range("service.max_image_bytes", v, 1, MAX_BYTES_LIMIT)?;
+        }
+        if let Some(v) = self.max_pixels {
+            check_range("service.max_pixels", v, 1, MAX_PIXELS_LIMIT)?;
         }
         if !(1..=100_000).contains(&self.max_connections) {
             return Err(Error::invalid(
@@ -684,17 +779,38 @@ impl ServiceConfig {
                 "1 to 100000",
             ));
         }
-        if !(self.idle_timeout.is_finite() && self.idle_timeout > 0.0) {
-            return Err(Error::invalid(
-                "service.idle_timeout",
-                self.idle_timeout,
-                "a number of seconds > 0",
-            ));
-        }
+        check_seconds("service.idle_timeout", self.idle_timeout, MIN_IDLE_SECONDS)?;
+        check_seconds(
+            "service.request_timeout",
+            self.request_timeout,
+            MIN_IDLE_SECONDS,
+        )?;
         if self.workers > 1024 {
             return Err(Error::invalid("service.workers", self.workers, "0 to 1024"));
         }
         Ok(())
+    }
+
+    /// The limits the service reads images and frames under: its own caps where set, else
+    /// `input`'s.
+    pub fn limits(&self, input: &InputConfig) -> crate::image::Limits {
+        crate::image::Limits {
+            max_pixels: self.max_pixels.unwrap_or(input.max_pixels),
+            max_bytes: self.max_image_bytes.unwrap_or(input.max_image_bytes),
+            lenient: input.lenient,
+        }
+    }
+
+    /// `idle_timeout` as a duration (validated).
+    pub fn idle(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.idle_timeout.clamp(MIN_IDLE_SECONDS, MAX_SECONDS))
+    }
+
+    /// `request_timeout` as a duration (validated).
+    pub fn request_deadline(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(
+            self.request_timeout.clamp(MIN_IDLE_SECONDS, MAX_SECONDS),
+        )
     }
 }
 
@@ -729,6 +845,8 @@ pub struct Config {
     pub novelty: NoveltyConfig,
     /// Stream stabilisation.
     pub stabilize: StabilizeConfig,
+    /// Limits on every image read.
+    pub input: InputConfig,
     /// The recognition service.
     pub service: ServiceConfig,
     /// Files of the legacy keys.
@@ -790,6 +908,7 @@ impl Config {
         }
         self.novelty.validate()?;
         self.stabilize.stabilizer()?;
+        self.input.validate()?;
         self.service.validate()?;
         Ok(())
     }

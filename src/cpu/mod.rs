@@ -80,6 +80,7 @@ impl FramePlan {
 
     /// Features of one image into `out` (length `spec.image_len()`); `plane` is the image
     /// itself when it is an f64 plane (the planar engine then reads it without a copy).
+    /// Returns whether a band had no contrast ([`FeatureSpec::finish`]).
     fn run(
         &mut self,
         image: &Frame,
@@ -87,10 +88,10 @@ impl FramePlan {
         masks: &MaskPlan,
         workers: Option<&Workers>,
         out: &mut [f64],
-    ) -> Result<()> {
+    ) -> bool {
         self.sums(image, plane, masks, workers);
         // Normalise and combine (SPEC §3.2-§3.3).
-        self.spec.finish(&self.band_sums, masks.orders(), out)
+        self.spec.finish(&self.band_sums, masks.orders(), out) > 0
     }
 
     /// The raw per-band sums of one image into `self.band_sums`: crop, then subsample (SPEC
@@ -162,6 +163,9 @@ struct Workers {
     team: Team,
 }
 
+/// Most worker threads per core an extractor starts.
+pub const MAX_THREADS_PER_CORE: usize = 4;
+
 /// Builds feature vectors from images on the CPU. Build it once from a configuration, then call
 /// it per frame: plans are kept per input size and reused, so the steady state allocates nothing.
 pub struct CpuExtractor {
@@ -173,6 +177,8 @@ pub struct CpuExtractor {
     plans: Vec<FramePlan>,
     /// The plan of band-shift training (more bands), made on first use.
     shifted: Option<Box<FramePlan>>,
+    /// Whether the last call's frame (any frame of a batch) had a band without contrast.
+    degenerate: bool,
 }
 
 impl CpuExtractor {
@@ -181,13 +187,20 @@ impl CpuExtractor {
         Self::with_threads(config, 0)
     }
 
-    /// An extractor on `threads` worker threads (0: one per core; 1: the calling thread only).
+    /// An extractor on `threads` worker threads (0: one per core; 1: the calling thread only;
+    /// more than [`MAX_THREADS_PER_CORE`] per core are capped there, with a warning: a frame is
+    /// cut into at most 16 stripes, and thousands of threads only cost start-up time).
     pub fn with_threads(config: &FeatureConfig, threads: usize) -> Result<CpuExtractor> {
         config.validate()?;
-        let threads = if threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            threads
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cap = cores * MAX_THREADS_PER_CORE;
+        let threads = match threads {
+            0 => cores,
+            t if t > cap => {
+                log::warn!("{t} threads asked for on {cores} cores: using {cap}");
+                cap
+            }
+            t => t,
         };
         let workers = if threads > 1 {
             let failed = |e: &dyn std::fmt::Display| {
@@ -217,6 +230,7 @@ impl CpuExtractor {
             threads,
             plans: Vec::new(),
             shifted: None,
+            degenerate: false,
         })
     }
 
@@ -239,6 +253,14 @@ impl CpuExtractor {
     /// Length of one sample's feature vector.
     pub fn descriptor_len(&self) -> usize {
         crate::spec::descriptor_len(&self.config)
+    }
+
+    /// Whether the frame of the last successful call (any frame of a batch, either image of a
+    /// pair) had a band without contrast: a constant frame, such as a black camera frame at
+    /// night. Its features are finite (SPEC §3.2: such a band contributes zeros under
+    /// `intensity = "rms"`); callers report it (the service's `"degenerate": true`).
+    pub fn degenerate(&self) -> bool {
+        self.degenerate
     }
 
     /// Makes sure `count` plans exist for `width` x `height`.
@@ -309,7 +331,8 @@ impl CpuExtractor {
             let frame = image.as_frame();
             ex.ensure_plans(frame.width(), frame.height(), 1)?;
             let workers = ex.workers.as_deref();
-            ex.plans[0].run(&frame, image.as_plane(), &ex.masks, workers, out)
+            ex.degenerate |= ex.plans[0].run(&frame, image.as_plane(), &ex.masks, workers, out);
+            Ok(())
         })
     }
 
@@ -317,6 +340,7 @@ impl CpuExtractor {
     /// `mono`): an f64 [`Plane`] or a borrowed camera [`Frame`].
     pub fn extract_into<F: AsFrame + Sync>(&mut self, image: &F, out: &mut [f64]) -> Result<()> {
         crate::spec::check_mono_output(&self.config, "a single image", 1, out.len())?;
+        self.degenerate = false;
         self.image_into(image, out)
     }
 
@@ -398,18 +422,19 @@ impl CpuExtractor {
         );
         let scales = self.config.scales as usize;
         let n = crate::spec::image_len(&self.config);
-        (0..=shifts)
+        let mut degenerate = 0;
+        let samples = (0..=shifts)
             .map(|s| {
                 let mut v = vec![0.0; n];
-                plan.spec.finish_bands(
-                    &plan.band_sums,
-                    self.masks.orders(),
-                    s..s + scales,
-                    &mut v,
-                )?;
-                Ok(v)
+                let bands = s..s + scales;
+                degenerate +=
+                    plan.spec
+                        .finish_bands(&plan.band_sums, self.masks.orders(), bands, &mut v);
+                v
             })
-            .collect()
+            .collect();
+        self.degenerate = degenerate > 0;
+        Ok(samples)
     }
 
     /// The samples of a stereo pair under the configured `stereo` mode: one vector for `mono`
@@ -420,6 +445,7 @@ impl CpuExtractor {
         right: &F,
     ) -> Result<Vec<Vec<f64>>> {
         crate::spec::check_pair(&left.as_frame(), &right.as_frame())?;
+        self.degenerate = false;
         let n = crate::spec::image_len(&self.config);
         let mut l = vec![0.0; n];
         self.image_into(left, &mut l)?;
@@ -457,25 +483,29 @@ impl CpuExtractor {
         let per = images.len().div_ceil(workers);
         let masks = &self.masks;
         let plans = &mut self.plans[..workers];
-        let job = |(plan, (ims, outs)): (&mut FramePlan, (&[F], &mut [f64]))| -> Result<()> {
+        // Whether any of a worker's frames was degenerate.
+        let job = |(plan, (ims, outs)): (&mut FramePlan, (&[F], &mut [f64]))| -> bool {
+            let mut any = false;
             for (im, o) in ims.iter().zip(outs.chunks_mut(d)) {
-                plan.run(&im.as_frame(), im.as_plane(), masks, None, o)?;
+                any |= plan.run(&im.as_frame(), im.as_plane(), masks, None, o);
             }
-            Ok(())
+            any
         };
         // Whole frames per worker: rayon's hand-offs are paid once per batch, not per frame.
-        match &self.workers {
+        self.degenerate = match &self.workers {
             Some(w) if workers > 1 => w.pool.install(|| {
                 plans
                     .par_iter_mut()
                     .zip(images.par_chunks(per).zip(out.par_chunks_mut(per * d)))
-                    .try_for_each(job)
+                    .map(job)
+                    .reduce(|| false, |a, b| a | b)
             }),
             _ => plans
                 .iter_mut()
                 .zip(images.chunks(per).zip(out.chunks_mut(per * d)))
-                .try_for_each(job),
-        }?;
+                .map(job)
+                .fold(false, |a, b| a | b),
+        };
         Ok(())
     }
 }

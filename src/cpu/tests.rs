@@ -308,8 +308,8 @@ fn f32_streamed_engine_agrees_with_f64_at_random_sizes_and_strips() {
         striped += (st.columns()[0] > 1) as usize;
         st.run(at, &plan, &mut b, None);
         let (mut fa, mut fb) = (vec![0.0; spec.image_len()], vec![0.0; spec.image_len()]);
-        spec.finish(&a, plan.orders(), &mut fa).unwrap();
-        spec.finish(&b, plan.orders(), &mut fb).unwrap();
+        spec.finish(&a, plan.orders(), &mut fa);
+        spec.finish(&b, plan.orders(), &mut fb);
         let tol = crate::tolerance::tolerance(&cfg, &img).unwrap();
         let w5 = crate::tolerance::worst(&fb, &fa, &tol).unwrap();
         assert!(

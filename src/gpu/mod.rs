@@ -35,7 +35,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use submit::GpuPlan;
-pub use submit::HostTimes;
+pub use submit::{HostTimes, SLOTS};
 pub use tuning::Tuning;
 use uniforms::CHUNK;
 
@@ -550,6 +550,8 @@ pub struct GpuExtractor {
     /// Plans by (input width, height, batch), most recent last (at most four kept).
     plans: Vec<GpuPlan>,
     dispatches: usize,
+    /// See [`GpuExtractor::degenerate`].
+    degenerate: bool,
 }
 
 impl GpuExtractor {
@@ -597,6 +599,7 @@ impl GpuExtractor {
             max_batch: DEFAULT_MAX_BATCH,
             plans: Vec::new(),
             dispatches: 0,
+            degenerate: false,
         })
     }
 
@@ -669,6 +672,7 @@ impl GpuExtractor {
         let pi = self.plan(first.width(), first.height(), batch)?;
         let ctx = Arc::clone(&self.ctx);
         let plan = &mut self.plans[pi];
+        plan.degenerate = 0;
         let mut run = || -> Result<()> {
             for (c, chunk) in images.chunks(batch).enumerate() {
                 let s = c % submit::SLOTS;
@@ -679,6 +683,7 @@ impl GpuExtractor {
             (0..submit::SLOTS).try_for_each(|s| plan.drain(&ctx, s, out))
         };
         let mut result = run();
+        self.degenerate = plan.degenerate > 0;
         if result.is_err() {
             // Said plainly when the device is gone (a wait on it fails obscurely); a poll runs
             // a lost-device callback still pending.
@@ -714,6 +719,12 @@ impl GpuExtractor {
     /// the frames given), lowered where the device's buffer limits need it.
     pub fn submission_batch(&self) -> usize {
         self.plans.last().map_or(0, |p| p.batch)
+    }
+
+    /// Whether a frame of the last call had a band without contrast (as
+    /// [`crate::CpuExtractor::degenerate`]).
+    pub fn degenerate(&self) -> bool {
+        self.degenerate
     }
 
     /// Dispatches per batch of the last plan used.

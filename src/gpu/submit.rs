@@ -132,6 +132,9 @@ pub(super) struct GpuPlan {
     /// The last batch's pass times (name, ms), and the host phases so far.
     pub passes: Vec<(String, f64)>,
     pub host: HostTimes,
+    /// Frames finished with a band without contrast (`FeatureSpec::finish`), since the
+    /// extractor last reset it.
+    pub degenerate: usize,
 }
 
 /// Bytes of the table of 8- and 16-bit pixel values (256 + 65536 f32).
@@ -420,6 +423,7 @@ impl GpuPlan {
             layout,
             passes: Vec::new(),
             host: HostTimes::default(),
+            degenerate: 0,
         })
     }
 
@@ -663,7 +667,6 @@ impl GpuPlan {
                     .map(|(name, t)| (name.clone(), t[1].saturating_sub(t[0]) as f64 * period))
                     .collect();
             }
-            let mut result = Ok(());
             for f in 0..n {
                 let frame = &partials[f * nt * nm..(f + 1) * nt * nm];
                 for (b, band) in self.layout.bands.iter().enumerate() {
@@ -679,12 +682,11 @@ impl GpuPlan {
                     }
                 }
                 let o = &mut out[f * image_len..(f + 1) * image_len];
-                if let Err(e) = self.spec.finish(&self.band_sums, &self.orders, o) {
-                    result = Err(e);
-                    break;
+                if self.spec.finish(&self.band_sums, &self.orders, o) > 0 {
+                    self.degenerate += 1;
                 }
             }
-            result
+            Ok(())
         };
         slot.readback.unmap();
         self.host.finish += t.elapsed().as_secs_f64();

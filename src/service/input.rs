@@ -8,8 +8,7 @@ use crate::config::ServiceConfig;
 use crate::error::{Error, Result};
 use crate::frame::{Encoding, Frame, Pixels};
 use base64::Engine as _;
-use std::io::Read;
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 
 /// The service's file access: inside `root` (canonical), or any path with `allow_any`, or none.
 #[derive(Clone, Debug)]
@@ -20,8 +19,9 @@ pub struct Files {
 }
 
 impl Files {
-    /// The policy of a service configuration (the root must exist and be a folder).
-    pub fn new(cfg: &ServiceConfig) -> Result<Files> {
+    /// The policy of a service configuration (the root must exist and be a folder); files of
+    /// more than `max_bytes` are refused.
+    pub fn new(cfg: &ServiceConfig, max_bytes: u64) -> Result<Files> {
         let root = match &cfg.root {
             Some(r) => {
                 let c = r.canonicalize().map_err(|e| Error::io(r, e))?;
@@ -35,7 +35,7 @@ impl Files {
         Ok(Files {
             root,
             allow_any: cfg.allow_any_path,
-            max_bytes: cfg.max_image_bytes,
+            max_bytes,
         })
     }
 
@@ -46,96 +46,66 @@ impl Files {
 
     /// Reads the file a request names (the checks, in order: files served at all; inside the
     /// root after resolving `..` and symlinks; a regular file; at most the byte cap).
+    ///
+    /// Under a root, a relative path is taken from the root and an absolute one as it is;
+    /// either is read only when it resolves inside the root. Whatever lies outside, the answer
+    /// is the same "refused" whether or not a file exists there; only a path that resolves
+    /// inside the root can be answered "not found". With `allow_any_path`, any path is read,
+    /// symlinks followed, as the user running the service would.
     pub fn read(&self, requested: &str) -> Result<Vec<u8>> {
         let refused = |reason: &str| Error::Refused {
             path: requested.to_string(),
             reason: reason.to_string(),
         };
-        let path = match (&self.root, self.allow_any) {
+        const OUTSIDE: &str = "not inside the service's root";
+        let (path, no_follow) = match (&self.root, self.allow_any) {
             (Some(root), _) => {
-                // Lexically inside the root first: a path outside it is refused without
-                // looking at the file system (the answer tells nothing about it).
-                let rel = Path::new(requested);
-                if rel.is_absolute() {
-                    return Err(refused("absolute paths are refused: paths are relative to the service's root"));
-                }
-                let mut depth = 0i32;
-                for c in rel.components() {
-                    match c {
-                        Component::Normal(_) => depth += 1,
-                        Component::ParentDir => depth -= 1,
-                        Component::CurDir => {}
-                        _ => return Err(refused("outside the service's root")),
-                    }
-                    if depth < 0 {
-                        return Err(refused("outside the service's root"));
+                let joined = root.join(requested); // an absolute path replaces the root
+                match joined.canonicalize() {
+                    Ok(c) if c.starts_with(root) => (c, true),
+                    Ok(_) => return Err(refused(OUTSIDE)),
+                    Err(e) => {
+                        // Missing: said so only when the part that exists resolves inside.
+                        return match resolved_ancestor(&joined) {
+                            Some(a) if a.starts_with(root) => Err(Error::io(requested, e)),
+                            _ => Err(refused(OUTSIDE)),
+                        };
                     }
                 }
-                let joined = root.join(rel);
-                let canon = joined.canonicalize().map_err(|e| Error::io(requested, e))?;
-                if !canon.starts_with(root) {
-                    return Err(refused("outside the service's root (through a symlink)"));
-                }
-                canon
             }
-            (None, true) => PathBuf::from(requested),
+            (None, true) => (PathBuf::from(requested), false),
             (None, false) => {
                 return Err(refused(
                     "image files are not served: start vctx serve with --root DIR (or --allow-any-path), or send the frame in the request",
                 ))
             }
         };
-        let mut file = open_nonblocking(&path).map_err(|e| Error::io(requested, e))?;
-        let meta = file.metadata().map_err(|e| Error::io(requested, e))?;
-        if !meta.is_file() {
-            return Err(refused("not a regular file"));
-        }
+        // Under a root the canonical path has no symlink left: one swapped in since is refused
+        // (O_NOFOLLOW), and the file opened is checked to be the one resolved.
+        let file = match crate::image::open_nonblocking(&path, no_follow) {
+            Ok(f) => f,
+            Err(_) if no_follow => return Err(refused(OUTSIDE)),
+            Err(e) => return Err(Error::io(requested, e)),
+        };
         if let Some(root) = &self.root {
-            // The file opened is the one checked (no component was swapped meanwhile).
             if let Ok(real) = std::fs::read_link(format!("/proc/self/fd/{}", fd_of(&file))) {
                 if !real.starts_with(root) {
-                    return Err(refused("outside the service's root (changed while opened)"));
+                    return Err(refused(OUTSIDE));
                 }
             }
         }
-        if meta.len() > self.max_bytes {
-            return Err(Error::Limit {
-                what: format!("image file {requested} ({} bytes)", meta.len()),
-                value: meta.len(),
-                limit: self.max_bytes,
-                key: "service.max_image_bytes".into(),
-            });
-        }
-        let mut bytes = Vec::with_capacity(meta.len() as usize);
-        (&mut file)
-            .take(self.max_bytes + 1)
-            .read_to_end(&mut bytes)
-            .map_err(|e| Error::io(requested, e))?;
-        if bytes.len() as u64 > self.max_bytes {
-            return Err(Error::Limit {
-                what: format!("image file {requested}"),
-                value: bytes.len() as u64,
-                limit: self.max_bytes,
-                key: "service.max_image_bytes".into(),
-            });
-        }
-        Ok(bytes)
+        crate::image::read_opened(file, requested, self.max_bytes, "input.max_image_bytes")
     }
 }
 
-/// Opens for reading without blocking on a FIFO and without following a final symlink.
-#[cfg(unix)]
-fn open_nonblocking(path: &Path) -> std::io::Result<std::fs::File> {
-    use std::os::unix::fs::OpenOptionsExt;
-    std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NONBLOCK | libc::O_NOFOLLOW)
-        .open(path)
-}
-
-#[cfg(not(unix))]
-fn open_nonblocking(path: &Path) -> std::io::Result<std::fs::File> {
-    std::fs::File::open(path)
+/// Where the part of `p` that exists resolves, for a path that does not: the canonical form
+/// of its deepest entry that exists, or None when that entry is a dangling symlink (whose
+/// target, inside or outside, is not looked into) or nothing resolves.
+fn resolved_ancestor(p: &Path) -> Option<PathBuf> {
+    let deepest = p
+        .ancestors()
+        .find(|a| std::fs::symlink_metadata(a).is_ok())?;
+    deepest.canonicalize().ok()
 }
 
 #[cfg(unix)]
@@ -186,7 +156,7 @@ impl OwnedFrame {
                 what: format!("frame {}x{}", spec.width, spec.height),
                 value: pixels,
                 limit: max_pixels,
-                key: "service.max_pixels".into(),
+                key: "input.max_pixels".into(),
             });
         }
         let (w, h) = (spec.width as usize, spec.height as usize);

@@ -89,6 +89,7 @@ pub struct Service {
     pool: pool::Pool,
     files: Files,
     limits: ServiceConfig,
+    image_limits: crate::image::Limits,
     stabilize: crate::config::StabilizeConfig,
     features: crate::config::FeatureConfig,
 }
@@ -100,6 +101,7 @@ impl Service {
         settings.validate()?;
         settings.stabilize.stabilizer()?;
         let limits = settings.service.clone();
+        let image_limits = limits.limits(&settings.input);
         let features = model.config.features.clone();
         let pool = pool::Pool::new(&features, limits.workers as usize, 0)?;
         Ok(Service {
@@ -114,8 +116,9 @@ impl Service {
                 requests: 0,
             }),
             pool,
-            files: Files::new(&limits)?,
+            files: Files::new(&limits, image_limits.max_bytes)?,
             limits,
+            image_limits,
             stabilize: settings.stabilize.clone(),
             features,
         })
@@ -124,6 +127,11 @@ impl Service {
     /// The limits.
     pub fn limits(&self) -> &ServiceConfig {
         &self.limits
+    }
+
+    /// The limits images and frames are read under (the service's caps, else `[input]`'s).
+    pub fn image_limits(&self) -> &crate::image::Limits {
+        &self.image_limits
     }
 
     /// Workers and threads per worker.
@@ -198,8 +206,13 @@ impl Service {
     }
 
     /// The features of a request's frame(s), computed by a worker: one sample, or two with
-    /// `stereo = "pair"`.
-    fn features(&self, req: &Request, raw: Option<Vec<u8>>) -> Result<(String, Vec<Vec<f64>>)> {
+    /// `stereo = "pair"`; and whether a frame was degenerate (a band without contrast, e.g. a
+    /// black camera frame: answered, with `"degenerate": true`).
+    fn features(
+        &self,
+        req: &Request,
+        raw: Option<Vec<u8>>,
+    ) -> Result<(String, Vec<Vec<f64>>, bool)> {
         let (mut left_raw, mut right_raw) = (None, None);
         if let Some(mut bytes) = raw {
             let n = req.frame.as_ref().and_then(|f| f.bytes).unwrap_or(0) as usize;
@@ -246,21 +259,21 @@ impl Service {
         }
         let name = left.name();
         let files = self.files.clone();
-        let max_pixels = self.limits.max_pixels;
+        let limits = self.image_limits;
         let shown = name.clone();
         self.pool
             .run(move |ex: &mut Extractor| {
-                let l = load(&files, left, max_pixels)?;
+                let l = load(&files, left, &limits)?;
                 let samples = match right {
                     None => vec![extract(ex, &l, &shown)?],
                     Some(r) => {
-                        let r = load(&files, r, max_pixels)?;
+                        let r = load(&files, r, &limits)?;
                         pair(ex, &l, &r, &shown)?
                     }
                 };
-                Ok((shown, samples))
+                Ok((samples, ex.degenerate()))
             })
-            .map(|(_, s)| (name, s))
+            .map(|(s, degenerate)| (name, s, degenerate))
     }
 
     fn answer(&self, req: Request, raw: Option<Vec<u8>>, stream: &mut Stream) -> Result<Value> {
@@ -315,10 +328,14 @@ impl Service {
                         Some(_) => {}
                     }
                 }
-                let (name, samples) = self.features(&req, raw)?;
+                let (name, samples, degenerate) = self.features(&req, raw)?;
                 let mut s = self.state();
                 s.requests += 1;
-                self.step(&mut s, &req, &name, samples, stream)
+                let mut out = self.step(&mut s, &req, &name, samples, stream)?;
+                if degenerate {
+                    out["degenerate"] = Value::Bool(true);
+                }
+                Ok(out)
             }
         }
     }
@@ -348,10 +365,11 @@ impl Service {
             "root": self.files.root().map(|r| r.display().to_string()),
             "limits": {
                 "max_line_bytes": self.limits.max_line_bytes,
-                "max_image_bytes": self.limits.max_image_bytes,
-                "max_pixels": self.limits.max_pixels,
+                "max_image_bytes": self.image_limits.max_bytes,
+                "max_pixels": self.image_limits.max_pixels,
                 "max_connections": self.limits.max_connections,
                 "idle_timeout": self.limits.idle_timeout,
+                "request_timeout": self.limits.request_timeout,
             },
         })
     }
@@ -395,10 +413,16 @@ impl Service {
                 } else {
                     names[d.class].as_str()
                 };
-                s.logs.features(name, &x)?;
-                s.logs.distances(name, &names, &d.distances)?;
-                s.logs
-                    .decision("classify", name, class, false, d.distances[d.class])?;
+                let mut warnings = Warnings::default();
+                warnings.note(s.logs.features(name, &x));
+                warnings.note(s.logs.distances(name, &names, &d.distances));
+                warnings.note(s.logs.decision(
+                    "classify",
+                    name,
+                    class,
+                    false,
+                    d.distances[d.class],
+                ));
                 let mut out = json!({
                     "class": class,
                     "new": false,
@@ -412,6 +436,7 @@ impl Service {
                     out["novelty"] = json!(v.statistic);
                     out["threshold"] = json!(v.threshold);
                 }
+                warnings.into_answer(&mut out);
                 Ok(out)
             }
             "cluster" => {
@@ -427,17 +452,19 @@ impl Service {
                     .stab
                     .update(&this.distances)
                     .map(|k| names[k].clone());
-                s.logs.features(name, &x)?;
-                s.logs.distances(name, &names, &this.distances)?;
+                let mut warnings = Warnings::default();
+                warnings.note(s.logs.features(name, &x));
+                warnings.note(s.logs.distances(name, &names, &this.distances));
                 let class = this.class.map(|k| names[k].clone());
-                s.logs.decision(
+                warnings.note(s.logs.decision(
                     "cluster",
                     name,
                     class.as_deref().unwrap_or(""),
                     this.new,
                     this.distance,
-                )?;
+                ));
                 let mut out = decision_json(this, &names);
+                warnings.into_answer(&mut out);
                 out["stable_class"] = json!(stable);
                 out["pending"] = json!(stream.clusterer.pending());
                 if let Some(m) = &this.merged {
@@ -462,24 +489,61 @@ impl Service {
             }
             _ => {
                 let new = req.mode == "train_new";
+                // A stereo pair trains two samples: both or neither (an answer of ok: false
+                // means nothing changed).
+                let before = (samples.len() > 1).then(|| s.model.clone());
                 let mut k = 0;
                 for (i, x) in samples.iter().enumerate() {
-                    k = match (new && i == 0, &req.class) {
-                        (true, c) => s.model.train_new(c.as_deref(), x, name)?,
-                        (false, Some(c)) => s.model.train(c, x, name)?,
-                        (false, None) => s.model.train_index(k, x, name).map(|_| k)?,
+                    let trained = match (new && i == 0, &req.class) {
+                        (true, c) => s.model.train_new(c.as_deref(), x, name),
+                        (false, Some(c)) => s.model.train(c, x, name),
+                        (false, None) => s.model.train_index(k, x, name).map(|_| k),
                     };
-                    s.logs.features(name, x)?;
+                    match (trained, &before) {
+                        (Ok(class), _) => k = class,
+                        (Err(e), Some(m)) => {
+                            s.model = m.clone();
+                            return Err(e);
+                        }
+                        (Err(e), None) => return Err(e),
+                    }
                 }
                 s.dirty = true;
+                let mut warnings = Warnings::default();
+                for x in &samples {
+                    warnings.note(s.logs.features(name, x));
+                }
                 let names = s.model.class_names();
-                s.logs.decision(&req.mode, name, &names[k], new, 0.0)?;
-                Ok(json!({
+                warnings.note(s.logs.decision(&req.mode, name, &names[k], new, 0.0));
+                let mut out = json!({
                     "class": names[k],
                     "new": new,
                     "samples": s.model.stats().classes[k].count,
-                }))
+                });
+                warnings.into_answer(&mut out);
+                Ok(out)
             }
+        }
+    }
+}
+
+/// Failures of the logs (`[files]`) after a request's model step: the step stands (it was
+/// applied), so they are warnings in the `ok: true` answer, and on stderr, not an `ok: false`
+/// answer that would say nothing changed.
+#[derive(Default)]
+struct Warnings(Vec<String>);
+
+impl Warnings {
+    fn note(&mut self, r: Result<()>) {
+        if let Err(e) = r {
+            log::warn!("{e}");
+            self.0.push(e.to_string());
+        }
+    }
+
+    fn into_answer(self, out: &mut Value) {
+        if !self.0.is_empty() {
+            out["warnings"] = json!(self.0);
         }
     }
 }
@@ -512,17 +576,21 @@ enum Loaded {
     Frame(OwnedFrame),
 }
 
-fn load(files: &Files, source: Source, max_pixels: u64) -> Result<Loaded> {
+fn load(files: &Files, source: Source, limits: &crate::image::Limits) -> Result<Loaded> {
     match source {
         Source::File(p) => {
             let bytes = files.read(&p)?;
-            let plane = crate::image::decode_gray_limited(&bytes, max_pixels)
-                .map_err(|e| e.for_source(&p))?;
+            let plane =
+                crate::image::decode_gray_with(&bytes, limits).map_err(|e| e.for_source(&p))?;
             Ok(Loaded::Plane(plane))
         }
         Source::Frame(spec, raw) => {
             let bytes = OwnedFrame::bytes_of(&spec, raw)?;
-            Ok(Loaded::Frame(OwnedFrame::new(&spec, bytes, max_pixels)?))
+            Ok(Loaded::Frame(OwnedFrame::new(
+                &spec,
+                bytes,
+                limits.max_pixels,
+            )?))
         }
     }
 }

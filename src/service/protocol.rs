@@ -70,6 +70,75 @@ impl Request {
         let n = |f: &Option<FrameSpec>| f.as_ref().and_then(|f| f.bytes).unwrap_or(0);
         n(&self.frame).saturating_add(n(&self.right_frame))
     }
+
+    /// Checks the request's raw frames before their bytes are read: each frame has either
+    /// `data` or `bytes` (not both), a `bytes` count that is exactly its rows of `step` bytes
+    /// (ROS's `step` x `height`) and at most `max_bytes`. On an error the caller skips
+    /// [`Self::trailing_bytes`], so the stream stays in step.
+    pub fn check_raw(&self, max_bytes: u64) -> Result<()> {
+        for f in [&self.frame, &self.right_frame].into_iter().flatten() {
+            let Some(n) = f.bytes else { continue };
+            if f.data.is_some() {
+                return Err(Error::invalid(
+                    "frame",
+                    "both data and bytes",
+                    "either \"data\" (base64) or \"bytes\": N (N raw bytes after the line)",
+                ));
+            }
+            if n > max_bytes {
+                return Err(Error::Limit {
+                    what: format!("raw frame of {n} bytes"),
+                    value: n,
+                    limit: max_bytes,
+                    key: "input.max_image_bytes".into(),
+                });
+            }
+            let want = f.raw_len()?;
+            if n != want {
+                return Err(Error::invalid(
+                    "frame bytes",
+                    n,
+                    format!(
+                        "exactly {want} bytes for the {}x{} {} frame: {} rows of {} bytes",
+                        f.width,
+                        f.height,
+                        f.encoding,
+                        f.height,
+                        f.step_bytes()?
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl FrameSpec {
+    /// Bytes per row: `step`, or packed rows (width x channels x value bytes) without it.
+    pub fn step_bytes(&self) -> Result<u64> {
+        let enc = crate::frame::Encoding::parse(&self.encoding)?;
+        let vb = enc.value_bytes() as u64;
+        let row = self
+            .width
+            .checked_mul(enc.channels() as u64 * vb)
+            .ok_or_else(|| Error::invalid("frame width", self.width, "a frame that fits memory"))?;
+        let step = self.step.unwrap_or(row);
+        if step < row || !step.is_multiple_of(vb) {
+            return Err(Error::invalid(
+                "frame step",
+                step,
+                format!("at least {row} bytes per row (width x channels x value bytes), a multiple of {vb}"),
+            ));
+        }
+        Ok(step)
+    }
+
+    /// The frame's byte count: `step` x `height` (ROS's `data` length).
+    pub fn raw_len(&self) -> Result<u64> {
+        self.step_bytes()?
+            .checked_mul(self.height)
+            .ok_or_else(|| Error::invalid("frame height", self.height, "a frame that fits memory"))
+    }
 }
 
 /// The modes a request may name.

@@ -1,16 +1,19 @@
 //! The service's transports: one stream (stdin/stdout, or a host's own), a Unix socket or TCP.
 //! Each connection is a stream of its own on a thread of its own; at most `max_connections` at
-//! once (more are told so and closed), each closed after `idle_timeout` seconds of silence.
-//! A response is one write (TCP_NODELAY is set, so it leaves at once).
+//! once (more are answered one error line and closed). A connection is closed when it stays
+//! silent for `idle_timeout` seconds before a request, or when a request, once its first byte
+//! has come, does not arrive whole (line and raw bytes) within `request_timeout` seconds: a
+//! client that sends a byte at a time holds its slot for at most that long. A response is one
+//! write (TCP_NODELAY is set, so it leaves at once).
 
 use super::protocol::{self, Line};
 use super::Service;
-use crate::error::{Error, Result};
+use crate::error::Error;
 use serde_json::{json, Value};
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Writes one response line with a single write call.
 fn respond(out: &mut impl Write, v: &Value) -> std::io::Result<()> {
@@ -20,12 +23,76 @@ fn respond(out: &mut impl Write, v: &Value) -> std::io::Result<()> {
     out.flush()
 }
 
-/// Whether an I/O error is a read timeout (the connection was idle).
+/// Whether an I/O error is a read timeout (the connection was idle, or a request too slow).
 fn timed_out(e: &std::io::Error) -> bool {
     matches!(
         e.kind(),
         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
     )
+}
+
+/// A connection's reads under its two deadlines (module docs): before a request's first byte
+/// the idle timeout, from then on what is left of the request's deadline. The connection's
+/// read timeout is set to the time left before each read.
+struct Timed<C> {
+    conn: C,
+    idle: Duration,
+    request: Duration,
+    /// When the request being read must be complete (None between requests).
+    deadline: Option<Instant>,
+    /// The read timeout set on the connection now.
+    set: Option<Duration>,
+}
+
+impl<C: Connection> Timed<C> {
+    /// A request was read whole: the next one's deadline starts with its first byte (now,
+    /// when `pending` bytes of it are already buffered).
+    fn request_done(&mut self, pending: bool) {
+        self.deadline = pending.then(|| Instant::now() + self.request);
+    }
+
+    fn timeout_error(&self) -> std::io::Error {
+        let (what, key, secs) = match self.deadline {
+            None => ("idle", "idle_timeout", self.idle),
+            Some(_) => (
+                "a request did not arrive whole within",
+                "request_timeout",
+                self.request,
+            ),
+        };
+        std::io::Error::new(
+            std::io::ErrorKind::TimedOut,
+            format!("{what} {} s (service.{key})", secs.as_secs_f64()),
+        )
+    }
+}
+
+impl<C: Connection> Read for Timed<C> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let left = match self.deadline {
+            None => self.idle,
+            Some(d) => match d.checked_duration_since(Instant::now()) {
+                Some(t) if !t.is_zero() => t,
+                _ => return Err(self.timeout_error()),
+            },
+        };
+        // Whole milliseconds, rounded up: fewer system calls, never a zero (no) timeout.
+        let left = Duration::from_millis((left.as_micros() as u64).div_ceil(1000).max(1));
+        if self.set != Some(left) {
+            self.conn.read_timeout(left)?;
+            self.set = Some(left);
+        }
+        match self.conn.read(buf) {
+            Ok(n) => {
+                if n > 0 && self.deadline.is_none() {
+                    self.deadline = Some(Instant::now() + self.request);
+                }
+                Ok(n)
+            }
+            Err(e) if timed_out(&e) => Err(self.timeout_error()),
+            Err(e) => Err(e),
+        }
+    }
 }
 
 /// Serves one stream of request lines until its end: one response line per request. Blank
@@ -34,22 +101,34 @@ fn timed_out(e: &std::io::Error) -> bool {
 /// timeout is answered with a last line saying so).
 pub fn serve_stream<R: BufRead, W: Write>(
     service: &Arc<Service>,
+    input: R,
+    output: W,
+) -> std::io::Result<()> {
+    serve_requests(service, input, output, |_| {})
+}
+
+/// [`serve_stream`], calling `read_done` each time a request has been read whole.
+fn serve_requests<R: BufRead, W: Write>(
+    service: &Arc<Service>,
     mut input: R,
     mut output: W,
+    mut read_done: impl FnMut(&mut R),
 ) -> std::io::Result<()> {
     let mut stream = service.stream();
     let max = service.limits().max_line_bytes;
-    let max_raw = service.limits().max_image_bytes;
+    let max_raw = service.image_limits().max_bytes;
     let mut buf = Vec::new();
+    let closed = |output: &mut W, e: &std::io::Error| {
+        let _ = respond(
+            output,
+            &json!({"id": null, "ok": false, "error": format!("{e}: connection closed")}),
+        );
+    };
     loop {
         let line = match protocol::read_line(&mut input, max, &mut buf) {
             Ok(l) => l,
             Err(e) if timed_out(&e) => {
-                let secs = service.limits().idle_timeout;
-                let _ = respond(
-                    &mut output,
-                    &json!({"id": null, "ok": false, "error": format!("idle for {secs} s (service.idle_timeout): connection closed")}),
-                );
+                closed(&mut output, &e);
                 return Ok(());
             }
             Err(e) => return Err(e),
@@ -57,6 +136,7 @@ pub fn serve_stream<R: BufRead, W: Write>(
         let line = match line {
             Line::Eof => return Ok(()),
             Line::TooLong(n) => {
+                read_done(&mut input);
                 let e = protocol::too_long(n, max);
                 respond(
                     &mut output,
@@ -67,11 +147,13 @@ pub fn serve_stream<R: BufRead, W: Write>(
             Line::Bytes(b) => b,
         };
         if line.iter().all(u8::is_ascii_whitespace) {
+            read_done(&mut input);
             continue;
         }
         let req = match protocol::parse(&line) {
             Ok(r) => r,
             Err(b) => {
+                read_done(&mut input);
                 let (id, e) = *b;
                 respond(
                     &mut output,
@@ -81,24 +163,35 @@ pub fn serve_stream<R: BufRead, W: Write>(
             }
         };
         let n = req.trailing_bytes();
-        let raw = if n == 0 {
-            None
-        } else if n > 2 * max_raw {
-            protocol::skip(&mut input, n)?;
-            let e = Error::Limit {
-                what: "raw frame bytes".into(),
-                value: n,
-                limit: max_raw,
-                key: "service.max_image_bytes".into(),
-            };
-            respond(
-                &mut output,
-                &json!({"id": req.id, "ok": false, "error": e.to_string()}),
-            )?;
-            continue;
-        } else {
-            Some(protocol::read_bytes(&mut input, n as usize)?)
+        // Raw bytes that do not fit the frame, or the limit, are refused before they are
+        // read, and skipped: the stream stays in step.
+        let raw = match req.check_raw(max_raw) {
+            Err(e) => {
+                if let Err(io) = protocol::skip(&mut input, n) {
+                    if timed_out(&io) {
+                        closed(&mut output, &io);
+                        return Ok(());
+                    }
+                    return Err(io);
+                }
+                read_done(&mut input);
+                respond(
+                    &mut output,
+                    &json!({"id": req.id, "ok": false, "error": e.to_string()}),
+                )?;
+                continue;
+            }
+            Ok(()) if n == 0 => None,
+            Ok(()) => match protocol::read_bytes(&mut input, n as usize) {
+                Ok(b) => Some(b),
+                Err(e) if timed_out(&e) => {
+                    closed(&mut output, &e);
+                    return Ok(());
+                }
+                Err(e) => return Err(e),
+            },
         };
+        read_done(&mut input);
         let resp = service.handle(req, raw, &mut stream);
         respond(&mut output, &resp)?;
     }
@@ -142,6 +235,8 @@ pub trait Connection: std::io::Read + Write + Send + 'static {
     fn try_clone_box(&self) -> std::io::Result<Box<dyn Write + Send>>;
     /// Sets the read and write timeouts.
     fn timeouts(&self, idle: Duration) -> std::io::Result<()>;
+    /// Sets the read timeout alone.
+    fn read_timeout(&self, t: Duration) -> std::io::Result<()>;
 }
 
 impl Connection for std::net::TcpStream {
@@ -152,6 +247,9 @@ impl Connection for std::net::TcpStream {
         self.set_nodelay(true)?;
         self.set_read_timeout(Some(idle))?;
         self.set_write_timeout(Some(idle))
+    }
+    fn read_timeout(&self, t: Duration) -> std::io::Result<()> {
+        self.set_read_timeout(Some(t))
     }
 }
 
@@ -164,6 +262,9 @@ impl Connection for std::os::unix::net::UnixStream {
         self.set_read_timeout(Some(idle))?;
         self.set_write_timeout(Some(idle))
     }
+    fn read_timeout(&self, t: Duration) -> std::io::Result<()> {
+        self.set_read_timeout(Some(t))
+    }
 }
 
 /// Serves the connections `accept` yields, each on a thread of its own, within the limits;
@@ -171,12 +272,12 @@ impl Connection for std::os::unix::net::UnixStream {
 pub fn serve_connections<C: Connection>(
     service: Arc<Service>,
     mut accept: impl FnMut() -> std::io::Result<C>,
-) -> Result<()> {
+) -> crate::error::Result<()> {
     let slots = Arc::new(Slots {
         open: AtomicUsize::new(0),
         max: service.limits().max_connections as usize,
     });
-    let idle = Duration::from_secs_f64(service.limits().idle_timeout);
+    let (idle, request) = (service.limits().idle(), service.limits().request_deadline());
     loop {
         let mut conn = match accept() {
             Ok(c) => c,
@@ -218,7 +319,18 @@ pub fn serve_connections<C: Connection>(
             .name("vctx-conn".into())
             .spawn(move || {
                 let _slot = slot;
-                if let Err(e) = serve_stream(&svc, BufReader::new(conn), writer) {
+                let timed = Timed {
+                    conn,
+                    idle,
+                    request,
+                    deadline: None,
+                    set: Some(idle),
+                };
+                let done = |r: &mut BufReader<Timed<C>>| {
+                    let pending = !r.buffer().is_empty();
+                    r.get_mut().request_done(pending);
+                };
+                if let Err(e) = serve_requests(&svc, BufReader::new(timed), writer, done) {
                     log::info!("connection closed: {e}");
                 }
             });

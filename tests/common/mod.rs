@@ -1,7 +1,11 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
 use vctx::Plane;
 
 /// Path of a file under tests/data.
@@ -137,4 +141,59 @@ pub fn train_textures(model: &std::path::Path) {
         model.to_str().unwrap(),
     ]);
     assert!(ok, "{err}");
+}
+
+/// Sends lines on stdin (then EOF) and returns the responses and the exit status.
+pub fn serve_stdin(args: &[&str], input: &[u8]) -> (Vec<Value>, bool, String) {
+    let mut child = spawn_serve(args);
+    child.stdin.take().unwrap().write_all(input).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let resp = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}")))
+        .collect();
+    (
+        resp,
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+pub fn trained(name: &str) -> (PathBuf, PathBuf) {
+    let d = tempdir(name);
+    let m = d.join("m.vctx");
+    train_textures(&m);
+    (d, m)
+}
+
+/// The address a `--listen 127.0.0.1:0` service prints.
+pub fn address(child: &mut Child) -> String {
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("listening on") {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "serve ended");
+    }
+    // Keep draining stderr so the service never blocks on it.
+    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    line.trim().rsplit(' ').next().unwrap().to_string()
+}
+
+pub fn ask(conn: &mut std::net::TcpStream, req: &Value) -> Value {
+    writeln!(conn, "{req}").unwrap();
+    let mut r = BufReader::new(conn.try_clone().unwrap());
+    let mut line = String::new();
+    r.read_line(&mut line).unwrap();
+    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{line:?}: {e}"))
+}
+
+pub fn term(child: &mut Child) -> Duration {
+    let t = Instant::now();
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let st = child.wait().unwrap();
+    assert!(st.success(), "{st:?}");
+    t.elapsed()
 }

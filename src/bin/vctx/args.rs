@@ -19,6 +19,38 @@ autocorrelation features and a linear Bayesian classifier that learns on-line. \
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+    #[command(flatten)]
+    pub input: InputFlags,
+}
+
+/// The limits of every image read (`[input]`), from the command line: they win over
+/// `--config`'s.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct InputFlags {
+    /// Most pixels of an image (or bench frame) read, checked before decoding (default:
+    /// `[input] max_pixels` of --config, 4096x4096).
+    #[arg(long, global = true, value_name = "N")]
+    pub max_pixels: Option<u64>,
+    /// Largest image file read, in bytes (default: `[input] max_image_bytes`, 64 MiB).
+    #[arg(long, global = true, value_name = "BYTES")]
+    pub max_image_bytes: Option<u64>,
+    /// Decode truncated images (the missing part comes out gray) instead of refusing them.
+    #[arg(long, global = true)]
+    pub lenient: bool,
+}
+
+impl InputFlags {
+    /// `input` with these overrides.
+    pub fn apply(&self, mut input: vctx::config::InputConfig) -> vctx::config::InputConfig {
+        if let Some(n) = self.max_pixels {
+            input.max_pixels = n;
+        }
+        if let Some(n) = self.max_image_bytes {
+            input.max_image_bytes = n;
+        }
+        input.lenient |= self.lenient;
+        input
+    }
 }
 
 /// Options shared by commands that read a configuration.
@@ -69,9 +101,13 @@ pub enum Command {
         /// Labelled images: a manifest CSV (columns path,label) or a folder DIR/<label>/<images>.
         #[arg(long, value_name = "MANIFEST|DIR")]
         labels: PathBuf,
-        /// The model file, created if missing.
+        /// The model file, created if missing (an existing one is trained further).
         #[arg(long, value_name = "FILE")]
         model: PathBuf,
+        /// Start a new model even when the model file exists (it is replaced once the new one
+        /// is trained).
+        #[arg(long)]
+        new: bool,
         /// Band-shift training: k extra samples per image from bands shifted by 1..k half-octaves
         /// (default: the configuration's classifier.scale_shifts).
         #[arg(long, value_name = "K")]
@@ -88,8 +124,10 @@ pub enum Command {
         /// The model file.
         #[arg(long, value_name = "FILE")]
         model: PathBuf,
-        /// Distance (default: the model's configuration).
-        #[arg(long, value_enum)]
+        /// The distance classes are told apart by (default: the model's classifier.mode).
+        /// (Named --distance, not --mode: one letter from --model, clap offered it for a
+        /// mistyped --model.)
+        #[arg(long = "distance", value_enum, value_name = "MODE")]
         mode: Option<Mode>,
         /// Apply the novelty test: a frame of no known class gets class `unknown`
         /// (adds columns novelty, threshold).
@@ -157,9 +195,14 @@ pub enum Command {
     },
     /// The recognition service: JSON-lines requests on stdin (or a socket), one response each.
     Serve {
-        /// The model file (created when missing; default: the configuration's use_classifier).
+        /// The model file (default: the configuration's use_classifier). It must exist unless
+        /// --create is given.
         #[arg(long, value_name = "FILE")]
         model: Option<PathBuf>,
+        /// Start a new, empty model when the model file does not exist (without it, a missing
+        /// file is an error: a misspelled path must not leave a robot running on nothing).
+        #[arg(long)]
+        create: bool,
         #[command(flatten)]
         config: ConfigArg,
         /// Listen on a Unix socket instead of stdin/stdout.
@@ -181,8 +224,12 @@ pub enum Command {
         #[arg(long, value_name = "N")]
         max_connections: Option<u32>,
         /// Seconds of silence before a connection is closed (default: [service] idle_timeout).
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
         idle_timeout: Option<f64>,
+        /// Seconds a request may take to arrive once its first byte has (default: [service]
+        /// request_timeout).
+        #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
+        request_timeout: Option<f64>,
     },
     /// Send request lines to a running `vctx serve` and print the responses.
     Request {
@@ -384,12 +431,31 @@ pub enum Command {
         #[arg(value_enum)]
         shell: clap_complete::Shell,
     },
-    /// Write man pages (vctx.1 and one per command) into a folder.
+    /// Print a man page on standard output (vctx.1, or one command's), or write them all
+    /// into a folder with -o.
     Man {
-        /// The folder.
-        #[arg(long, short = 'o', value_name = "DIR", default_value = ".")]
-        output: PathBuf,
+        /// Write every page (vctx.1 and vctx-<command>.1) into this folder instead.
+        #[arg(long, short = 'o', value_name = "DIR", conflicts_with = "command")]
+        output: Option<PathBuf>,
+        /// The command whose page is printed (default: vctx.1, the overview).
+        #[arg(value_name = "COMMAND")]
+        command: Option<String>,
     },
+}
+
+/// A timeout in seconds, in the range every duration setting accepts.
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    vctx::config::check_seconds("seconds", v, vctx::config::MIN_IDLE_SECONDS).map_err(|_| {
+        format!(
+            "{s} s: accepted {} to {} seconds (30 days)",
+            vctx::config::MIN_IDLE_SECONDS,
+            vctx::config::MAX_SECONDS
+        )
+    })?;
+    Ok(v)
 }
 
 /// `--views MIN-MAX`: fractions of a photo's width, 0 < MIN <= MAX <= 1.

@@ -43,6 +43,13 @@ fn main() -> ExitCode {
     };
     let _ = log::set_logger(&LOGGER).map(|()| log::set_max_level(level));
     let cli = Cli::parse();
+    let input = cli.input.apply(Default::default());
+    if let Err(e) = input.validate() {
+        eprintln!("vctx: error: {e}");
+        return ExitCode::FAILURE;
+    }
+    let _ = INPUT.set(cli.input.clone());
+    io::set_input_limits(input.limits());
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -52,17 +59,29 @@ fn main() -> ExitCode {
     }
 }
 
-/// The configuration of `--config` (a file, or TOML on stdin for `-`), or the defaults.
+/// The command line's `--max-pixels`, `--max-image-bytes` and `--lenient` over the defaults
+/// (set once in `main`).
+static INPUT: std::sync::OnceLock<args::InputFlags> = std::sync::OnceLock::new();
+
+/// The configuration of `--config` (a file, or TOML on stdin for `-`), or the defaults; its
+/// `[input]` limits (under the command line's overrides) become the limits of every image
+/// the command reads.
 pub fn load_config(path: Option<&Path>) -> Result<Config> {
-    match path {
+    let mut cfg = match path {
         Some(p) if io::is_dash(p) => {
             let text =
                 std::io::read_to_string(std::io::stdin()).map_err(|e| Error::io("<stdin>", e))?;
-            Config::from_toml(&text, "<stdin>")
+            Config::from_toml(&text, "<stdin>")?
         }
-        Some(p) => Config::from_file(p),
-        None => Ok(Config::default()),
+        Some(p) => Config::from_file(p)?,
+        None => Config::default(),
+    };
+    if let Some(flags) = INPUT.get() {
+        cfg.input = flags.apply(cfg.input);
     }
+    cfg.input.validate()?;
+    io::set_input_limits(cfg.input.limits());
+    Ok(cfg)
 }
 
 /// Reports the files a label directory skipped (hidden files, non-images).
@@ -130,17 +149,29 @@ fn run(cli: Cli) -> Result<()> {
             config,
             labels: source,
             model,
+            new,
             scale_shifts,
             strict,
             threads,
         } => {
             let cfg = load_config(config.config.as_deref())?;
-            let mut m = open_or_create(&model, config.config.is_some(), &cfg)?;
+            let mut m = match new {
+                true => Model::new(without_files(cfg.clone())),
+                false => open_or_create(&model, config.config.is_some(), &cfg)?,
+            };
+            let before = m.stats().total();
             if let Some(k) = scale_shifts {
                 m.config.classifier.scale_shifts = k;
                 m.config.validate()?;
             }
             let set = labels(&source, strict)?;
+            if before > 0 {
+                eprintln!(
+                    "vctx: continuing {}: {before} samples already, adding {} images (--new starts over)",
+                    model.display(),
+                    set.items.len()
+                );
+            }
             let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
             let shifts = m.config.classifier.scale_shifts as usize;
             let feats = extract_files(&mut ex, &set.paths(), "train", shifts)?;
@@ -308,6 +339,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Serve {
             model,
+            create,
             config,
             socket,
             listen,
@@ -316,6 +348,7 @@ fn run(cli: Cli) -> Result<()> {
             workers,
             max_connections,
             idle_timeout,
+            request_timeout,
         } => {
             let mut cfg = load_config(config.config.as_deref())?;
             if root.is_some() {
@@ -333,8 +366,11 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(t) = idle_timeout {
                 cfg.service.idle_timeout = t;
             }
+            if let Some(t) = request_timeout {
+                cfg.service.request_timeout = t;
+            }
             cfg.validate()?;
-            serve::run(model, cfg, config.config.is_some(), socket, listen)
+            serve::run(model, create, cfg, config.config.is_some(), socket, listen)
         }
         Command::Request {
             socket,
@@ -519,6 +555,24 @@ fn run(cli: Cli) -> Result<()> {
             }
             // The synthetic frame is mono; a stereo setting would only double the work.
             features.stereo = Stereo::Mono;
+            check_frame_size(&features, width, height, "--width/--height")?;
+            // Every frame of every distinct set is made up front: bound their memory.
+            let frames_held = batch.max(1) * stream.max(1) * distinct;
+            let px = match pixels {
+                vctx::app::bench::Pixel::U8 => 1,
+                vctx::app::bench::Pixel::F64 => 8,
+            };
+            let bytes = (frames_held as u128) * (width * height) as u128 * px;
+            if bytes > BENCH_MEMORY as u128 {
+                return Err(Error::invalid(
+                    "--batch x --stream x --distinct",
+                    format!(
+                        "{frames_held} frames of {width}x{height} ({:.1} GiB)",
+                        bytes as f64 / (1u64 << 30) as f64
+                    ),
+                    format!("at most {} GiB of frames", BENCH_MEMORY >> 30),
+                ));
+            }
             let mut ex = Extractor::new(&features, backend, threads)?;
             if stream > 0 && ex.backend_name() != "gpu" {
                 return Err(Error::invalid(
@@ -556,20 +610,46 @@ fn run(cli: Cli) -> Result<()> {
             clap_complete::generate(shell, &mut Cli::command(), "vctx", &mut std::io::stdout());
             Ok(())
         }
-        Command::Man { output } => {
-            std::fs::create_dir_all(&output).map_err(|e| Error::io(&output, e))?;
+        Command::Man { output, command } => {
             let cmd = Cli::command();
             let mut pages = vec![(PathBuf::from("vctx.1"), cmd.clone())];
             for sub in cmd.get_subcommands() {
                 let name = format!("vctx-{}", sub.get_name());
                 pages.push((PathBuf::from(format!("{name}.1")), sub.clone().name(name)));
             }
-            for (file, page) in &pages {
+            let render = |file: &Path, page: &clap::Command| -> Result<Vec<u8>> {
                 let mut buf = Vec::new();
                 clap_mangen::Man::new(page.clone())
                     .render(&mut buf)
                     .map_err(|e| Error::io(file, e))?;
-                vctx::write_atomic(&output.join(file), &buf)?;
+                Ok(buf)
+            };
+            let Some(output) = output else {
+                let want = match &command {
+                    None => "vctx.1".to_string(),
+                    Some(c) => format!("vctx-{c}.1"),
+                };
+                let Some((file, page)) = pages.iter().find(|(f, _)| f.as_os_str() == want.as_str())
+                else {
+                    let names: Vec<String> = cmd
+                        .get_subcommands()
+                        .map(|c| c.get_name().to_string())
+                        .collect();
+                    return Err(Error::invalid(
+                        "COMMAND",
+                        command.unwrap_or_default(),
+                        format!("one of {}", names.join(", ")),
+                    ));
+                };
+                let buf = render(file, page)?;
+                use std::io::Write;
+                return std::io::stdout()
+                    .write_all(&buf)
+                    .map_err(|e| Error::io("<stdout>", e));
+            };
+            std::fs::create_dir_all(&output).map_err(|e| Error::io(&output, e))?;
+            for (file, page) in &pages {
+                vctx::write_atomic(&output.join(file), &render(file, page)?)?;
             }
             eprintln!(
                 "vctx: wrote {} man pages to {}",
@@ -581,10 +661,36 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// A configuration without its file keys (`[files]`) and service settings: what a model file
-/// may not decide.
+/// Most memory `vctx bench` holds its synthetic frames in.
+const BENCH_MEMORY: u64 = 4 << 30;
+
+/// A synthetic frame size (bench, verify-gpu) must fit the configuration's smallest image and
+/// the pixel limit, as every image read does (`option` names the option in the error).
+fn check_frame_size(
+    features: &vctx::FeatureConfig,
+    width: usize,
+    height: usize,
+    option: &str,
+) -> Result<()> {
+    let (mw, mh) = vctx::FeatureSpec::min_input_size(features);
+    if width < mw || height < mh {
+        return Err(Error::invalid(
+            option,
+            format!("{width}x{height}"),
+            format!(
+                "at least {mw}x{mh}, the smallest frame of this configuration ({})",
+                features.summary()
+            ),
+        ));
+    }
+    io::input_limits().check_pixels("frame", width as u64, height as u64, "--max-pixels")
+}
+
+/// A configuration without its file keys (`[files]`), input limits and service settings:
+/// what a model file may not decide.
 pub fn without_files(mut cfg: Config) -> Config {
     cfg.files = Default::default();
+    cfg.input = Default::default();
     cfg.service = Default::default();
     cfg
 }
@@ -702,6 +808,9 @@ fn verify_gpu(
     let cfg = load_config(config)?;
     let mut features = cfg.features.clone();
     features.stereo = Stereo::Mono;
+    for &(w, h) in sizes {
+        check_frame_size(&features, w, h, "--size")?;
+    }
     if !json {
         println!("image\tsize\tgrid\tpixels\tworst |gpu-cpu|/tolerance\tagree");
     }

@@ -34,6 +34,7 @@ fn save_on_exit(service: &Service, why: &str) -> bool {
 
 pub fn run(
     model: Option<PathBuf>,
+    create: bool,
     cfg: Config,
     config_given: bool,
     socket: Option<PathBuf>,
@@ -49,6 +50,18 @@ pub fn run(
                 "a model path (--model, or use_classifier in the configuration)",
             )
         })?;
+    if !load.exists() {
+        if !create {
+            return Err(Error::Model {
+                path: load,
+                message: "no such model file (a misspelled path?); --create starts a new, empty model there".into(),
+            });
+        }
+        eprintln!(
+            "vctx serve: {} does not exist: starting a new, empty model (saved there on save, at the end of input or on a signal)",
+            load.display()
+        );
+    }
     let m = crate::open_or_create(&load, config_given, &cfg)?;
     let save = cfg.files.save_classifier.clone().unwrap_or(load);
     // The operator's settings; without --config, the model's own classifier, clustering,
@@ -57,6 +70,7 @@ pub fn run(
         true => cfg.clone(),
         false => Config {
             service: cfg.service.clone(),
+            input: cfg.input.clone(),
             ..crate::without_files(m.config.clone())
         },
     };
