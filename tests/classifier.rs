@@ -469,6 +469,9 @@ fn a_format_2_model_file_loads_with_the_same_statistics() {
     let hlen = u64_at(12);
     let mut header: serde_json::Value = serde_json::from_slice(&v3[20..20 + hlen]).unwrap();
     header["has_shift"] = serde_json::json!(true);
+    for c in header["classes"].as_array_mut().unwrap() {
+        c.as_object_mut().unwrap().remove("retained");
+    }
     let mut data: Vec<f64> = r.clone();
     for c in &s.classes {
         let mut about_r = c.clone();

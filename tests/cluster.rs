@@ -311,7 +311,7 @@ fn max_classes_caps_clustering_without_failing() {
         cfg(ClusterBorder::Novelty, 2.0, Update::All),
         vctx::config::NoveltyConfig {
             persist: 2,
-            ..Default::default()
+            ..gaussian()
         },
         0,
     )
@@ -400,7 +400,7 @@ fn novelty_border_founds_one_class_per_persistent_run() {
     let odd: Vec<f64> = s[4].1.iter().map(|v| v + 40.0).collect();
     s[4].1 = odd;
     let c = cfg(ClusterBorder::Novelty, 2.0, Update::All);
-    let mut cl = vctx::Clusterer::new(c, vctx::config::NoveltyConfig::default(), 0).unwrap();
+    let mut cl = vctx::Clusterer::new(c, gaussian(), 0).unwrap();
     let mut out = vec![None; s.len()];
     for (i, (_, x)) in s.iter().enumerate() {
         for d in cl.push(&mut m, i, x.clone(), "s").unwrap() {
@@ -474,7 +474,7 @@ fn along(a: f64) -> Vec<f64> {
 #[test]
 fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
     use vctx::Status::*;
-    let nov = vctx::config::NoveltyConfig::default();
+    let nov = gaussian();
     let mut m = pretrained(1);
     let t = m.novelty_test(&nov).unwrap().clone();
     let t2 = |x: &[f64]| t.statistics(x)[0].1;
@@ -533,7 +533,7 @@ fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
 #[test]
 fn a_class_founded_in_an_unseen_part_of_a_context_merges_into_it() {
     use vctx::Status::*;
-    let nov = vctx::config::NoveltyConfig::default();
+    let nov = gaussian();
     // The camera enters context 0 at a part the teaching never saw (8 sigmas away along
     // feature 2), stays there, then drifts back to where the teaching was.
     let mut xs: Vec<Vec<f64>> = (0..4).map(|i| along(8.0 + 0.1 * i as f64)).collect();
@@ -582,4 +582,14 @@ fn a_class_founded_in_an_unseen_part_of_a_context_merges_into_it() {
     assert!(out.iter().all(|d| d.merged.is_none()));
     assert_eq!(m.class_names().len(), 4);
     assert_eq!(out[0].status, Founded);
+}
+
+/// The novelty settings these tests of the clustering rules use: the Gaussian calibration,
+/// whose threshold follows from the statistics alone (the rules do not depend on how the
+/// threshold is set; tests/novelty.rs checks the held-out calibration).
+fn gaussian() -> vctx::config::NoveltyConfig {
+    vctx::config::NoveltyConfig {
+        calibrate: vctx::config::Calibrate::Gaussian,
+        ..Default::default()
+    }
 }

@@ -419,8 +419,10 @@ fn crafted_models_are_refused_with_a_reason() {
         vctx::Model::from_bytes(&craft(&bytes, |_, _| {}), p).is_ok(),
         "the crafting itself is sound"
     );
-    // Per class (format 3): shift (35), sum (35), packed scatter (630).
-    let d35 = 2 * 35 + 35 * 36 / 2;
+    // Per class (format 3): shift (35), sum (35), packed scatter (630), then its kept
+    // vectors (35 each): class 1 starts after class 0's.
+    let m0 = vctx::Model::load(&m).unwrap();
+    let d35 = 2 * 35 + 35 * 36 / 2 + m0.stats().classes[0].retained.vectors.len();
     type Edit = Box<dyn FnOnce(&mut Value, &mut Vec<f64>)>;
     let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|_, v| v[0] = f64::NAN), "shift value 0"),
@@ -459,6 +461,14 @@ fn crafted_models_are_refused_with_a_reason() {
         (
             Box::new(move |_, v| v[d35 + 3] = f64::INFINITY),
             "shift value 3 is inf",
+        ),
+        (
+            Box::new(move |_, v| v[2 * 35 + 630 + 5] = 1e300),
+            "kept vector value 5 is 1e300 (finite",
+        ),
+        (
+            Box::new(|h, _| h["classes"][0]["retained"]["kept"] = json!(7)),
+            "data length does not match",
         ),
     ];
     for (edit, want) in cases {

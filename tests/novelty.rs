@@ -5,7 +5,7 @@
 
 mod common;
 use common::Rng;
-use vctx::config::{Config, FeatureConfig, NoveltyConfig};
+use vctx::config::{Calibrate, Config, Covariance, FeatureConfig, NoveltyConfig};
 use vctx::Model;
 
 /// A model over `dim` features (3x3 masks of orders `orders`, so the descriptor has `dim`
@@ -95,11 +95,19 @@ fn assert_rate(rate: f64, fa: f64, trials: usize, what: &str) {
     );
 }
 
+/// The Gaussian calibration (the F quantile), whose stated rate these simulations check.
+fn gaussian() -> NoveltyConfig {
+    NoveltyConfig {
+        calibrate: Calibrate::Gaussian,
+        ..NoveltyConfig::default()
+    }
+}
+
 fn exact(fa: f64) -> NoveltyConfig {
     NoveltyConfig {
         false_alarm: fa,
         shrinkage: 0.0,
-        ..NoveltyConfig::default()
+        ..gaussian()
     }
 }
 
@@ -124,7 +132,7 @@ fn shrinkage_and_few_samples_keep_the_rate_at_most_the_stated_one() {
     // The default shrinkage (0.05 of the diagonal).
     let cfg = NoveltyConfig {
         false_alarm: 0.05,
-        ..NoveltyConfig::default()
+        ..gaussian()
     };
     let rate = false_alarms(6, &[40, 30, 50], &cfg, 300, 21);
     assert!(rate <= 0.05 + 0.02, "shrunk: {rate}");
@@ -148,7 +156,7 @@ fn far_samples_are_novel_and_the_statistics_are_reported() {
         m.train("a", &draw(&a, &l, &mut rng), "s").unwrap();
         m.train("b", &draw(&b, &l, &mut rng), "s").unwrap();
     }
-    let cfg = NoveltyConfig::default();
+    let cfg = gaussian();
     let t = m.novelty_test(&cfg).unwrap();
     assert_eq!((t.dims, t.dof), (6, 78.0));
     // ν₀ = α₀ ν / (1 − α₀) for α₀ = 0.05, ν = 78.
@@ -158,10 +166,10 @@ fn far_samples_are_novel_and_the_statistics_are_reported() {
         t.prior_dof
     );
     let near = draw(&b, &l, &mut rng);
-    let v = m.novelty(&near, None, "near").unwrap();
+    let v = m.novelty(&near, Some(&cfg), "near").unwrap();
     assert!(!v.novel && v.nearest == 1, "{v:?}");
     let far = vec![-300.0; d];
-    let v = m.novelty(&far, None, "far").unwrap();
+    let v = m.novelty(&far, Some(&cfg), "far").unwrap();
     assert!(v.novel && v.statistic > v.threshold, "{v:?}");
     // A stricter rate gives a higher threshold.
     let strict = m
@@ -207,7 +215,7 @@ fn the_threshold_is_the_f_quantile_scipy_gives() {
     let t = m
         .novelty_test(&NoveltyConfig {
             false_alarm: 0.01,
-            ..NoveltyConfig::default()
+            ..gaussian()
         })
         .unwrap();
     let want = 23.81378906013525;
@@ -274,6 +282,18 @@ fn every_novelty_setting_is_checked() {
             hold: f64::NAN,
             ..ok.clone()
         },
+        NoveltyConfig {
+            blocks: 1,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            margin: 0.0,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            retain: 100_000,
+            ..ok.clone()
+        },
     ];
     let keys = [
         "false_alarm",
@@ -282,13 +302,194 @@ fn every_novelty_setting_is_checked() {
         "shrinkage",
         "hold",
         "hold",
+        "blocks",
+        "margin",
+        "retain",
     ];
     for (c, key) in bad.iter().zip(keys) {
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains(&format!("novelty.{key}")), "{e}");
     }
+    // A per-class covariance has no F quantile: with the Gaussian calibration it says so.
+    let e = NoveltyConfig {
+        covariance: Covariance::Class,
+        ..gaussian()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("not supported") && e.contains("blocks"), "{e}");
     // From TOML: the keys and their defaults.
     let c: Config = toml::from_str("[novelty]\nhold = 1.0\nmerge = false\n").unwrap();
     assert_eq!((c.novelty.hold, c.novelty.merge), (1.0, false));
     assert_eq!((ok.hold, ok.merge), (2.0, true));
+}
+
+/// The held-out calibration, computed independently: for each class and each of its blocks, a
+/// model trained afresh without the block's frames (the other classes whole) scores the block's
+/// frames with the Gaussian test's statistic; τ is the largest score times the margin.
+#[test]
+fn the_blocks_threshold_is_the_largest_held_out_score() {
+    let mut rng = Rng(61);
+    let d = 6;
+    let l = mixing(d, &mut rng);
+    let means = [vec![0.0; d], vec![60.0; d]];
+    let counts = [23usize, 11];
+    let mut frames: Vec<Vec<Vec<f64>>> = Vec::new();
+    let mut m = model(d);
+    for (k, (mu, &n)) in means.iter().zip(&counts).enumerate() {
+        let c = Class { mean: mu.clone() };
+        let fs: Vec<Vec<f64>> = (0..n).map(|_| draw(&c, &l, &mut rng)).collect();
+        for f in &fs {
+            m.train(&format!("c{k}"), f, "s").unwrap();
+        }
+        frames.push(fs);
+    }
+    let cfg = NoveltyConfig {
+        margin: 1.5,
+        blocks: 5,
+        ..NoveltyConfig::default()
+    };
+    let t = m.novelty_test(&cfg).unwrap().clone();
+    let mut max = f64::NEG_INFINITY;
+    let mut scored = 0;
+    for (k, fs) in frames.iter().enumerate() {
+        let n = fs.len();
+        // Five blocks of nearly equal length, in order: i n / 5 .. (i + 1) n / 5.
+        for b in 0..5 {
+            let r = b * n / 5..(b + 1) * n / 5;
+            let mut held = model(d);
+            for (j, other) in frames.iter().enumerate() {
+                for (i, f) in other.iter().enumerate() {
+                    if j != k || !r.contains(&i) {
+                        held.train(&format!("c{j}"), f, "s").unwrap();
+                    }
+                }
+            }
+            let ht = held.novelty_test(&gaussian()).unwrap();
+            for f in &fs[r.clone()] {
+                max = max.max(ht.test(f).statistic);
+                scored += 1;
+            }
+        }
+    }
+    assert_eq!(scored, 34);
+    let want = 1.5 * max;
+    assert!(
+        (t.threshold - want).abs() <= 1e-9 * want,
+        "{} vs {want}",
+        t.threshold
+    );
+    assert!(matches!(
+        t.calibration,
+        vctx::classify::novelty::Calibration::Blocks {
+            scores: 34,
+            classes: 2,
+            ..
+        }
+    ));
+}
+
+/// A drifting stream: each class is seen along a camera's walk, a slowly wandering offset
+/// (an Ornstein-Uhlenbeck walk, correlated over ~50 frames) plus noise, so consecutive frames
+/// are alike and its first frames underestimate its spread. The Gaussian quantile calls many
+/// later frames novel; the held-out blocks accept them and still reject another context.
+#[test]
+fn held_out_blocks_accept_a_drifting_class_and_reject_an_unseen_one() {
+    let d = 6;
+    let walk = |mean: &[f64], frames: usize, seed: u64| -> Vec<Vec<f64>> {
+        let mut rng = Rng(seed);
+        let mut pos = vec![0.0; d];
+        (0..frames)
+            .map(|_| {
+                for p in pos.iter_mut() {
+                    *p = 0.98 * *p + rng.normal();
+                }
+                mean.iter()
+                    .zip(&pos)
+                    .map(|(m, p)| m + p + 0.3 * rng.normal())
+                    .collect()
+            })
+            .collect()
+    };
+    let means = [vec![0.0; d], vec![40.0; d], vec![-40.0; d]];
+    let walks: Vec<Vec<Vec<f64>>> = means
+        .iter()
+        .enumerate()
+        .map(|(k, mu)| walk(mu, 300, 70 + k as u64))
+        .collect();
+    // Taught: the first 150 frames of the first two classes' walks; tested: their rest, and
+    // the third class's whole walk.
+    let mut m = model(d);
+    for (k, w) in walks[..2].iter().enumerate() {
+        for x in &w[..150] {
+            m.train(&format!("c{k}"), x, "s").unwrap();
+        }
+    }
+    let mut rates = |cfg: &NoveltyConfig| -> (f64, f64) {
+        let known = walks[..2]
+            .iter()
+            .flat_map(|w| &w[150..])
+            .filter(|x| !m.novelty(x, Some(cfg), "later").unwrap().novel)
+            .count();
+        let unseen = walks[2]
+            .iter()
+            .filter(|x| m.novelty(x, Some(cfg), "unseen").unwrap().novel)
+            .count();
+        (known as f64 / 300.0, unseen as f64 / 300.0)
+    };
+    let (g_known, _) = rates(&gaussian());
+    let (b_known, b_unseen) = rates(&NoveltyConfig::default());
+    let class = NoveltyConfig {
+        covariance: Covariance::Class,
+        ..NoveltyConfig::default()
+    };
+    let (c_known, c_unseen) = rates(&class);
+    // Measured: gaussian 0.58, blocks 0.94, class 1.0 of the later frames; every unseen one
+    // rejected.
+    assert!(g_known < 0.7, "gaussian accepts {g_known}");
+    assert!(b_known > 0.9, "blocks accept {b_known}");
+    assert_eq!(b_unseen, 1.0);
+    assert!(
+        c_known > 0.9 && c_unseen == 1.0,
+        "class: {c_known} {c_unseen}"
+    );
+}
+
+/// The vectors kept for calibration: at most the cap, oldest first, evenly spread over the
+/// class's history; in the model file; after a merge, both sides' in order.
+#[test]
+fn kept_vectors_are_bounded_evenly_spread_and_saved() {
+    let mut cfg = Config::default();
+    cfg.features.orders = vec![0];
+    cfg.novelty.retain = 8;
+    let mut m = Model::new(cfg);
+    for i in 0..20 {
+        m.train("a", &[i as f64], "s").unwrap();
+    }
+    let r = &m.stats().classes[0].retained;
+    assert_eq!(r.vectors, vec![0.0, 4.0, 8.0, 12.0, 16.0]);
+    assert_eq!((r.kept, r.stride), (5, 4));
+    // The next kept is 20 (a multiple of the stride): 21 more samples add 20, 24, ... 40.
+    for i in 20..41 {
+        m.train("a", &[i as f64], "s").unwrap();
+    }
+    let r = &m.stats().classes[0].retained;
+    assert!(
+        r.kept <= 8 && r.vectors.windows(2).all(|w| w[0] < w[1]),
+        "{r:?}"
+    );
+    assert_eq!(r.vectors.first(), Some(&0.0));
+    let back = Model::from_bytes(&m.to_bytes(), std::path::Path::new("k.vctx")).unwrap();
+    assert_eq!(back.stats(), m.stats());
+    // A merge appends the other side's vectors, then thins to the cap.
+    let mut other = Model::new(m.config.clone());
+    for i in 100..103 {
+        other.train("a", &[i as f64], "s").unwrap();
+    }
+    let mut merged = m.clone();
+    merged.merge(&other).unwrap();
+    let r = &merged.stats().classes[0].retained;
+    assert!(r.kept <= 8, "{r:?}");
+    assert!(r.vectors.windows(2).all(|w| w[0] < w[1]), "{r:?}");
 }

@@ -187,6 +187,41 @@ pub fn extract_files(
     what: &str,
     shifts: usize,
 ) -> Result<Vec<Vec<Vec<f64>>>> {
+    Ok(extract_flagged(ex, paths, what, shifts)?.0)
+}
+
+/// Training samples of labelled images: [`extract_flagged`], without the degenerate images
+/// (constant frames: their features say nothing about a class, and a class trained on one
+/// gets a point far from every real frame), which a warning counts. Returns the images kept,
+/// with their samples.
+pub fn training_samples<'a>(
+    ex: &mut Extractor,
+    items: &'a [(PathBuf, String)],
+    what: &str,
+    shifts: usize,
+) -> Result<Vec<(&'a (PathBuf, String), Vec<Vec<f64>>)>> {
+    let paths: Vec<PathBuf> = items.iter().map(|(p, _)| p.clone()).collect();
+    let (samples, degenerate) = extract_flagged(ex, &paths, what, shifts)?;
+    let skipped = degenerate.iter().filter(|&&d| d).count();
+    if skipped > 0 {
+        log::warn!("{skipped} degenerate images are not trained");
+    }
+    Ok(items
+        .iter()
+        .zip(samples)
+        .zip(degenerate)
+        .filter(|(_, d)| !d)
+        .map(|(pair, _)| pair)
+        .collect())
+}
+
+/// [`extract_files`], with per image whether it was degenerate (a band without contrast).
+pub fn extract_flagged(
+    ex: &mut Extractor,
+    paths: &[PathBuf],
+    what: &str,
+    shifts: usize,
+) -> Result<(Vec<Vec<Vec<f64>>>, Vec<bool>)> {
     if ex.config().stereo != Stereo::Mono {
         return Err(Error::invalid(
             "features.stereo",
@@ -195,6 +230,7 @@ pub fn extract_files(
         ));
     }
     let mut out = Vec::with_capacity(paths.len());
+    let mut flags = Vec::with_capacity(paths.len());
     let mut degenerate: Vec<&Path> = Vec::new();
     let bar = progress(what, paths.len());
     for chunk in paths.chunks(32) {
@@ -207,6 +243,7 @@ pub fn extract_files(
             if ex.degenerate() {
                 degenerate.push(p);
             }
+            flags.push(ex.degenerate());
             out.push(v);
         }
         bar.inc(chunk.len() as u64);
@@ -220,7 +257,7 @@ pub fn extract_files(
             first.display()
         );
     }
-    Ok(out)
+    Ok((out, flags))
 }
 
 /// [`extract_files`] with one sample per image.

@@ -596,6 +596,8 @@ mod tests {
         cfg.features.intensity = crate::config::Intensity::Rms;
         cfg.classifier.power = 0.5;
         cfg.novelty.false_alarm = 1e-4;
+        // The rules under the Gaussian calibration, whose threshold the statistics fix.
+        cfg.novelty.calibrate = crate::config::Calibrate::Gaussian;
         let set = Settings {
             views: (0.8, 1.0),
             ..Settings::default()

@@ -52,7 +52,14 @@ pub struct Model {
     pub(super) lda: Option<Lda>,
     /// The novelty test, and the settings it was derived with (recomputed likewise).
     pub(super) novelty: Option<(NoveltyConfig, NoveltyTest)>,
+    /// The last held-out calibration: its settings, test, and the samples and classes it saw.
+    pub(super) calibrated: Option<(NoveltyConfig, NoveltyTest, u64, usize)>,
 }
+
+/// A held-out calibration (SPEC §5.1) is redone when the model has grown by this many samples
+/// or by a tenth, whichever is more, since the last one, or when its classes changed; in
+/// between a stream's test is refitted (one fit) with the last threshold.
+pub const RECALIBRATE_SAMPLES: u64 = 32;
 
 impl Model {
     /// An empty model for a configuration.
@@ -63,6 +70,7 @@ impl Model {
             stats: Stats::new(dim),
             lda: None,
             novelty: None,
+            calibrated: None,
         }
     }
 
@@ -123,7 +131,8 @@ impl Model {
     /// stays loadable.
     pub(super) fn train_into(&mut self, k: usize, x: &[f64], source: &str) -> Result<()> {
         let before = self.stats.classes[k].clone();
-        self.stats.train(k, x, source)?;
+        let retain = self.config.novelty.retain as usize;
+        self.stats.train(k, x, source, retain)?;
         if let Err(why) = check_class(self.stats.dim(), &self.stats.classes[k]) {
             self.stats.classes[k] = before;
             return Err(Error::NonFinite {
@@ -195,7 +204,8 @@ impl Model {
                 other.config.features.summary()
             )));
         }
-        self.update_checked(|stats| stats.merge(&other.stats))
+        let retain = self.config.novelty.retain as usize;
+        self.update_checked(|stats| stats.merge(&other.stats, retain))
     }
 
     /// Merges the newest class into the older class `into` (on-line clustering found them
@@ -207,9 +217,10 @@ impl Model {
                 "cannot merge the newest class into class {into}: not an older class of the {n}"
             )));
         }
+        let retain = self.config.novelty.retain as usize;
         self.update_checked(|stats| {
             if let Some(c) = stats.classes.pop() {
-                stats.classes[into].absorb(&c);
+                stats.classes[into].absorb(&c, retain);
             }
             Ok(())
         })
@@ -225,7 +236,28 @@ impl Model {
     /// settings differ from the last call's).
     pub fn novelty_test(&mut self, cfg: &NoveltyConfig) -> Result<&NoveltyTest> {
         if self.novelty.as_ref().is_none_or(|(c, _)| c != cfg) {
-            let t = NoveltyTest::fit(&self.stats, &self.config.classifier, cfg)?;
+            let total = self.stats.total();
+            let classes = self.stats.classes.iter().filter(|c| c.count > 0).count();
+            // The last held-out calibration serves while the model has not grown much.
+            let reuse = self.calibrated.as_ref().filter(|(c, _, at, m)| {
+                c == cfg
+                    && *m == classes
+                    && total >= *at
+                    && total - at < RECALIBRATE_SAMPLES.max(at / 10)
+            });
+            let t = match reuse {
+                Some((_, prev, _, _)) => NoveltyTest::refit_keeping_threshold(
+                    &self.stats,
+                    &self.config.classifier,
+                    cfg,
+                    prev,
+                )?,
+                None => {
+                    let t = NoveltyTest::fit(&self.stats, &self.config.classifier, cfg)?;
+                    self.calibrated = Some((cfg.clone(), t.clone(), total, classes));
+                    t
+                }
+            };
             self.novelty = Some((cfg.clone(), t));
         }
         Ok(&self.novelty.as_ref().expect("just derived").1)
@@ -292,7 +324,8 @@ impl Model {
                 0 => &zero,
                 _ => &c.shift,
             };
-            for v in shift.iter().chain(&c.sum).chain(&c.scatter) {
+            let kept = &c.retained.vectors;
+            for v in shift.iter().chain(&c.sum).chain(&c.scatter).chain(kept) {
                 data.extend_from_slice(&v.to_le_bytes());
             }
         }
@@ -381,7 +414,8 @@ impl Model {
             ));
         }
         let packed = d * (d + 1) / 2;
-        // Version 3: a shift per class; 1 and 2: one shift (when set) before the classes.
+        // Version 3: per class a shift, the sums and the kept vectors; 1 and 2: one shift
+        // (when set) before the classes, no vectors.
         let (global, per) = match version {
             3 => (0, 2 * d + packed),
             _ => (
@@ -393,9 +427,28 @@ impl Model {
                 d + packed,
             ),
         };
+        let cap = header.config.novelty.retain as u64;
+        let mut kept_values: u64 = 0;
+        for c in &header.classes {
+            let r = &c.retained;
+            if version < 3 && r != &Default::default() {
+                return Err(bad("kept vectors in a model of format 1 or 2".into()));
+            }
+            if r.kept > cap.max(1) || r.stride > (1 << 62) {
+                return Err(bad(format!(
+                    "class {:?} keeps {} vectors (stride {}), beyond novelty.retain = {cap}",
+                    c.name.chars().take(40).collect::<String>(),
+                    r.kept,
+                    r.stride
+                )));
+            }
+            kept_values += r.kept * d as u64;
+        }
+        let expected = (global as u64 + header.classes.len() as u64 * per as u64)
+            .checked_add(kept_values)
+            .and_then(|v| v.checked_mul(8));
         let classes_need_shift = version < 3 && !header.classes.is_empty();
-        if dlen != (global + header.classes.len() * per) * 8 || (classes_need_shift && global == 0)
-        {
+        if expected != Some(dlen as u64) || (classes_need_shift && global == 0) {
             return Err(bad("data length does not match the classes".into()));
         }
         let mut vals = bytes[dstart..end]
@@ -410,6 +463,7 @@ impl Model {
             };
             c.sum = vals.by_ref().take(d).collect();
             c.scatter = vals.by_ref().take(packed).collect();
+            c.retained.vectors = vals.by_ref().take(c.retained.kept as usize * d).collect();
             if c.count == 0 {
                 if c.shift.iter().any(|&v| v != 0.0) {
                     return Err(bad(format!(
@@ -427,6 +481,7 @@ impl Model {
             stats,
             lda: None,
             novelty: None,
+            calibrated: None,
         })
     }
 
@@ -517,6 +572,22 @@ fn check_class(d: usize, c: &ClassStats) -> std::result::Result<(), String> {
     }
     if let Some(i) = c.sum.iter().chain(&c.scatter).position(|v| !v.is_finite()) {
         return Err(format!("class {shown:?}: statistic {i} is not finite"));
+    }
+    let kept = &c.retained.vectors;
+    if kept.len() != c.retained.kept as usize * d || c.retained.kept > c.count {
+        return Err(format!(
+            "class {shown:?}: {} kept vectors of {} samples",
+            c.retained.kept, c.count
+        ));
+    }
+    if let Some(i) = kept
+        .iter()
+        .position(|v| !(v.is_finite() && v.abs() <= super::stats::MAX_FEATURE))
+    {
+        return Err(format!(
+            "class {shown:?}: kept vector value {i} is {:e} (finite, within ±1e100)",
+            kept[i]
+        ));
     }
     let n = c.count as f64;
     if c.count == 0 {

@@ -56,6 +56,9 @@ pub enum Status {
     /// Would have founded a class but the model has `max_classes`: assigned to the nearest
     /// class, not trained.
     Capped,
+    /// A frame without contrast (a black frame, a covered lens): reported with its nearest
+    /// class, never trained, and no part of a run (it neither extends nor ends one).
+    Degenerate,
 }
 
 impl Status {
@@ -70,6 +73,7 @@ impl Status {
             Status::Held => "held",
             Status::Merged => "merged",
             Status::Capped => "capped",
+            Status::Degenerate => "degenerate",
         }
     }
 }
@@ -188,6 +192,33 @@ impl<Id: Clone> Clusterer<Id> {
         self.run.len()
     }
 
+    /// Decides a degenerate frame (its extractor said a band had no contrast): its nearest
+    /// class, [`Status::Degenerate`], nothing trained and the stream's state untouched (a
+    /// black frame says nothing about a context, and training it would put a point far from
+    /// every real frame into a class).
+    pub fn degenerate(
+        &mut self,
+        model: &mut Model,
+        id: Id,
+        x: &[f64],
+        source: &str,
+    ) -> Result<Decided<Id>> {
+        let distances = model.cluster_distances(x, source)?;
+        let class = nearest(&distances);
+        Ok(Decided {
+            id,
+            class,
+            status: Status::Degenerate,
+            new: false,
+            trained: false,
+            distance: class.map_or(f64::INFINITY, |k| distances[k]),
+            distances,
+            border: None,
+            novelty: None,
+            merged: None,
+        })
+    }
+
     /// Decides one frame: returns its decision and those of earlier frames it resolved (a
     /// novelty run founding a class or ending), in stream order, this frame's last.
     pub fn push(
@@ -272,7 +303,9 @@ impl<Id: Clone> Clusterer<Id> {
             Ok(t) => {
                 let st = t.statistics(&x);
                 let v = t.verdict(&st);
-                let continuous = last.as_ref().is_some_and(|l| t.pair(&x, l) <= t.threshold);
+                let continuous = last
+                    .as_ref()
+                    .is_some_and(|l| t.pair(&x, l) <= t.pair_threshold);
                 if !continuous {
                     self.stretch = None;
                 }

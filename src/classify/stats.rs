@@ -14,6 +14,75 @@ pub fn packed_index(d: usize, i: usize, j: usize) -> usize {
     i * (2 * d - i + 1) / 2 + (j - i)
 }
 
+/// A class's training vectors kept for calibration (SPEC §5.1): at most a cap, in time order,
+/// spread evenly over the class's history. Every `stride`-th sample is kept; when the cap is
+/// reached, every second vector kept is dropped and the stride doubles, so the vectors kept
+/// always sample the whole history at one spacing (a merge appends the other side's vectors
+/// after these, then thins the same way).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Retained {
+    /// The vectors, flat: `len() / D` of them, oldest first.
+    #[serde(skip)]
+    pub vectors: Vec<f64>,
+    /// One sample in `stride` is kept.
+    pub stride: u64,
+    /// Samples offered (the next is kept when this is a multiple of `stride`).
+    pub seen: u64,
+    /// How many vectors are stored (the header's copy of `vectors.len() / D`).
+    pub kept: u64,
+}
+
+impl Retained {
+    /// The vectors kept, each D values.
+    pub fn iter(&self, dim: usize) -> std::slice::ChunksExact<'_, f64> {
+        self.vectors.chunks_exact(dim.max(1))
+    }
+
+    /// Offers one sample under `cap` (0: keep none).
+    fn offer(&mut self, x: &[f64], cap: usize) {
+        if cap == 0 {
+            return;
+        }
+        let stride = self.stride.max(1);
+        if self.seen.is_multiple_of(stride) {
+            self.vectors.extend_from_slice(x);
+            self.kept += 1;
+        }
+        self.seen += 1;
+        self.stride = stride;
+        self.thin(x.len(), cap);
+    }
+
+    /// Appends another class's vectors (after these), then thins to `cap`.
+    fn append(&mut self, other: &Retained, dim: usize, cap: usize) {
+        if cap == 0 {
+            return;
+        }
+        self.vectors.extend_from_slice(&other.vectors);
+        self.kept += other.kept;
+        self.seen += other.seen;
+        self.stride = self.stride.max(other.stride).max(1);
+        self.thin(dim, cap);
+    }
+
+    /// While more than `cap` are kept: keep every second one (the oldest first), double the
+    /// stride.
+    fn thin(&mut self, dim: usize, cap: usize) {
+        while self.kept as usize > cap && dim > 0 {
+            let kept: Vec<f64> = self
+                .vectors
+                .chunks_exact(dim)
+                .step_by(2)
+                .flatten()
+                .copied()
+                .collect();
+            self.vectors = kept;
+            self.kept = (self.vectors.len() / dim) as u64;
+            self.stride = self.stride.max(1) * 2;
+        }
+    }
+}
+
 /// One class's statistics.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClassStats {
@@ -23,6 +92,9 @@ pub struct ClassStats {
     pub count: u64,
     /// Created by on-line clustering rather than explicit training (SPEC §5 `update = "new"`).
     pub clustered: bool,
+    /// Training vectors kept for the novelty test's calibration.
+    #[serde(default)]
+    pub retained: Retained,
     /// The class's shift c_k: its first sample (empty while the class has none). A shift per
     /// class keeps every class's scatter about a point among its own samples, so its rounding
     /// is relative to its own spread even when classes lie far apart (SPEC §4.1).
@@ -43,6 +115,7 @@ impl ClassStats {
             name: name.to_string(),
             count: 0,
             clustered,
+            retained: Retained::default(),
             shift: Vec::new(),
             sum: vec![0.0; dim],
             scatter: vec![0.0; dim * (dim + 1) / 2],
@@ -64,8 +137,10 @@ impl ClassStats {
             .collect()
     }
 
-    /// Adds one sample (finite, D values; the caller checks).
-    fn add(&mut self, x: &[f64]) {
+    /// Adds one sample (finite, D values; the caller checks), keeping it for calibration
+    /// under `retain` ([`Retained`]).
+    fn add(&mut self, x: &[f64], retain: usize) {
+        self.retained.offer(x, retain);
         if self.count == 0 {
             self.shift = x.to_vec();
         }
@@ -111,9 +186,12 @@ impl ClassStats {
 
     /// Adds another class's samples: counts, sums and scatters add, the other's first
     /// re-expressed about this class's shift (both are samples of one class, so the move is
-    /// short and loses nothing). The class stays `clustered` only if both were.
-    pub fn absorb(&mut self, other: &ClassStats) {
+    /// short and loses nothing); its kept vectors follow this class's (thinned to `retain`).
+    /// The class stays `clustered` only if both were.
+    pub fn absorb(&mut self, other: &ClassStats, retain: usize) {
         self.clustered &= other.clustered;
+        let dim = self.dim();
+        self.retained.append(&other.retained, dim, retain);
         if other.count == 0 {
             return;
         }
@@ -202,15 +280,17 @@ impl Stats {
         }
     }
 
-    /// Adds one sample to class `class`. A sample with NaN or ±inf is an error naming `source`.
-    pub fn train(&mut self, class: usize, x: &[f64], source: &str) -> Result<()> {
+    /// Adds one sample to class `class`, kept for calibration under `retain` ([`Retained`]).
+    /// A sample with NaN or ±inf is an error naming `source`.
+    pub fn train(&mut self, class: usize, x: &[f64], source: &str, retain: usize) -> Result<()> {
         check_sample(x, self.dim, source)?;
-        self.classes[class].add(x);
+        self.classes[class].add(x, retain);
         Ok(())
     }
 
-    /// Adds another state's statistics (classes matched by name, new names appended).
-    pub fn merge(&mut self, other: &Stats) -> Result<()> {
+    /// Adds another state's statistics (classes matched by name, new names appended; kept
+    /// vectors under `retain`).
+    pub fn merge(&mut self, other: &Stats, retain: usize) -> Result<()> {
         if other.dim != self.dim {
             return Err(Error::invalid(
                 "merged model dimension",
@@ -220,7 +300,7 @@ impl Stats {
         }
         for oc in &other.classes {
             let i = self.class_or_new(&oc.name, oc.clustered);
-            self.classes[i].absorb(oc);
+            self.classes[i].absorb(oc, retain);
         }
         Ok(())
     }

@@ -33,7 +33,12 @@
 //! update = "all"          # all | new
 //!
 //! [novelty]       # SPEC §5.1: the novelty test of classify --reject and border = "novelty"
-//! false_alarm = 0.01      # 0 < rate < 1: known-class samples called novel
+//! calibrate = "blocks"    # blocks (held-out stretches of each class) | gaussian (F quantile)
+//! blocks = 5              # 2..100 held-out blocks per class
+//! margin = 1.0            # threshold = margin x the largest held-out score
+//! covariance = "pooled"   # pooled | class (each class's own, shrunk toward the pooled)
+//! retain = 256            # training vectors kept per class for calibration (0..65536)
+//! false_alarm = 0.01      # 0 < rate < 1: known-class samples called novel (gaussian)
 //! persist = 3             # consecutive novel frames that found a class
 //! shrinkage = 0.05        # alpha of the covariance the test uses
 //! hold = 2.0              # a continuous stream stays in its class up to hold x threshold
@@ -521,10 +526,40 @@ impl Default for ClusterConfig {
     }
 }
 
+string_enum!(
+    /// How the novelty test's threshold is set (SPEC §5.1).
+    Calibrate {
+        /// Held-out blocks: each class's training frames, in time order, cut into blocks; each
+        /// block scored by the test fitted without it; the threshold is the largest score
+        /// times `margin` (right for camera streams, whose later frames drift).
+        Blocks = "blocks",
+        /// The F quantile of the configured false-alarm rate (exact for Gaussian classes).
+        Gaussian = "gaussian",
+    } default Blocks);
+string_enum!(
+    /// The covariance the novelty statistic measures with (SPEC §5.1).
+    Covariance {
+        /// The pooled within-class covariance, shrunk toward its diagonal.
+        Pooled = "pooled",
+        /// Each class's own covariance, shrunk toward the pooled one (Ledoit-Wolf).
+        Class = "class",
+    } default Pooled);
+
 /// The novelty test (SPEC §5.1; its contract is in `docs/NOVELTY.md`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NoveltyConfig {
+    /// How the threshold is set: held-out `blocks` (default) or the `gaussian` quantile.
+    pub calibrate: Calibrate,
+    /// Blocks per class of the held-out calibration (2 to 100).
+    pub blocks: u32,
+    /// Factor on the largest held-out score (> 0).
+    pub margin: f64,
+    /// The covariance of the statistic: `pooled` (default) or per `class`.
+    pub covariance: Covariance,
+    /// Training vectors kept per class for calibration (0: none; then the test is calibrated
+    /// `gaussian`). Set when a model is trained: it bounds the model file.
+    pub retain: u32,
     /// The rate at which samples of a known class are called novel, 0 < rate < 1.
     pub false_alarm: f64,
     /// Consecutive novel frames before clustering founds a class (`border = "novelty"`).
@@ -542,6 +577,11 @@ pub struct NoveltyConfig {
 impl Default for NoveltyConfig {
     fn default() -> Self {
         NoveltyConfig {
+            calibrate: Calibrate::Blocks,
+            blocks: 5,
+            margin: 1.0,
+            covariance: Covariance::Pooled,
+            retain: 256,
             false_alarm: 0.01,
             persist: 3,
             shrinkage: 0.05,
@@ -581,6 +621,34 @@ impl NoveltyConfig {
                 self.hold,
                 "a factor 1 <= hold <= 1e6 of the threshold (1: off)",
             ));
+        }
+        if !(2..=100).contains(&self.blocks) {
+            return Err(Error::invalid(
+                "novelty.blocks",
+                self.blocks,
+                "2 to 100 blocks per class",
+            ));
+        }
+        if !(self.margin.is_finite() && self.margin > 0.0 && self.margin <= 1e6) {
+            return Err(Error::invalid(
+                "novelty.margin",
+                self.margin,
+                "a factor 0 < margin <= 1e6 of the largest held-out score",
+            ));
+        }
+        if self.retain > 65536 {
+            return Err(Error::invalid(
+                "novelty.retain",
+                self.retain,
+                "0 to 65536 vectors per class",
+            ));
+        }
+        if self.covariance == Covariance::Class && self.calibrate == Calibrate::Gaussian {
+            return Err(Error::Unsupported {
+                what: "novelty.covariance = \"class\" with calibrate = \"gaussian\"".into(),
+                why: "per-class covariances have no F quantile here: use calibrate = \"blocks\""
+                    .into(),
+            });
         }
         Ok(())
     }

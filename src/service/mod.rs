@@ -331,7 +331,7 @@ impl Service {
                 let (name, samples, degenerate) = self.features(&req, raw)?;
                 let mut s = self.state();
                 s.requests += 1;
-                let mut out = self.step(&mut s, &req, &name, samples, stream)?;
+                let mut out = self.step(&mut s, &req, &name, samples, degenerate, stream)?;
                 if degenerate {
                     out["degenerate"] = Value::Bool(true);
                 }
@@ -381,6 +381,7 @@ impl Service {
         req: &Request,
         name: &str,
         samples: Vec<Vec<f64>>,
+        degenerate: bool,
         stream: &mut Stream,
     ) -> Result<Value> {
         let one = |samples: &[Vec<f64>]| -> Result<Vec<f64>> {
@@ -441,10 +442,19 @@ impl Service {
             }
             "cluster" => {
                 let x = one(&samples)?;
-                let decided =
-                    stream
-                        .clusterer
-                        .push(&mut s.model, req.id.clone(), x.clone(), name)?;
+                // A frame without contrast is answered, never trained nor part of a run.
+                let decided = match degenerate {
+                    true => {
+                        vec![stream
+                            .clusterer
+                            .degenerate(&mut s.model, req.id.clone(), &x, name)?]
+                    }
+                    false => {
+                        stream
+                            .clusterer
+                            .push(&mut s.model, req.id.clone(), x.clone(), name)?
+                    }
+                };
                 let (this, earlier) = decided.split_last().expect("a decision per frame");
                 s.dirty |= decided.iter().any(|d| d.trained || d.merged.is_some());
                 let names = s.model.class_names();
@@ -488,6 +498,13 @@ impl Service {
                 Ok(out)
             }
             _ => {
+                if degenerate {
+                    return Err(Error::invalid(
+                        "frame",
+                        "degenerate (a band without contrast, e.g. a black frame)",
+                        "a frame with contrast for training: a constant frame says nothing about a class",
+                    ));
+                }
                 let new = req.mode == "train_new";
                 // A stereo pair trains two samples: both or neither (an answer of ok: false
                 // means nothing changed).

@@ -124,6 +124,11 @@ pub enum Command {
         /// The model file.
         #[arg(long, value_name = "FILE")]
         model: PathBuf,
+        /// A configuration whose [novelty], [stabilize] and [input] sections replace the
+        /// model's for this run (try a calibration without retraining); its [features] and
+        /// [classifier] do not apply (the model's training fixed them).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         /// The distance classes are told apart by (default: the model's classifier.mode).
         /// (Named --distance, not --mode: one letter from --model, clap offered it for a
         /// mistyped --model.)
@@ -164,8 +169,10 @@ pub enum Command {
         /// The model file (created when missing; saved at the end).
         #[arg(long, value_name = "FILE")]
         model: PathBuf,
-        #[command(flatten)]
-        config: ConfigArg,
+        /// Configuration: [cluster], [novelty], [stabilize], [input] and [files] apply; a new
+        /// model takes its [features] and [classifier] too (an existing model's must agree).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         /// The border that founds classes (default: the configuration's [cluster] border).
         #[arg(long, value_enum)]
         border: Option<ClusterBorder>,
@@ -271,8 +278,10 @@ pub enum Command {
     },
     /// Train on one labelled set, test on another: recognition rates and confusion matrix.
     Eval {
-        #[command(flatten)]
-        config: ConfigArg,
+        /// Configuration of the model trained and tested (every section; [novelty] for
+        /// --reject).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         /// The training set: a manifest CSV or a folder DIR/<label>/<images>.
         #[arg(long, value_name = "MANIFEST|DIR")]
         train: PathBuf,

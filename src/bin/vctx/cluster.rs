@@ -5,7 +5,7 @@
 //! (status `merged` for the frames that founded it or were trained into it as extra).
 
 use std::path::{Path, PathBuf};
-use vctx::app::dataset::extract_one_each;
+use vctx::app::dataset::extract_flagged;
 use vctx::app::io::{self, Output};
 use vctx::classify::{record, Clusterer, Decided, Status};
 use vctx::error::Result;
@@ -24,7 +24,7 @@ pub fn run(
     threads: usize,
 ) -> Result<()> {
     let mut ex = Extractor::new(&model.config.features, Backend::Cpu, threads)?;
-    let feats = extract_one_each(&mut ex, images, "cluster")?;
+    let (feats, degenerate) = extract_flagged(&mut ex, images, "cluster", 0)?;
     let mut logs = Logs::open(&cfg.files)?;
     let mut clusterer = Clusterer::new(cfg.cluster.clone(), cfg.novelty.clone(), extra)?;
     let mut rows: Vec<Option<Decided<usize>>> = vec![None; images.len()];
@@ -38,6 +38,7 @@ pub fn run(
                 Status::Extra => "cluster_extra",
                 Status::Novel => "cluster_novel",
                 Status::Capped => "cluster_capped",
+                Status::Degenerate => "cluster_degenerate",
                 _ => "cluster",
             };
             logs.distances(&source, &names, &d.distances)?;
@@ -48,9 +49,15 @@ pub fn run(
         record(&mut rows, d);
         Ok(())
     };
-    for (i, (p, x)) in images.iter().zip(feats).enumerate() {
+    for (i, ((p, mut x), flat)) in images.iter().zip(feats).zip(degenerate).enumerate() {
         let name = p.display().to_string();
+        let x = x.remove(0);
         logs.features(&name, &x)?;
+        if flat {
+            let d = clusterer.degenerate(&mut model, i, &x, &name)?;
+            record(d, &model, &mut logs)?;
+            continue;
+        }
         for d in clusterer.push(&mut model, i, x, &name)? {
             record(d, &model, &mut logs)?;
         }

@@ -10,7 +10,7 @@ use args::{Cli, Command};
 use clap::{CommandFactory, Parser};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use vctx::app::dataset::{extract_files, extract_one_each, load_labels, Labelled};
+use vctx::app::dataset::{extract_one_each, load_labels, training_samples, Labelled};
 use vctx::app::eval::evaluate;
 use vctx::app::io::{self, Output};
 use vctx::config::{Config, Mode, Stereo};
@@ -174,9 +174,9 @@ fn run(cli: Cli) -> Result<()> {
             }
             let mut ex = Extractor::new(&m.config.features, Backend::Cpu, threads)?;
             let shifts = m.config.classifier.scale_shifts as usize;
-            let feats = extract_files(&mut ex, &set.paths(), "train", shifts)?;
+            let feats = training_samples(&mut ex, &set.items, "train", shifts)?;
             let mut samples = 0;
-            for ((p, label), v) in set.items.iter().zip(&feats) {
+            for ((p, label), v) in &feats {
                 m.train_samples(label, v, &p.display().to_string())?;
                 samples += v.len();
             }
@@ -192,6 +192,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Classify {
             model,
+            config,
             mode,
             reject,
             false_alarm,
@@ -204,16 +205,32 @@ fn run(cli: Cli) -> Result<()> {
             images,
         } => {
             let mut m = Model::load(&model)?;
+            // --config's [novelty] and [stabilize] stand in for the model's ([input] is set
+            // by load_config); its features and classifier do not apply.
+            let run_cfg = match &config {
+                Some(p) => {
+                    let c = load_config(Some(p))?;
+                    if c.features != m.config.features || c.classifier != m.config.classifier {
+                        eprintln!(
+                            "vctx: {}: its [features] and [classifier] differ from {}'s and do not apply (only [novelty], [stabilize] and [input] do)",
+                            p.display(),
+                            model.display()
+                        );
+                    }
+                    c
+                }
+                None => m.config.clone(),
+            };
             let mut stab = match (stream, beta) {
                 (false, _) => None,
                 (true, Some(b)) => Some(
                     vctx::Stabilizer::new(b)
                         .map_err(|_| Error::invalid("--beta", b, "a number 0 < beta <= 1"))?,
                 ),
-                (true, None) => Some(m.config.stabilize.stabilizer()?),
+                (true, None) => Some(run_cfg.stabilize.stabilizer()?),
             };
             let mode = mode.unwrap_or(m.config.classifier.mode);
-            let mut novelty = m.config.novelty.clone();
+            let mut novelty = run_cfg.novelty.clone();
             if let Some(fa) = false_alarm {
                 novelty.false_alarm = fa;
                 novelty
@@ -305,12 +322,12 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             images,
         } => {
-            let cfg = load_config(config.config.as_deref())?;
-            let m = open_or_create(&model, config.config.is_some(), &cfg)?;
+            let cfg = load_config(config.as_deref())?;
+            let m = open_or_create(&model, config.is_some(), &cfg)?;
             let images = gather_images(images, list.as_deref())?;
             // The settings come from --config when given, else from the model (never its
             // file keys: those only from --config).
-            let mut settings = match config.config.is_some() {
+            let mut settings = match config.is_some() {
                 true => cfg,
                 false => without_files(m.config.clone()),
             };
@@ -402,15 +419,15 @@ fn run(cli: Cli) -> Result<()> {
             strict,
             threads,
         } => {
-            let cfg = load_config(config.config.as_deref())?;
+            let cfg = load_config(config.as_deref())?;
             let mut ex = Extractor::new(&cfg.features, Backend::Cpu, threads)?;
             let tr = labels(&train, strict)?;
             let te = labels(&test, strict)?;
             let shifts = cfg.classifier.scale_shifts as usize;
-            let trf = extract_files(&mut ex, &tr.paths(), "train", shifts)?;
+            let trf = training_samples(&mut ex, &tr.items, "train", shifts)?;
             let tef = extract_one_each(&mut ex, &te.paths(), "test")?;
             let mut m = Model::new(cfg.clone());
-            for ((p, label), v) in tr.items.iter().zip(&trf) {
+            for ((p, label), v) in &trf {
                 m.train_samples(label, v, &p.display().to_string())?;
             }
             let samples: Vec<(String, Vec<f64>)> = te

@@ -1,0 +1,219 @@
+#!/usr/bin/env python3
+"""Novelty on real camera streams (issue 35): an evaluation built from the sample videos that
+Debian's `opencv-doc` package ships, extracted when it runs (never committed).
+
+Contexts are whole videos: a window onto a tree, an animated film's dinner scene (cuts between
+two faces), a street seen from above, a hand turning a cup, a hand turning a box. Frames are
+taken gray at 320x240, every `--step`-th frame. Two tasks, for each choice of taught contexts:
+
+- reject: taught on the first 30% of each taught context's frames; `vctx classify --reject`
+  on the rest of them (accepted and right) and on every frame of the unseen contexts
+  (rejected, `unknown`);
+- cluster: the same teaching, then every 3rd frame of all contexts streamed, a context at a
+  time, through `vctx cluster --border novelty --extra 5`: classes founded, the unseen
+  contexts found (a class founded by frames of that context), foundings in taught contexts,
+  purity (frames of a class's majority context over the frames assigned to classes).
+
+    python3 scripts/real_video.py --vctx target/release/vctx [--config CFG] [--json]
+
+The videos come from `--videos DIR` (holding tree.avi, Megamind.avi, vtest.avi, cup.mp4,
+box.mp4), or from `apt-get download opencv-doc` into --cache (default target/real-video).
+"""
+import argparse
+import csv
+import gzip
+import io
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+
+VIDEOS = {
+    "tree": "examples/data/tree.avi",
+    "dinner": "examples/data/Megamind.avi",
+    "street": "examples/data/vtest.avi",
+    "cup": "opencv4/html/cup.mp4.gz",
+    "box": "opencv4/html/box.mp4.gz",
+}
+DOC = "usr/share/doc/opencv-doc/"
+
+
+def fetch(cache):
+    """The five videos in `cache`/videos, from Debian's opencv-doc package."""
+    out = os.path.join(cache, "videos")
+    want = [os.path.join(out, os.path.basename(p).removesuffix(".gz")) for p in VIDEOS.values()]
+    if all(os.path.exists(w) for w in want):
+        return out
+    os.makedirs(out, exist_ok=True)
+    work = tempfile.mkdtemp(dir=cache)
+    try:
+        subprocess.run(["apt-get", "download", "opencv-doc"], cwd=work, check=True,
+                       stdout=subprocess.DEVNULL)
+        deb = next(f for f in os.listdir(work) if f.endswith(".deb"))
+        members = ["./" + DOC + p for p in VIDEOS.values()]
+        tar = subprocess.run(["dpkg-deb", "--fsys-tarfile", os.path.join(work, deb)],
+                             check=True, stdout=subprocess.PIPE).stdout
+        subprocess.run(["tar", "-x", "-C", work] + members, input=tar, check=True)
+        for p in VIDEOS.values():
+            src = os.path.join(work, DOC, p)
+            dst = os.path.join(out, os.path.basename(p).removesuffix(".gz"))
+            if p.endswith(".gz"):
+                with gzip.open(src, "rb") as f, open(dst, "wb") as g:
+                    shutil.copyfileobj(f, g)
+            else:
+                shutil.copy(src, dst)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def frames(videos, cache, step):
+    """Per context, its frames as 320x240 gray PNGs (extracted once into `cache`)."""
+    import cv2
+    root = os.path.join(cache, f"frames-{step}")
+    out = {}
+    for name, p in VIDEOS.items():
+        d = os.path.join(root, name)
+        if not os.path.isdir(d) or not os.listdir(d):
+            os.makedirs(d, exist_ok=True)
+            cap = cv2.VideoCapture(os.path.join(videos, os.path.basename(p).removesuffix(".gz")))
+            i = 0
+            while True:
+                ok, bgr = cap.read()
+                if not ok:
+                    break
+                if i % step == 0:
+                    g = cv2.resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (320, 240),
+                                   interpolation=cv2.INTER_AREA)
+                    cv2.imwrite(os.path.join(d, f"{i:05d}.png"), g)
+                i += 1
+        out[name] = sorted(os.path.abspath(os.path.join(d, f)) for f in os.listdir(d))
+    return out
+
+
+def run(vctx, *args, stdin=None):
+    r = subprocess.run([vctx, *args], capture_output=True, text=True, input=stdin)
+    if r.returncode != 0:
+        sys.exit(f"{' '.join(args)}: {r.stderr}")
+    return r.stdout
+
+
+def evaluate(vctx, config, fr, taught, work):
+    """Both tasks for one choice of taught contexts."""
+    names = list(fr)
+    unseen = [n for n in names if n not in taught]
+    manifest = os.path.join(work, "taught.csv")
+    split = {n: max(2, int(0.3 * len(fr[n]))) for n in names}
+    with open(manifest, "w") as f:
+        f.write("path,label\n")
+        for n in taught:
+            for p in fr[n][:split[n]]:
+                f.write(f"{p},{n}\n")
+    model = os.path.join(work, "m.vctx")
+    cfg = ["--config", config] if config else []
+    run(vctx, "train", "--new", "--labels", manifest, "--model", model, *cfg)
+    # reject
+    tests = [(p, n) for n in taught for p in fr[n][split[n]:]] + [(p, n) for n in unseen for p in fr[n]]
+    lst = os.path.join(work, "test.txt")
+    with open(lst, "w") as f:
+        f.write("\n".join(p for p, _ in tests) + "\n")
+    out = run(vctx, "classify", "--model", model, "--reject", "--list", lst, *cfg)
+    rows = list(csv.DictReader(io.StringIO(out)))
+    known = [(r, n) for r, (_, n) in zip(rows, tests) if n in taught]
+    unk = [(r, n) for r, (_, n) in zip(rows, tests) if n not in taught]
+    accepted_right = sum(r["class"] == n for r, n in known) / len(known)
+    accepted = sum(r["class"] != "unknown" for r, _ in known) / len(known)
+    rejected = sum(r["class"] == "unknown" for r, _ in unk) / max(1, len(unk))
+    stats = [float(r["novelty"]) / float(r["threshold"]) for r, _ in known + unk]
+    auc = roc_auc([s for s, _ in zip(stats, known)], stats[len(known):])
+    # cluster: every 3rd frame of every context, a context at a time (the taught ones too)
+    stream = [(p, n) for n in names for p in fr[n][::3]]
+    lst = os.path.join(work, "stream.txt")
+    with open(lst, "w") as f:
+        f.write("\n".join(p for p, _ in stream) + "\n")
+    ccfg = cfg if config else []
+    out = run(vctx, "cluster", "--model", model, "--border", "novelty", "--extra", "5",
+              "--list", lst, *ccfg)
+    rows = list(csv.DictReader(io.StringIO(out)))
+    founded = [(r["class"], n) for r, (_, n) in zip(rows, stream) if r["new"] == "true"]
+    found = sorted({n for _, n in founded if n in unseen})
+    false_foundings = sum(1 for _, n in founded if n in taught)
+    by_class = {}
+    for r, (_, n) in zip(rows, stream):
+        if r["class"] and r["status"] not in ("novel", "capped"):
+            by_class.setdefault(r["class"], []).append(n)
+    assigned = sum(len(v) for v in by_class.values())
+    majority = sum(max(v.count(x) for x in set(v)) for v in by_class.values())
+    per_unseen = {n: sum(1 for _, m in founded if m == n) for n in unseen}
+    return {
+        "taught": taught,
+        "known_accepted_right": accepted_right,
+        "known_accepted": accepted,
+        "unseen_rejected": rejected,
+        "auc": auc,
+        "new_classes": len(founded),
+        "unseen_found": found,
+        "foundings_per_unseen": per_unseen,
+        "false_foundings": false_foundings,
+        "purity": majority / max(1, assigned),
+    }
+
+
+def roc_auc(pos_known, neg_unseen):
+    """P(an unseen frame's statistic/threshold exceeds a known frame's)."""
+    if not pos_known or not neg_unseen:
+        return None
+    pairs = sum((u > k) + 0.5 * (u == k) for k in pos_known for u in neg_unseen)
+    return pairs / (len(pos_known) * len(neg_unseen))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vctx", default="target/release/vctx")
+    ap.add_argument("--config")
+    ap.add_argument("--videos")
+    ap.add_argument("--cache", default="target/real-video")
+    ap.add_argument("--step", type=int, default=2)
+    ap.add_argument("--taught", type=int, default=3, help="contexts taught of the five")
+    ap.add_argument("--choices", type=int, default=0, help="only the first N choices (0: all)")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    os.makedirs(a.cache, exist_ok=True)
+    videos = a.videos or fetch(a.cache)
+    fr = frames(videos, a.cache, a.step)
+    choices = list(itertools.combinations(list(fr), a.taught))
+    if a.choices:
+        choices = choices[: a.choices]
+    results = []
+    with tempfile.TemporaryDirectory() as work:
+        for taught in choices:
+            results.append(evaluate(a.vctx, a.config, fr, list(taught), work))
+    summary = {
+        "frames": {n: len(v) for n, v in fr.items()},
+        "config": a.config or "default",
+        "choices": len(results),
+        "mean_known_accepted_right": sum(r["known_accepted_right"] for r in results) / len(results),
+        "mean_unseen_rejected": sum(r["unseen_rejected"] for r in results) / len(results),
+        "each_unseen_found_once": sum(all(v == 1 for v in r["foundings_per_unseen"].values()) and r["false_foundings"] == 0 for r in results),
+        "min_purity": min(r["purity"] for r in results),
+        "results": results,
+    }
+    if a.json:
+        print(json.dumps(summary))
+        return
+    print(f"config {summary['config']}: frames {summary['frames']}")
+    print("taught                  known ok   unseen rej   AUC    new  unseen found (per unseen)   false  purity")
+    for r in results:
+        print(f"{'+'.join(r['taught']):22}  {100*r['known_accepted_right']:7.1f}%  {100*r['unseen_rejected']:9.1f}%  "
+              f"{r['auc'] if r['auc'] is None else round(r['auc'], 3)!s:6} {r['new_classes']:4}  "
+              f"{','.join(r['unseen_found']) or '-':16} {json.dumps(r['foundings_per_unseen']):28} {r['false_foundings']:5}  {r['purity']:.3f}")
+    print(f"mean: known accepted and right {100*summary['mean_known_accepted_right']:.1f}%, unseen rejected "
+          f"{100*summary['mean_unseen_rejected']:.1f}%; each unseen found once (and no false founding) in "
+          f"{summary['each_unseen_found_once']} of {len(results)}; lowest purity {summary['min_purity']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
