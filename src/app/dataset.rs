@@ -186,9 +186,15 @@ pub fn extract_files(
     paths: &[PathBuf],
     what: &str,
     shifts: usize,
-) -> Result<Vec<Vec<Vec<f64>>>> {
+) -> Result<Vec<ImageSamples>> {
     Ok(extract_flagged(ex, paths, what, shifts)?.0)
 }
+
+/// The samples of one image: one vector, or one per band shift (SPEC §9.1).
+pub type ImageSamples = Vec<Vec<f64>>;
+
+/// A labelled image kept for training, with its samples.
+pub type TrainingImage<'a> = (&'a (PathBuf, String), ImageSamples);
 
 /// Training samples of labelled images: [`extract_flagged`], without the degenerate images
 /// (constant frames: their features say nothing about a class, and a class trained on one
@@ -199,7 +205,7 @@ pub fn training_samples<'a>(
     items: &'a [(PathBuf, String)],
     what: &str,
     shifts: usize,
-) -> Result<Vec<(&'a (PathBuf, String), Vec<Vec<f64>>)>> {
+) -> Result<Vec<TrainingImage<'a>>> {
     let paths: Vec<PathBuf> = items.iter().map(|(p, _)| p.clone()).collect();
     let (samples, degenerate) = extract_flagged(ex, &paths, what, shifts)?;
     let skipped = degenerate.iter().filter(|&&d| d).count();
@@ -221,7 +227,7 @@ pub fn extract_flagged(
     paths: &[PathBuf],
     what: &str,
     shifts: usize,
-) -> Result<(Vec<Vec<Vec<f64>>>, Vec<bool>)> {
+) -> Result<(Vec<ImageSamples>, Vec<bool>)> {
     if ex.config().stereo != Stereo::Mono {
         return Err(Error::invalid(
             "features.stereo",

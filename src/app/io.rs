@@ -15,7 +15,7 @@ use std::sync::RwLock;
 /// under one policy wherever it reads them.
 static INPUT_LIMITS: RwLock<Option<Limits>> = RwLock::new(None);
 
-/// Sets the limits of [`load`] and [`load_many`] (see [`INPUT_LIMITS`]).
+/// Sets the limits of [`load`] and [`load_many`]: one setting for the whole process.
 pub fn set_input_limits(limits: Limits) {
     *INPUT_LIMITS.write().unwrap_or_else(|e| e.into_inner()) = Some(limits);
 }

@@ -142,6 +142,142 @@ fn walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Plane> {
     out
 }
 
+/// `n` frames of a hard walk over `img` (`vctx walks --hard`): the walk of [`walk`], seen
+/// through a camera whose perspective drifts (a homography: the view tilts up to ±25% in
+/// depth and turns up to ±12°, slowly), whose exposure wanders (gain 0.55 to 1.5, gamma 0.7 to
+/// 1.4) and sometimes jumps (1 frame in 40), with motion blur on 1 frame in 5 (a 2 to 7
+/// pixel streak in the direction of travel) and sensor noise (σ 0.01, more when dark).
+fn hard_walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Plane> {
+    let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
+    let full = (img.width as f64 / fw).min(img.height as f64 / fh);
+    let (zmin, zmax) = (views.0 * full, views.1 * full);
+    let mut zoom = zmin + (zmax - zmin) * rng.uniform();
+    let mut x = rng.uniform() * (img.width as f64 - fw * zoom);
+    let mut y = rng.uniform() * (img.height as f64 - fh * zoom);
+    let mut dir = rng.uniform() * std::f64::consts::TAU;
+    let mut dz = 0.004 * full;
+    let (mut tilt_x, mut tilt_y, mut turn) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut gain, mut gamma) = (1.0f64, 1.0f64);
+    let mut normal = || {
+        let (u, v) = (rng.uniform().max(1e-300), rng.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let mut frames = Vec::with_capacity(n);
+    let mut states = Vec::with_capacity(n);
+    // The path first (as `walk` moves), then each frame rendered.
+    for _ in 0..n {
+        states.push((x, y, zoom, tilt_x, tilt_y, turn, gain, gamma, dir));
+        dir += 0.3 * normal().clamp(-2.0, 2.0);
+        let speed = 1.0 + normal().abs();
+        x += speed * dir.cos();
+        y += speed * dir.sin();
+        zoom += dz;
+        if zoom > zmax || zoom < zmin {
+            dz = -dz;
+            zoom = zoom.clamp(zmin, zmax);
+        }
+        tilt_x = (tilt_x + 0.01 * normal()).clamp(-0.25, 0.25);
+        tilt_y = (tilt_y + 0.01 * normal()).clamp(-0.25, 0.25);
+        turn = (turn + 0.005 * normal()).clamp(-0.21, 0.21);
+        gain = (gain * (1.0 + 0.02 * normal())).clamp(0.55, 1.5);
+        gamma = (gamma * (1.0 + 0.01 * normal())).clamp(0.7, 1.4);
+        if normal().abs() > 2.24 {
+            // An exposure jump (about 1 frame in 40).
+            gain = 0.55 + 0.95 * ((normal() * 0.3 + 0.5).clamp(0.0, 1.0));
+        }
+        let (xmax, ymax) = (img.width as f64 - fw * zoom, img.height as f64 - fh * zoom);
+        if x < 0.0 || x > xmax {
+            dir = std::f64::consts::PI - dir;
+            x = x.clamp(0.0, xmax);
+        }
+        if y < 0.0 || y > ymax {
+            dir = -dir;
+            y = y.clamp(0.0, ymax);
+        }
+    }
+    for (x, y, zoom, tx, ty, turn, gain, gamma, dir) in states {
+        let mut f = projected(img, (x, y, zoom), (tx, ty, turn));
+        if normal().abs() > 1.28 {
+            // Motion blur on about 1 frame in 5.
+            let len = 2 + (normal().abs() * 2.5).min(5.0) as usize;
+            f = streak(&f, len, dir);
+        }
+        let sigma = 0.01 / gain.min(1.0);
+        for v in f.data.iter_mut() {
+            let exposed = (gain * *v).clamp(0.0, 1.0).powf(gamma);
+            *v = (exposed + sigma * normal()).clamp(0.0, 1.0);
+        }
+        frames.push(f);
+    }
+    frames
+}
+
+/// The frame of a camera at (x, y) seeing `zoom` frame sizes of `img`, tilted by (tx, ty)
+/// (the far edge of the view nearer by that fraction: a homography) and turned by `turn`
+/// radians about the view's centre; each pixel the mean of 3x3 bilinear samples (the lens's
+/// area filter, roughly).
+fn projected(img: &Plane, (x, y, zoom): (f64, f64, f64), (tx, ty, turn): (f64, f64, f64)) -> Plane {
+    let (w, h) = FRAME;
+    let (cx, cy) = (x + zoom * w as f64 / 2.0, y + zoom * h as f64 / 2.0);
+    let (c, s) = (turn.cos(), turn.sin());
+    let sample = |px: f64, py: f64| -> f64 {
+        let (px, py) = (
+            px.clamp(0.0, (img.width - 1) as f64),
+            py.clamp(0.0, (img.height - 1) as f64),
+        );
+        let (x0, y0) = (px.floor() as usize, py.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(img.width - 1), (y0 + 1).min(img.height - 1));
+        let (fx, fy) = (px - x0 as f64, py - y0 as f64);
+        let at = |xx: usize, yy: usize| img.data[yy * img.width + xx];
+        (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x1, y0))
+            + fy * ((1.0 - fx) * at(x0, y1) + fx * at(x1, y1))
+    };
+    let mut out = Plane::zeros(w, h);
+    for j in 0..h {
+        for i in 0..w {
+            let mut acc = 0.0;
+            for (di, dj) in [-1.0, 0.0, 1.0]
+                .iter()
+                .flat_map(|a| [-1.0, 0.0, 1.0].map(|b| (*a, b)))
+            {
+                // Frame coordinates in [-1, 1], then the projective divide.
+                let u = 2.0 * (i as f64 + 0.5 + di / 3.0) / w as f64 - 1.0;
+                let v = 2.0 * (j as f64 + 0.5 + dj / 3.0) / h as f64 - 1.0;
+                let q = 1.0 + tx * u + ty * v;
+                let (u, v) = (u / q, v / q);
+                let (ru, rv) = (c * u - s * v, s * u + c * v);
+                acc += sample(
+                    cx + ru * zoom * w as f64 / 2.0,
+                    cy + rv * zoom * h as f64 / 2.0,
+                );
+            }
+            out.data[j * w + i] = acc / 9.0;
+        }
+    }
+    out
+}
+
+/// A motion-blur streak: each pixel the mean of `len` pixels along `dir`.
+fn streak(f: &Plane, len: usize, dir: f64) -> Plane {
+    let (dx, dy) = (dir.cos(), dir.sin());
+    let mut out = Plane::zeros(f.width, f.height);
+    for y in 0..f.height {
+        for x in 0..f.width {
+            let mut acc = 0.0;
+            for k in 0..len {
+                let t = k as f64 - (len - 1) as f64 / 2.0;
+                let sx = (x as f64 + t * dx).round().clamp(0.0, (f.width - 1) as f64) as usize;
+                let sy = (y as f64 + t * dy)
+                    .round()
+                    .clamp(0.0, (f.height - 1) as f64) as usize;
+                acc += f.data[sy * f.width + sx];
+            }
+            out.data[y * f.width + x] = acc / len as f64;
+        }
+    }
+    out
+}
+
 /// One walk's figures.
 #[derive(Clone, Debug, Serialize)]
 pub struct WalkReport {
@@ -207,6 +343,9 @@ pub struct Settings {
     pub extra: usize,
     /// The fraction of a photo's width the camera sees (min, max).
     pub views: (f64, f64),
+    /// Hard walks: taught on the first `teach` frames of a walk, toured over
+    /// its end, with a perspective that drifts, exposure that changes, motion blur and noise.
+    pub hard: bool,
 }
 
 impl Default for Settings {
@@ -216,6 +355,7 @@ impl Default for Settings {
             teach: 48,
             extra: 5,
             views: (0.45, 0.75),
+            hard: false,
         }
     }
 }
@@ -235,6 +375,16 @@ impl Settings {
                 "walks teach",
                 self.teach,
                 format!("2 to {TEACH_WALK} frames per taught context"),
+            ));
+        }
+        if self.hard && self.teach > TEACH_WALK - VISIT {
+            return Err(Error::invalid(
+                "walks teach",
+                self.teach,
+                format!(
+                    "2 to {} frames with hard walks (the walk's last {VISIT} are toured)",
+                    TEACH_WALK - VISIT
+                ),
             ));
         }
         let (lo, hi) = self.views;
@@ -261,6 +411,7 @@ pub fn one(
         teach,
         extra,
         views,
+        hard,
     } = *set;
     let mut rng = Rng(seed.wrapping_mul(0xA076_1D64_78BD_642F));
     let mut order: Vec<usize> = (0..photos.len()).collect();
@@ -278,9 +429,24 @@ pub fn one(
     // Teaching trains as `vctx train` does: with `[classifier] scale_shifts`, each frame's
     // band-shifted vectors too (SPEC §9.1).
     let shifts = cfg.classifier.scale_shifts as usize;
+    // Hard walks: the tour sees a taught context at the end of the walk it was taught on.
+    let mut later: Vec<Option<Vec<Plane>>> = vec![None; photos.len()];
     for &c in &taught_set {
-        let frames = walk(&photos[c].1, TEACH_WALK, views, &mut rng);
-        for f in (0..teach).map(|i| &frames[i * TEACH_WALK / teach]) {
+        let taught_frames: Vec<Plane> = match hard {
+            false => {
+                let frames = walk(&photos[c].1, TEACH_WALK, views, &mut rng);
+                (0..teach)
+                    .map(|i| frames[i * TEACH_WALK / teach].clone())
+                    .collect()
+            }
+            true => {
+                let mut frames = hard_walk(&photos[c].1, TEACH_WALK, views, &mut rng);
+                later[c] = Some(frames.split_off(TEACH_WALK - VISIT));
+                frames.truncate(teach);
+                frames
+            }
+        };
+        for f in &taught_frames {
             for v in ex.extract_shifts(&Frame::from(f), shifts)? {
                 model.train(&photos[c].0, &v, "teach")?;
             }
@@ -289,7 +455,12 @@ pub fn one(
     // The tour: (true context, features).
     let mut stream = Vec::new();
     for &c in &tour {
-        for f in walk(&photos[c].1, VISIT, views, &mut rng) {
+        let frames = match (hard, later[c].take()) {
+            (true, Some(f)) => f,
+            (true, None) => hard_walk(&photos[c].1, VISIT, views, &mut rng),
+            (false, _) => walk(&photos[c].1, VISIT, views, &mut rng),
+        };
+        for f in frames {
             stream.push((c, ex.extract(&Frame::from(&f))?));
         }
     }
@@ -470,7 +641,8 @@ impl Report {
     pub fn table(&self) -> String {
         let set = &self.settings;
         let mut s = format!(
-            "novelty walks: border novelty, persist {}, false_alarm {}, taught {} x {} frames, extra {}, views {}-{}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
+            "novelty walks{}: border novelty, persist {}, false_alarm {}, taught {} x {} frames, extra {}, views {}-{}\n{:>5} {:>7} {:>8} {:>9} {:>8} {:>7}  delays\n",
+            if set.hard { " (hard: perspective, exposure, blur, noise; taught on each walk's start)" } else { "" },
             self.persist, self.false_alarm, set.taught, set.teach, set.extra, set.views.0, set.views.1, "seed", "unseen", "founded", "detected", "false", "purity"
         );
         for w in &self.walks {

@@ -323,7 +323,7 @@ fn project(m: &Mat<f64>, y: &[f64]) -> Vec<f64> {
 
 /// The least number of kept vectors a class needs to be held out block by block: two blocks
 /// of two.
-const MIN_HELD_OUT: usize = 4;
+pub const MIN_HELD_OUT: usize = 4;
 
 /// Class `c`'s blocks: its kept vectors, in time order, cut into `blocks` contiguous runs of
 /// nearly equal length (`blocks` is lowered to `kept / 2` so that every block has two; a class

@@ -188,7 +188,7 @@ impl CpuExtractor {
     }
 
     /// An extractor on `threads` worker threads (0: one per core; 1: the calling thread only;
-    /// more than [`MAX_THREADS_PER_CORE`] per core are capped there, with a warning: a frame is
+    /// more than 4 per core (`MAX_THREADS_PER_CORE`) are capped there, with a warning: a frame is
     /// cut into at most 16 stripes, and thousands of threads only cost start-up time).
     pub fn with_threads(config: &FeatureConfig, threads: usize) -> Result<CpuExtractor> {
         config.validate()?;

@@ -326,6 +326,11 @@ pub enum Command {
         /// small views drift over new content, large ones see the same scene from nearby.
         #[arg(long, default_value = "0.45-0.75", value_parser = parse_views)]
         views: (f64, f64),
+        /// Hard walks: taught on the first --teach frames of each walk and toured over its
+        /// end, through a camera whose perspective drifts, whose exposure changes, with motion
+        /// blur and noise.
+        #[arg(long)]
+        hard: bool,
         /// End with one JSON line of the figures.
         #[arg(long)]
         json: bool,

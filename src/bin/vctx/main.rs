@@ -480,6 +480,7 @@ fn run(cli: Cli) -> Result<()> {
             teach,
             extra,
             views,
+            hard,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
@@ -488,6 +489,7 @@ fn run(cli: Cli) -> Result<()> {
                 teach,
                 extra,
                 views,
+                hard,
             };
             let report = vctx::app::walks::evaluate(&cfg, seeds, &set)?;
             print!("{}", report.table());
