@@ -30,7 +30,7 @@ fn autocorr(c: &mut Criterion) {
                         grid,
                         scales,
                         precision,
-                        ..FeatureConfig::default()
+                        ..FeatureConfig::thesis()
                     };
                     let mut ex = CpuExtractor::with_threads(&cfg, threads).unwrap();
                     let mut out = vec![0.0; ex.descriptor_len()];

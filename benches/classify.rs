@@ -5,7 +5,7 @@ use vctx::config::{Config, Grid, Mode};
 use vctx::Model;
 
 fn model(m: usize, per: usize) -> (Model, Vec<Vec<f64>>) {
-    let mut cfg = Config::default();
+    let mut cfg = Config::thesis();
     cfg.features.grid = Grid::G5x5;
     cfg.classifier.max_classes = 200;
     let mut model = Model::new(cfg);

@@ -29,7 +29,7 @@ fn engines(c: &mut Criterion) {
         for grid in [Grid::G3x3, Grid::G5x5] {
             let cfg = FeatureConfig {
                 grid,
-                ..FeatureConfig::default()
+                ..FeatureConfig::thesis()
             };
             let size = format!("{w}x{h}");
             let img = vctx::app::bench::synthetic_frame(w, h, 0);

@@ -17,7 +17,8 @@
 //! let mut extractor = CpuExtractor::with_threads(&config, 1)?;
 //! let frame = Plane::from_u8(32, 24, &vec![128u8; 32 * 24])?;
 //! let features = extractor.extract(&frame)?;
-//! assert_eq!(features.len(), 35);
+//! // The default: 35 features per band (3x3 grid), 6 bands concatenated.
+//! assert_eq!(features.len(), 210);
 //! // A uniform frame has no band-pass energy.
 //! assert!(features.iter().all(|f| f.abs() < 1e-12));
 //! // A camera buffer is taken as it is (u8 rows, any row stride), without a copy.
@@ -53,6 +54,7 @@ pub mod service;
 pub mod spec;
 mod stabilize;
 pub mod tolerance;
+pub mod tune;
 
 pub use classify::{Clusterer, Decided, Decision, Lda, Model, Novelty, Space, Status};
 pub use config::{Config, FeatureConfig};

@@ -98,6 +98,9 @@ pub fn mask_table(grid: Grid, orders: &[u32]) -> Vec<Mask> {
         .collect()
 }
 
+/// The most masks a band has (5x5, orders 0 to 2: 1 + 13 + 205).
+pub const MAX_MASKS: usize = 219;
+
 /// `mask_table(grid, orders).len()` without building the table (it is asked per frame, by the
 /// output-length checks): the counts of orders 0 to 2 are taken from the tables once.
 pub fn mask_count(grid: Grid, orders: &[u32]) -> usize {

@@ -1,7 +1,7 @@
 //! A validated feature configuration for one input size: it knows the base size after crop and
 //! subsampling, every band's size, the mask table and the descriptor length (SPEC §1-§3).
 
-use crate::config::{Border, Combine, FeatureConfig, Intensity, Normalize, Stereo};
+use crate::config::{BandNorm, Border, Combine, FeatureConfig, Intensity, Normalize, Stereo};
 use crate::cpu::pyramid::{band_sizes, halvings_to_last_band, min_size_for};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
@@ -117,6 +117,7 @@ impl FeatureSpec {
         let nm = orders.len();
         let stride = nm + 1;
         let rms = cfg.intensity == Intensity::Rms;
+        let l2 = cfg.band_norm == BandNorm::L2;
         let base_pixels = (self.base.0 * self.base.1) as f64;
         out.fill(0.0);
         let mut degenerate = 0;
@@ -146,15 +147,32 @@ impl FeatureSpec {
                     continue;
                 }
             }
+            // The band's vector (at most 219 values: on the stack, no allocation per frame).
+            let mut band = [0.0f64; crate::masks::MAX_MASKS];
+            let band = &mut band[..nm];
+            for (i, (v, &s)) in band.iter_mut().zip(&sums[..nm]).enumerate() {
+                *v = s / denom;
+                if rms {
+                    *v /= rms_value.powi(orders[i] as i32 + 1);
+                }
+            }
+            if l2 {
+                // SPEC §9.2: the band's shape only. A zero band stays zeros (and is flagged);
+                // NaN stays NaN.
+                let norm = band.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if norm == 0.0 {
+                    if energy != Some(0.0) {
+                        degenerate += 1;
+                    }
+                    continue;
+                }
+                band.iter_mut().for_each(|v| *v /= norm);
+            }
             let dst = match cfg.combine {
                 Combine::Add => &mut out[..nm],
                 Combine::Concat => &mut out[(b - first) * nm..(b - first + 1) * nm],
             };
-            for (i, (d, &s)) in dst.iter_mut().zip(&sums[..nm]).enumerate() {
-                let mut v = s / denom;
-                if rms {
-                    v /= rms_value.powi(orders[i] as i32 + 1);
-                }
+            for (d, v) in dst.iter_mut().zip(band.iter()) {
                 *d += v;
             }
         }

@@ -1,7 +1,7 @@
 //! The SPEC §3 tolerance of f32 features against the f64 reference: what the GPU tests,
 //! `vctx verify-gpu` and the f32 CPU engine's tests (`precision = "f32"`) hold them to.
 
-use crate::config::{Border, Combine, FeatureConfig, FeatureKind, Intensity, Normalize};
+use crate::config::{BandNorm, Border, Combine, FeatureConfig, FeatureKind, Intensity, Normalize};
 use crate::error::Result;
 use crate::plane::Plane;
 use rayon::prelude::*;
@@ -41,31 +41,39 @@ pub fn tolerance(cfg: &FeatureConfig, img: &Plane) -> Result<Vec<f64>> {
         // the valid border never reads there).
         let pw = (w + 2 * r) as usize;
         let mut abs = vec![0.0; pw * (h + 2 * r) as usize];
+        let mut signed = vec![0.0; pw * (h + 2 * r) as usize];
         for y in 0..h as usize {
             for x in 0..w as usize {
-                abs[(y + r as usize) * pw + x + r as usize] = (b.at(y, x) - mean).abs();
+                let i = (y + r as usize) * pw + x + r as usize;
+                signed[i] = b.at(y, x) - mean;
+                abs[i] = signed[i].abs();
             }
         }
         let at = |y: isize, x: isize| abs[(y + r) as usize * pw + (x + r) as usize];
+        let at_signed = |y: isize, x: isize| signed[(y + r) as usize * pw + (x + r) as usize];
         let (y0, y1, x0, x1) = match cfg.border {
             Border::Valid => (r, h - r, r, w - r),
             Border::Zero => (0, h, 0, w),
         };
         let n = ((y1 - y0) * (x1 - x0)) as f64;
         // Σ b² and every mask's Σ |products|, row by row in parallel.
-        let zero = || vec![0.0; masks.len() + 1];
+        // Per mask: Σ |products| then (after Σ b²) the signed Σ products, for band_norm.
+        let zero = || vec![0.0; 2 * masks.len() + 1];
         let sums = (y0..y1)
             .into_par_iter()
             .fold(zero, |mut acc, y| {
                 for x in x0..x1 {
                     let v = at(y, x);
                     acc[masks.len()] += v * v;
+                    let vs = at_signed(y, x);
                     for (mi, m) in masks.iter().enumerate() {
-                        let mut p = v;
+                        let (mut p, mut q) = (v, vs);
                         for d in &m.disps {
                             p *= at(y + d.0 as isize, x + d.1 as isize);
+                            q *= at_signed(y + d.0 as isize, x + d.1 as isize);
                         }
                         acc[mi] += p;
+                        acc[masks.len() + 1 + mi] += q;
                     }
                 }
                 acc
@@ -75,15 +83,35 @@ pub fn tolerance(cfg: &FeatureConfig, img: &Plane) -> Result<Vec<f64>> {
                 a
             });
         let rms = (sums[masks.len()] / n).sqrt();
+        // Each feature's tolerance and reference value, through the normalisation.
+        let (mut tols, mut vals) = (Vec::new(), Vec::new());
         for (mi, m) in masks.iter().enumerate() {
             let s = sums[mi];
             let mut tol = 1e-4 * s / n + 1e-7;
+            let mut val = sums[masks.len() + 1 + mi] / n;
             if cfg.normalize == Normalize::Sum {
                 tol *= n / base_px;
+                val *= n / base_px;
             }
             if cfg.intensity == Intensity::Rms {
                 tol /= rms.powi(m.order() as i32 + 1);
+                val /= rms.powi(m.order() as i32 + 1);
             }
+            tols.push(tol);
+            vals.push(val);
+        }
+        if cfg.band_norm == BandNorm::L2 {
+            // v / |v| moves by at most δv / |v| + |v| |δv| / |v|²: each feature's own error,
+            // and its share of the norm's.
+            let norm = vals.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let tnorm = tols.iter().map(|t| t * t).sum::<f64>().sqrt();
+            if norm > 0.0 {
+                for (t, v) in tols.iter_mut().zip(&vals) {
+                    *t = *t / norm + v.abs() * tnorm / (norm * norm);
+                }
+            }
+        }
+        for (mi, tol) in tols.into_iter().enumerate() {
             let idx = match cfg.combine {
                 Combine::Add => mi,
                 Combine::Concat => bi * masks.len() + mi,

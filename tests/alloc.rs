@@ -40,20 +40,20 @@ fn extract_into_allocates_nothing_after_the_first_frame() {
     // Both engines: the streamed default (several octaves and stripes at 200 rows) and with the
     // zero border, and the planar one (octave spacing; acv, whose bands are centred first).
     for cfg in [
-        FeatureConfig::default(),
+        FeatureConfig::thesis(),
         FeatureConfig {
             border: vctx::config::Border::Zero,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             features: vctx::config::FeatureKind::Acv,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             grid: Grid::G5x5,
             scale_dist: vctx::config::ScaleDist::Octave,
             scales: 3,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
     ] {
         let frame = Plane::from_u8(160, 200, &vec![7u8; 160 * 200]).unwrap();

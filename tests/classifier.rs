@@ -11,14 +11,14 @@ fn model_with_dim(d: usize) -> Model {
     let features = match d {
         6 => FeatureConfig {
             orders: vec![0, 1],
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
-        35 => FeatureConfig::default(),
+        35 => FeatureConfig::thesis(),
         _ => panic!("no configuration with {d} features in these tests"),
     };
     Model::new(Config {
         features,
-        ..Config::default()
+        ..Config::thesis()
     })
 }
 
@@ -371,7 +371,9 @@ fn lda_matches_sklearn_on_ill_conditioned_features() {
     let golden = common::json("lda_ill_golden.json");
     for case in golden["cases"].as_array().unwrap() {
         let name = case["name"].as_str().unwrap();
-        let mut cfg = Config::from_toml(case["config"].as_str().unwrap(), name).unwrap();
+        // The golden values were computed for the thesis preset's classifier (the defaults then).
+        let text = format!("preset = \"thesis\"\n{}", case["config"].as_str().unwrap());
+        let mut cfg = Config::from_toml(&text, name).unwrap();
         let mut ex = vctx::CpuExtractor::with_threads(&cfg.features, 1).unwrap();
         let mut feat = |p: &serde_json::Value| {
             let img = vctx::image::load_gray(&common::data(p.as_str().unwrap())).unwrap();

@@ -64,8 +64,12 @@ fn features_csv_matches_the_library_and_round_trips() {
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), 3);
     let header: Vec<&str> = rows[0].split(',').collect();
-    assert_eq!(header.len(), 36);
-    assert_eq!((header[0], header[1], header[35]), ("path", "f0", "f34"));
+    // The default: 6 bands of 35 concatenated.
+    assert_eq!(header.len(), 211);
+    assert_eq!(
+        (header[0], header[1], header[210]),
+        ("path", "s0_f0", "s5_f34")
+    );
     assert!(
         rows[2].starts_with(&format!("\"{}\",", b.display())),
         "a path with a comma is quoted"
@@ -223,7 +227,7 @@ fn bench_reports_json() {
     let v: serde_json::Value = serde_json::from_str(last).unwrap();
     assert_eq!(v["width"], 96);
     assert_eq!(v["height"], 64);
-    assert_eq!(v["features"], 35);
+    assert_eq!(v["features"], 210);
     assert_eq!(v["backend"], "cpu");
     assert_eq!(v["threads"], 1);
     assert_eq!(v["precision"], "f64");
@@ -338,7 +342,8 @@ fn train_classify_eval_merge_end_to_end() {
     let (ok, _, err) = vctx(&["train", "--labels", &textures("train"), "--model", m]);
     assert!(ok, "{err}");
     assert!(
-        err.contains("18 samples") && err.contains("3 classes"),
+        // The default trains two band-shifted views per image too (SPEC §9.1).
+        err.contains("18 images (54 samples)") && err.contains("3 classes"),
         "{err}"
     );
     // classify the brick test windows: header, one row each, the class with the least distance
@@ -402,7 +407,7 @@ fn train_classify_eval_merge_end_to_end() {
     assert_eq!(std::fs::read(&model).unwrap(), before);
     // continue with the same configuration: twice the samples
     let (ok, _, err) = vctx(&["train", "--labels", &textures("train"), "--model", m]);
-    assert!(ok && err.contains("36 samples"), "{err}");
+    assert!(ok && err.contains("108 samples"), "{err}");
 
     // eval --json, and --compare with all three modes
     let (ok, out, err) = vctx(&[
@@ -472,7 +477,8 @@ fn train_classify_eval_merge_end_to_end() {
     ]);
     assert!(ok, "{err}");
     let mm = vctx::Model::load(&merged).unwrap();
-    assert_eq!(mm.stats().total(), 36 + 12);
+    // Three samples per image (two band shifts).
+    assert_eq!(mm.stats().total(), 108 + 36);
     assert_eq!(mm.class_names(), vec!["brick", "grass", "gravel"]);
 
     // a damaged model file is an error naming it
@@ -552,7 +558,7 @@ fn demo_prints_the_recognition_table_and_writes_the_plot() {
             .map(|v| v.trim_end_matches('%').parse().unwrap())
             .collect()
     };
-    for label in ["1 scale", "6 half-octave scales"] {
+    for label in ["thesis, 1 scale", "thesis, 6 half-octave scales", "default"] {
         let r = rates(label);
         assert_eq!(r.len(), 3, "{out}");
         assert!(r[0] >= 90.0, "{label}: at the training distance {r:?}");

@@ -10,9 +10,9 @@ fn model6() -> Model {
     Model::new(Config {
         features: FeatureConfig {
             orders: vec![0, 1],
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
-        ..Config::default()
+        ..Config::thesis()
     })
 }
 

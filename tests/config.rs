@@ -8,6 +8,10 @@ use vctx::{Config, CpuExtractor, Error, FeatureConfig, FeatureSpec, Plane};
 fn toml_defaults_and_overrides() {
     let c = Config::from_toml("", "empty.toml").unwrap();
     assert_eq!(c, Config::default());
+    assert_eq!(c.features.combine, Combine::Concat);
+    assert_eq!(c.classifier.shrinkage, Shrinkage::Auto);
+    assert_eq!(c.classifier.power, 0.5);
+    assert_eq!(c.classifier.scale_shifts, 2);
     assert_eq!(c.features.scales, 6);
     assert_eq!(c.features.scale_dist, ScaleDist::HalfOctave);
     let c = Config::from_toml(
@@ -22,6 +26,48 @@ fn toml_defaults_and_overrides() {
     assert_eq!(c.cluster.border, ClusterBorder::Within);
     // Round trip through the serialiser.
     assert_eq!(Config::from_toml(&c.to_toml(), "rt.toml").unwrap(), c);
+}
+
+#[test]
+fn presets_are_starting_points_the_files_keys_override() {
+    let t = Config::from_toml("preset = \"thesis\"\n", "t.toml").unwrap();
+    assert_eq!(t, Config::thesis());
+    assert_eq!(t.features.combine, Combine::Add);
+    assert_eq!(t.classifier.shrinkage, Shrinkage::Fixed(0.0));
+    assert_eq!((t.classifier.power, t.classifier.scale_shifts), (1.0, 0));
+    assert_eq!(
+        Config::from_toml("preset = \"default\"\n", "d.toml").unwrap(),
+        Config::default()
+    );
+    // Keys given override the preset, in any section; the rest keep the preset's values.
+    let c = Config::from_toml(
+        "preset = \"thesis\"\n[features]\nscales = 3\n[classifier]\nscale_shifts = 2\n[novelty]\nmargin = 1.5\n",
+        "o.toml",
+    )
+    .unwrap();
+    let mut want = Config::thesis();
+    want.features.scales = 3;
+    want.classifier.scale_shifts = 2;
+    want.novelty.margin = 1.5;
+    assert_eq!(c, want);
+    // A parsed configuration writes every value and no preset: it reads back equal.
+    assert!(!c.to_toml().contains("preset"));
+    assert_eq!(Config::from_toml(&c.to_toml(), "rt.toml").unwrap(), c);
+    // A bad preset names the accepted ones; a preset inside a section is an unknown key.
+    let e = config_err("preset = \"gist\"\n");
+    assert!(e.contains("default") && e.contains("thesis"), "{e}");
+    let e = config_err("[features]\npreset = \"thesis\"\n");
+    assert!(e.contains("preset"), "{e}");
+    // A preset's values are validated with the file's (thesis scales + shifts past 12).
+    let e = config_err(
+        "preset = \"thesis\"\n[features]\nscales = 12\n[classifier]\nscale_shifts = 2\n",
+    );
+    assert!(e.contains("12"), "{e}");
+    // The legacy form starts from the thesis preset.
+    let l = Config::from_legacy("Scales=3\n", "recog.cfg").unwrap();
+    let mut want = Config::thesis();
+    want.features.scales = 3;
+    assert_eq!(l, want);
 }
 
 fn config_err(text: &str) -> String {
@@ -132,7 +178,7 @@ fn legacy_errors_name_the_line_and_accepted_values() {
 
 #[test]
 fn too_small_images_are_an_error_with_the_smallest_accepted_size() {
-    let cfg = FeatureConfig::default(); // 6 half-octave scales, 3x3: two halvings, 3 px bands
+    let cfg = FeatureConfig::thesis(); // 6 half-octave scales, 3x3: two halvings, 3 px bands
     assert_eq!(FeatureSpec::min_input_size(&cfg), (9, 9));
     let big = FeatureConfig {
         grid: Grid::G5x5,
@@ -179,11 +225,11 @@ fn too_small_images_are_an_error_with_the_smallest_accepted_size() {
 fn non_finite_pixels_are_errors_and_constant_frames_are_degenerate() {
     let mut img = Plane::zeros(20, 20);
     img.data[5] = f64::NAN;
-    let mut ex = CpuExtractor::new(&FeatureConfig::default()).unwrap();
+    let mut ex = CpuExtractor::new(&FeatureConfig::thesis()).unwrap();
     assert!(matches!(ex.extract(&img), Err(Error::NonFinite { .. })));
     // On two threads the check is cut into chunks: an infinity in the last one is found, in a
     // single frame and in a batch (named by its index).
-    let mut two = CpuExtractor::with_threads(&FeatureConfig::default(), 2).unwrap();
+    let mut two = CpuExtractor::with_threads(&FeatureConfig::thesis(), 2).unwrap();
     let mut big = Plane::zeros(300, 300);
     *big.data.last_mut().unwrap() = f64::INFINITY;
     assert!(matches!(two.extract(&big), Err(Error::NonFinite { .. })));
@@ -196,9 +242,9 @@ fn non_finite_pixels_are_errors_and_constant_frames_are_degenerate() {
     // with contrast is not. The same in the default configuration (flagged from Σ b²).
     let rms = FeatureConfig {
         intensity: Intensity::Rms,
-        ..FeatureConfig::default()
+        ..FeatureConfig::thesis()
     };
-    for cfg in [rms, FeatureConfig::default()] {
+    for cfg in [rms, FeatureConfig::thesis()] {
         let mut ex = CpuExtractor::with_threads(&cfg, 1).unwrap();
         for level in [0.0, 0.5] {
             let v = ex.extract(&Plane::from_u8(24, 20, &[(level * 255.0) as u8; 480]).unwrap());
@@ -223,7 +269,7 @@ fn non_finite_pixels_are_errors_and_constant_frames_are_degenerate() {
 /// margin is still an error.
 #[test]
 fn a_non_finite_pixel_anywhere_is_an_error_in_every_configuration() {
-    let base = FeatureConfig::default();
+    let base = FeatureConfig::thesis();
     let configs = [
         base.clone(),
         FeatureConfig {
@@ -320,7 +366,7 @@ fn stereo_modes_combine_left_and_right() {
             .collect(),
     )
     .unwrap();
-    let mono = FeatureConfig::default();
+    let mono = FeatureConfig::thesis();
     let fl = CpuExtractor::new(&mono).unwrap().extract(&l).unwrap();
     let fr = CpuExtractor::new(&mono).unwrap().extract(&r).unwrap();
     let run = |stereo| {

@@ -29,6 +29,7 @@ fn config_from_json(c: &serde_json::Value) -> FeatureConfig {
         border: Border::parse("border", &s("border")).unwrap(),
         normalize: Normalize::parse("normalize", &s("normalize")).unwrap(),
         intensity: Intensity::parse("intensity", &s("intensity")).unwrap(),
+        band_norm: BandNorm::None,
         combine: Combine::parse("combine", &s("combine")).unwrap(),
         crop: [crop[0], crop[1], crop[2], crop[3]],
         subsample: c["subsample"].as_u64().unwrap() as u32,
@@ -117,7 +118,7 @@ fn identity_pyramid() -> FeatureConfig {
         scale_dist: ScaleDist::Octave,
         filter: Filter::Gauss,
         scales: 1,
-        ..FeatureConfig::default()
+        ..FeatureConfig::thesis()
     }
 }
 
@@ -262,7 +263,7 @@ fn blocked_sums_equal_the_direct_definition_on_awkward_sizes() {
                         features: kind,
                         combine,
                         scales: 3,
-                        ..FeatureConfig::default()
+                        ..FeatureConfig::thesis()
                     };
                     let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
                     // the smallest accepted image, odd sizes, and a wider one (several lanes)
@@ -289,7 +290,7 @@ fn blocked_sums_equal_the_direct_definition_on_awkward_sizes() {
 fn thread_count_and_batching_do_not_change_a_bit() {
     let cfg = FeatureConfig {
         grid: Grid::G5x5,
-        ..FeatureConfig::default()
+        ..FeatureConfig::thesis()
     };
     let imgs: Vec<Plane> = (0..5)
         .map(|s| common::random_plane(160, 120, 100 + s))
@@ -353,7 +354,7 @@ fn zero_border_features_of_an_object_do_not_depend_on_where_it_is() {
             scales,
             scale_dist: dist,
             grid: Grid::G5x5,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         };
         let at =
             |x: isize, y: isize| features(&cfg, &place(&obj, 200, 200, x as usize, y as usize));
@@ -378,7 +379,7 @@ fn acv_ignores_an_added_constant_and_acf_does_not() {
         features: FeatureKind::Acv,
         filter: Filter::Gauss,
         scales: 3,
-        ..FeatureConfig::default()
+        ..FeatureConfig::thesis()
     };
     assert_close(
         &features(&acv, &shifted),
@@ -407,7 +408,7 @@ fn rms_intensity_ignores_contrast_and_plain_features_scale_by_its_power() {
             intensity: Intensity::Rms,
             features: kind,
             grid: Grid::G5x5,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         };
         assert_close(
             &features(&rms, &scaled),
@@ -416,7 +417,7 @@ fn rms_intensity_ignores_contrast_and_plain_features_scale_by_its_power() {
             "rms",
         );
     }
-    let plain = FeatureConfig::default();
+    let plain = FeatureConfig::thesis();
     let (a, b) = (features(&plain, &scaled), features(&plain, &img));
     let orders = mask_table(Grid::G3x3, &[0, 1, 2]);
     for (i, m) in orders.iter().enumerate() {
@@ -446,7 +447,7 @@ fn order_zero_features_are_additive_and_order_one_are_not() {
             scale_dist: dist,
             scales: 3,
             combine: Combine::Concat,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         };
         let (fa, fb, fs) = (features(&cfg, &a), features(&cfg, &b), features(&cfg, &sum));
         for band in 0..3 {
@@ -509,7 +510,7 @@ fn a_texture_zoomed_by_two_moves_its_band_features_by_two_half_octave_bands() {
         scales: 8,
         combine: Combine::Concat,
         orders: vec![1],
-        ..FeatureConfig::default()
+        ..FeatureConfig::thesis()
     };
     let (fnear, ffar) = (features(&cfg, &near), features(&cfg, &far));
     let nm = 5;
@@ -543,25 +544,25 @@ fn octave_frames_do_not_depend_on_the_thread_count() {
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             scales: 3,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             scales: 3,
             filter: Filter::Gauss,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             features: FeatureKind::Acv,
             scales: 3,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             border: Border::Zero,
             scales: 3,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
     ];
     for cfg in configs {
@@ -592,14 +593,14 @@ fn striped_frames_do_not_depend_on_the_thread_count() {
         .map(|s| common::random_plane(40, 500, 900 + s))
         .collect();
     let configs = [
-        FeatureConfig::default(),
+        FeatureConfig::thesis(),
         FeatureConfig {
             border: Border::Zero,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             features: FeatureKind::Acv,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
     ];
     for cfg in configs {
@@ -647,32 +648,32 @@ fn column_strips_do_not_depend_on_threads_or_pixel_type() {
             .collect(),
     };
     let configs = [
-        FeatureConfig::default(),
+        FeatureConfig::thesis(),
         FeatureConfig {
             border: Border::Zero,
             crop: [3, 0, 2, 1],
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             features: FeatureKind::Acv,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             grid: Grid::G5x5,
             scales: 5,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         // Octave spacing: G_0 is the image itself, copied (converted) a strip at a time.
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             crop: [1, 4, 0, 3],
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             filter: Filter::Gauss,
             features: FeatureKind::Acv,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
     ];
     for cfg in configs {
@@ -798,7 +799,7 @@ fn f32_features_agree_with_f64_within_the_spec_tolerance_over_every_option() {
                             scales: [3, 4, 5][(k % 3) as usize],
                             crop: [[0; 4], [1, 2, 0, 3]][j as usize],
                             subsample: k.is_multiple_of(5) as u32,
-                            ..FeatureConfig::default()
+                            ..FeatureConfig::thesis()
                         };
                         // Odd sizes; the frame one pixel above the minimum the scales allow.
                         let min = vctx::FeatureSpec::min_input_size(&cfg);
@@ -825,17 +826,17 @@ fn f32_features_agree_with_f64_on_wide_and_large_frames() {
     // f32 sums go into f64, so the error does not grow with the frame.
     let mut worst: f64 = 0.0;
     for (w, h, cfg) in [
-        (1703, 131, FeatureConfig::default()),
+        (1703, 131, FeatureConfig::thesis()),
         (
             1283,
             97,
             FeatureConfig {
                 grid: Grid::G5x5,
                 features: FeatureKind::Acv,
-                ..FeatureConfig::default()
+                ..FeatureConfig::thesis()
             },
         ),
-        (4096, 4096, FeatureConfig::default()),
+        (4096, 4096, FeatureConfig::thesis()),
     ] {
         worst = worst.max(assert_f32_agrees(&cfg, &faint(w, h, 5), "large"));
     }
@@ -854,11 +855,11 @@ fn f32_features_do_not_depend_on_threads_or_pixel_type() {
         data: px.iter().map(|&v| v as f64 / 255.0).collect(),
     };
     for cfg in [
-        FeatureConfig::default(),
+        FeatureConfig::thesis(),
         FeatureConfig {
             scale_dist: ScaleDist::Octave,
             features: FeatureKind::Acv,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
     ] {
         let cfg = FeatureConfig {
@@ -880,4 +881,58 @@ fn f32_features_do_not_depend_on_threads_or_pixel_type() {
         assert_eq!(one, two, "{}", cfg.summary());
         assert_eq!(one, from_plane, "{}", cfg.summary());
     }
+}
+
+/// SPEC §9.2: with `band_norm = "l2"` each band's vector is divided by its Euclidean norm
+/// before the bands combine: concatenated, each band's segment of the plain features scaled to
+/// unit norm; added, the sum of those unit vectors. A constant frame's bands stay zeros (and
+/// the frame is degenerate), never NaN.
+#[test]
+fn band_norm_scales_each_band_to_unit_norm_before_combining() {
+    let img = common::random_plane(90, 70, 77);
+    let plain = FeatureConfig {
+        combine: Combine::Concat,
+        scales: 4,
+        ..FeatureConfig::thesis()
+    };
+    let normed = |combine| FeatureConfig {
+        band_norm: BandNorm::L2,
+        combine,
+        ..plain.clone()
+    };
+    let p = CpuExtractor::with_threads(&plain, 1)
+        .unwrap()
+        .extract(&img)
+        .unwrap();
+    let c = CpuExtractor::with_threads(&normed(Combine::Concat), 1)
+        .unwrap()
+        .extract(&img)
+        .unwrap();
+    let a = CpuExtractor::with_threads(&normed(Combine::Add), 1)
+        .unwrap()
+        .extract(&img)
+        .unwrap();
+    let mut sum = vec![0.0; 35];
+    for b in 0..4 {
+        let seg = &p[b * 35..(b + 1) * 35];
+        let norm = seg.iter().map(|v| v * v).sum::<f64>().sqrt();
+        for (i, v) in seg.iter().enumerate() {
+            let want = v / norm;
+            assert!(
+                (c[b * 35 + i] - want).abs() <= 1e-15 * want.abs().max(1e-3),
+                "band {b} feature {i}"
+            );
+            sum[i] += want;
+        }
+        let got: f64 = c[b * 35..(b + 1) * 35].iter().map(|v| v * v).sum();
+        assert!((got - 1.0).abs() < 1e-12, "band {b}: norm² {got}");
+    }
+    let (e, i) = common::max_rel_err(&a, &sum, 1e-6);
+    assert!(e < 1e-12, "added: feature {i} off by {e}");
+    // A constant frame: zeros, flagged.
+    let mut ex = CpuExtractor::with_threads(&normed(Combine::Add), 1).unwrap();
+    let flat = ex
+        .extract(&Plane::from_u8(48, 40, &[90; 48 * 40]).unwrap())
+        .unwrap();
+    assert!(flat.iter().all(|&v| v == 0.0) && ex.degenerate());
 }

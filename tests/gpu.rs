@@ -8,8 +8,8 @@
 mod common;
 use std::sync::{Arc, OnceLock};
 use vctx::config::{
-    Border, Combine, FeatureConfig, FeatureKind, Filter, Grid, Intensity, Normalize, ScaleDist,
-    Stereo,
+    BandNorm, Border, Combine, FeatureConfig, FeatureKind, Filter, Grid, Intensity, Normalize,
+    ScaleDist, Stereo,
 };
 use vctx::{CpuExtractor, GpuContext, GpuExtractor, Plane};
 
@@ -85,6 +85,7 @@ fn gpu_agrees_with_cpu_over_every_option() {
                             features: [FeatureKind::Acf, FeatureKind::Acv][j % 2],
                             normalize: [Normalize::Mean, Normalize::Sum][(j / 2) % 2],
                             intensity: [Intensity::None, Intensity::Rms][(j + k) % 2],
+                            band_norm: [BandNorm::None, BandNorm::L2][(j + k / 3) % 2],
                             combine: [Combine::Add, Combine::Concat][(j + k / 2) % 2],
                             scales: [1, 3, 4][k % 3],
                             crop: if k.is_multiple_of(5) {
@@ -93,7 +94,7 @@ fn gpu_agrees_with_cpu_over_every_option() {
                                 [0; 4]
                             },
                             subsample: if k.is_multiple_of(7) { 1 } else { 0 },
-                            ..FeatureConfig::default()
+                            ..FeatureConfig::thesis()
                         };
                         seed += 1;
                         let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
@@ -119,7 +120,7 @@ fn generic_and_specialised_sums_kernels_agree() {
                 grid,
                 intensity,
                 scales: 3,
-                ..FeatureConfig::default()
+                ..FeatureConfig::thesis()
             };
             let img = common::random_plane(45, 38, 77);
             let mut a = GpuExtractor::with_kernel(Arc::clone(&ctx), &cfg, false).unwrap();
@@ -206,7 +207,7 @@ fn every_kernel_shape_agrees_with_the_cpu() {
             grid,
             border,
             features,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         };
         let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
         for (k, (w, h)) in [(mw, mh), (mw + 7, mh + 5), (131, 97)]
@@ -252,7 +253,7 @@ fn gpu_agrees_on_awkward_sizes() {
             let cfg = FeatureConfig {
                 grid,
                 scale_dist: dist,
-                ..FeatureConfig::default()
+                ..FeatureConfig::thesis()
             };
             let (mw, mh) = vctx::FeatureSpec::min_input_size(&cfg);
             // The smallest accepted image (its last band is (2r+1)² pixels), odd widths, one
@@ -282,7 +283,7 @@ fn gpu_agrees_on_awkward_sizes() {
 #[test]
 fn gpu_batches_stereo_and_errors() {
     let Some(ctx) = gpu() else { return };
-    let cfg = FeatureConfig::default();
+    let cfg = FeatureConfig::thesis();
     let frames: Vec<Plane> = (0..7)
         .map(|i| common::random_plane(48, 40, 900 + i))
         .collect();
@@ -311,14 +312,14 @@ fn gpu_batches_stereo_and_errors() {
     for stereo in [Stereo::Add, Stereo::Concat, Stereo::Pair] {
         let cfg = FeatureConfig {
             stereo,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         };
         let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
         let mut c = CpuExtractor::with_threads(&cfg, 1).unwrap();
         let gs = g.extract_pair(&frames[0], &frames[1]).unwrap();
         let cs = c.extract_pair(&frames[0], &frames[1]).unwrap();
         assert_eq!(gs.len(), cs.len());
-        let mono = FeatureConfig::default();
+        let mono = FeatureConfig::thesis();
         let (tl, tr) = (tolerance(&mono, &frames[0]), tolerance(&mono, &frames[1]));
         let tol: Vec<Vec<f64>> = match stereo {
             Stereo::Add => vec![tl.iter().zip(&tr).map(|(a, b)| a + b).collect()],
@@ -370,7 +371,7 @@ fn gpu_backend_through_the_binary() {
     };
     let (g, c) = (row(&gout), row(&cout));
     let plane = vctx::image::load_gray(std::path::Path::new(&img)).unwrap();
-    assert_agree(&FeatureConfig::default(), &plane, &g, &c, "vctx features");
+    assert_agree(&FeatureConfig::thesis(), &plane, &g, &c, "vctx features");
     // VCTX_GPU_TUNING takes gpu or cpu; another value is an error, also under --backend auto.
     for backend in ["gpu", "auto"] {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
@@ -465,11 +466,11 @@ fn gpu_backend_through_the_binary() {
 fn u8_and_u16_frames_give_the_f32_paths_bits() {
     let Some(ctx) = gpu() else { return };
     for cfg in [
-        FeatureConfig::default(),
+        FeatureConfig::thesis(),
         FeatureConfig {
             crop: [3, 2, 1, 4],
             grid: Grid::G5x5,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
     ] {
         let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
@@ -500,7 +501,7 @@ fn u8_and_u16_frames_give_the_f32_paths_bits() {
 #[test]
 fn the_ring_keeps_every_frame_in_its_place() {
     let Some(ctx) = gpu() else { return };
-    let cfg = FeatureConfig::default();
+    let cfg = FeatureConfig::thesis();
     let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
     let frames: Vec<Plane> = (0..11)
         .map(|s| common::random_plane(48, 40, 300 + s))
@@ -534,7 +535,7 @@ fn a_device_past_its_timeout_is_an_error_and_loses_nothing() {
     let Some(_) = gpu() else { return };
     let ctx = Arc::new(GpuContext::new().unwrap());
     assert_eq!(ctx.timeout(), vctx::gpu::DEFAULT_TIMEOUT);
-    let cfg = FeatureConfig::default();
+    let cfg = FeatureConfig::thesis();
     let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
     let pixels: Vec<Vec<u8>> = (0..8)
         .map(|s| {
@@ -580,7 +581,7 @@ fn a_device_past_its_timeout_is_an_error_and_loses_nothing() {
 fn a_lost_device_makes_every_call_an_error() {
     use vctx::wgpu;
     let Some(_) = gpu() else { return };
-    let cfg = FeatureConfig::default();
+    let cfg = FeatureConfig::thesis();
     let small = vec![90u8; 64 * 48];
     let larger = vec![90u8; 96 * 72];
     let small = vctx::Frame::mono8(64, 48, 64, &small).unwrap();
@@ -627,7 +628,7 @@ fn a_batch_of_strided_cropped_frames_keeps_every_frame_in_its_place() {
     let Some(ctx) = gpu() else { return };
     let cfg = FeatureConfig {
         crop: [2, 1, 3, 0],
-        ..FeatureConfig::default()
+        ..FeatureConfig::thesis()
     };
     let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
     let (w, h, stride) = (322usize, 243usize, 330usize);
@@ -676,7 +677,7 @@ fn batches_are_cut_to_the_device_buffer_limits() {
     }))
     .unwrap();
     let ctx = Arc::new(GpuContext::from_device(device, queue, "limited"));
-    let cfg = FeatureConfig::default();
+    let cfg = FeatureConfig::thesis();
     let mut g = GpuExtractor::with_context(ctx, &cfg).unwrap();
     let frames: Vec<Plane> = (0..20)
         .map(|s| common::random_plane(96, 80, 500 + s))

@@ -77,7 +77,7 @@ fn a_frame_that_would_poison_the_statistics_is_refused_and_changes_nothing() {
     assert_eq!(lib.class_names(), before.class_names());
     // Within the magnitude bound but far from a class's first sample, the update's result is
     // checked too: a scatter whose rounding breaks positive semi-definiteness is undone.
-    let mut m2 = vctx::Model::new(vctx::Config::default());
+    let mut m2 = vctx::Model::new(vctx::Config::thesis());
     let mut x = vec![1e-90; m2.dim()];
     m2.train("tiny", &x, "first").unwrap();
     x[0] = 1e100;

@@ -149,13 +149,14 @@ fn train_says_when_it_continues_a_model_and_new_starts_over() {
     let (ok, _, err) = vctx(&["train", "--labels", &labels, "--model", m]);
     assert!(ok, "{err}");
     assert!(
-        err.contains("continuing") && err.contains("18 samples already, adding 18 images"),
+        // Three samples per image under the default's two band shifts.
+        err.contains("continuing") && err.contains("54 samples already, adding 18 images"),
         "{err}"
     );
-    assert_eq!(vctx::Model::load(&model).unwrap().stats().total(), 36);
+    assert_eq!(vctx::Model::load(&model).unwrap().stats().total(), 108);
     let (ok, _, err) = vctx(&["train", "--labels", &labels, "--model", m, "--new"]);
     assert!(ok && !err.contains("continuing"), "{err}");
-    assert_eq!(vctx::Model::load(&model).unwrap().stats().total(), 18);
+    assert_eq!(vctx::Model::load(&model).unwrap().stats().total(), 54);
 }
 
 #[test]

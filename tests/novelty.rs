@@ -20,9 +20,9 @@ fn model(dim: usize) -> Model {
     let cfg = Config {
         features: FeatureConfig {
             orders,
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         },
-        ..Config::default()
+        ..Config::thesis()
     };
     let m = Model::new(cfg);
     assert_eq!(m.dim(), dim);
@@ -460,7 +460,7 @@ fn held_out_blocks_accept_a_drifting_class_and_reject_an_unseen_one() {
 /// class's history; in the model file; after a merge, both sides' in order.
 #[test]
 fn kept_vectors_are_bounded_evenly_spread_and_saved() {
-    let mut cfg = Config::default();
+    let mut cfg = Config::thesis();
     cfg.features.orders = vec![0];
     cfg.novelty.retain = 8;
     let mut m = Model::new(cfg);

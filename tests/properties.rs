@@ -13,7 +13,7 @@ const DIM: usize = 35;
 
 /// A model of the default configuration trained on `samples` (class, seed, scale).
 fn model_of(samples: &[(u8, u64, f64)]) -> Model {
-    let mut m = Model::new(Config::default());
+    let mut m = Model::new(Config::thesis());
     for &(class, seed, scale) in samples {
         // A generator per sample: the same seed gives the same sample in any model.
         let mut rng = common::Rng(seed);
@@ -255,7 +255,7 @@ proptest! {
     fn any_requests_leave_a_model_that_saves_and_loads_and_framing_keeps_step(rs in reqs()) {
         let d = common::tempdir("prop-service");
         let path = d.join("m.vctx");
-        let mut m = Model::new(Config::default());
+        let mut m = Model::new(Config::thesis());
         // Two classes to begin with, so that every mode has something to work on.
         for (k, name) in ["a", "b"].iter().enumerate() {
             for s in 0..4u64 {
@@ -264,7 +264,7 @@ proptest! {
                 m.train(name, &x, "seed").unwrap();
             }
         }
-        let settings = Config::default();
+        let settings = Config::thesis();
         let logs = vctx::service::logs::Logs::open(&settings.files).unwrap();
         let svc = Arc::new(vctx::service::Service::new(m, path.clone(), &settings, logs).unwrap());
         let mut input = Vec::new();

@@ -284,6 +284,33 @@ impl Extractor {
         Ok(out.into_pyarray(py))
     }
 
+    /// The training samples of one frame under band-shift training (SPEC §9.1): a
+    /// (1 + shifts) x D float64 array, row 0 the frame's own vector, row s its view s
+    /// half-octaves farther (`shifts` None: the configuration's `classifier.scale_shifts`).
+    /// Train them all with the frame's label, as `vctx train` does:
+    /// `m.train(v, [label] * len(v))`.
+    #[pyo3(signature = (frame, shifts = None, encoding = None))]
+    fn extract_shifts<'py>(
+        &mut self,
+        py: Python<'py>,
+        frame: &Bound<'py, PyAny>,
+        shifts: Option<usize>,
+        encoding: Option<&str>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let k = shifts.unwrap_or(self.config.classifier.scale_shifts as usize);
+        let ex = &mut self.inner;
+        let views = with_frame(frame, encoding, |f| {
+            py.detach(|| ex.extract_shifts(f, k)).map_err(err)
+        })?;
+        let d = self.inner.descriptor_len();
+        let mut out = Array2::<f64>::zeros((views.len(), d));
+        for (i, v) in views.iter().enumerate() {
+            out.row_mut(i)
+                .assign(&numpy::ndarray::ArrayView1::from(&v[..]));
+        }
+        Ok(out.into_pyarray(py))
+    }
+
     /// Length of a feature vector.
     #[getter]
     fn descriptor_len(&self) -> usize {
@@ -483,7 +510,9 @@ impl Model {
     }
 
     /// Trains the rows of `features` (N x D float64) into the classes `labels` (N names;
-    /// new names create classes).
+    /// new names create classes). Rows are trained as they are: for band-shift training
+    /// (`classifier.scale_shifts`, on by default) train `Extractor.extract_shifts(frame)`'s
+    /// rows, as `vctx train` does.
     fn train(&mut self, features: PyReadonlyArray2<'_, f64>, labels: Vec<String>) -> PyResult<()> {
         let x = rows(&features);
         if x.len() != labels.len() {
@@ -683,8 +712,47 @@ impl Model {
 }
 
 /// The extension module.
+/// `vctx.tune`'s engine: scores the documented candidates on (path, label) pairs in time
+/// order; returns the report as JSON and the best configuration as TOML (module `tune`).
+#[pyfunction]
+#[pyo3(signature = (items, objective = "same", folds = 5, budget = None, threads = 0))]
+fn _tune(
+    py: Python<'_>,
+    items: Vec<(PathBuf, String)>,
+    objective: &str,
+    folds: usize,
+    budget: Option<f64>,
+    threads: usize,
+) -> PyResult<(String, String, String)> {
+    use vctx::tune::{Objective, Settings};
+    let objective = match objective {
+        "same" => Objective::Same,
+        "distance" => Objective::Distance,
+        "both" => Objective::Both,
+        other => return Err(invalid("objective", other, "same | distance | both")),
+    };
+    let budget = budget
+        .map(|b| vctx::config::check_seconds("budget", b, 0.01))
+        .transpose()
+        .map_err(err)?;
+    let settings = Settings {
+        objective,
+        folds,
+        budget,
+        threads,
+        ..Settings::default()
+    };
+    let report = py
+        .detach(|| vctx::tune::run(&items, &settings, |_, _| {}))
+        .map_err(err)?;
+    let json = serde_json::to_string(&report).map_err(|e| VctxError::new_err(e.to_string()))?;
+    let best = report.best_toml().map_err(err)?;
+    Ok((json, best, report.table()))
+}
+
 #[pymodule]
 fn _vctx(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_tune, m)?)?;
     m.add_class::<Config>()?;
     m.add_class::<Extractor>()?;
     m.add_class::<Model>()?;

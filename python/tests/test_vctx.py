@@ -3,9 +3,11 @@ shared with the command line, clustering, the scikit-learn estimators and sharde
 Dask. The `vctx` binary is taken from $VCTX_BIN (default: target/release/vctx)."""
 import csv
 import io
+import json
 import os
 import subprocess
 import sys
+import tomllib
 
 import cv2
 import numpy as np
@@ -31,6 +33,11 @@ def cli_features(path, config=None):
     return np.array([float(v) for v in rows[1][1:]])
 
 
+#: The thesis preset: 35 features (6 bands added), the plain classifier; the synthetic-vector
+#: tests are written for it.
+THESIS = 'preset = "thesis"\n'
+
+
 def frame(seed=0, h=60, w=80):
     rng = np.random.default_rng(seed)
     return (rng.random((h, w)) * 255).astype(np.uint8)
@@ -41,7 +48,7 @@ def test_a_numpy_frame_gives_the_features_of_the_same_pixels_as_a_png(tmp_path):
     p = str(tmp_path / "f.png")
     cv2.imwrite(p, f)
     ex = vctx.Extractor()
-    assert ex.descriptor_len == 35 and ex.backend == "cpu"
+    assert ex.descriptor_len == 210 and ex.backend == "cpu"  # the default: 6 x 35 concatenated
     np.testing.assert_array_equal(ex.extract(f), cli_features(p))
     # 16-bit and float frames: the same division by 65535 / the values as they are.
     f16 = (f.astype(np.uint16) * 257)
@@ -89,7 +96,7 @@ def test_strided_views_are_read_as_they_are():
     np.testing.assert_array_equal(ex.extract(cols), ex.extract(np.ascontiguousarray(cols)))
     batch = np.stack([frame(s) for s in range(3)])
     b = ex.extract_batch(batch)
-    assert b.shape == (3, 35)
+    assert b.shape == (3, 210)
     for i in range(3):
         np.testing.assert_array_equal(b[i], ex.extract(batch[i]))
     np.testing.assert_array_equal(ex.extract_batch([batch[0], batch[1]]), b[:2])
@@ -134,8 +141,14 @@ def test_models_round_trip_between_python_and_the_command_line(tmp_path):
     ex = vctx.Extractor()
     train, test = labelled("train"), labelled("test")
     m = vctx.Model()
-    m.train(features_of(train, ex), [l for _, l in train])
-    assert m.classes == ["brick", "grass", "gravel"] and m.counts == [6, 6, 6]
+    # Band-shift training as the command line does it: each frame's views, its label.
+    for p, l in train:
+        v = ex.extract_shifts(cv2.imread(p, cv2.IMREAD_GRAYSCALE))
+        assert v.shape == (3, 210)
+        # Row 0 is the frame's own vector (computed with the wider pyramid: to rounding).
+        np.testing.assert_allclose(v[0], ex.extract(cv2.imread(p, cv2.IMREAD_GRAYSCALE)), rtol=1e-12, atol=1e-18)
+        m.train(v, [l] * len(v))
+    assert m.classes == ["brick", "grass", "gravel"] and m.counts == [18, 18, 18]
     path = str(tmp_path / "py.vctx")
     m.save(path)
     X = features_of(test, ex)
@@ -158,7 +171,7 @@ def test_models_round_trip_between_python_and_the_command_line(tmp_path):
 def test_reject_cluster_merge_and_statistics():
     ex = vctx.Extractor()
     rng = np.random.default_rng(3)
-    m = vctx.Model()
+    m = vctx.Model(THESIS)
     base = {k: rng.normal(size=35) * 5 for k in "abc"}
     for k, mu in base.items():
         m.train(mu + rng.normal(size=(40, 35)), [k] * 40)
@@ -170,7 +183,7 @@ def test_reject_cluster_merge_and_statistics():
     decided = m.cluster(run, border="novelty", extra=1)
     assert [d["status"] for d in decided] == ["known"] * 3 + ["founded"] * 3 + ["extra", "known"]
     assert decided[3]["new"] and decided[3]["class"] == "3"
-    other = vctx.Model()
+    other = vctx.Model(THESIS)
     other.train(base["a"] + rng.normal(size=(10, 35)), ["a"] * 10)
     n = sum(m.counts)
     m.merge(other)
@@ -226,7 +239,7 @@ def test_cluster_merges_a_class_founded_in_an_unseen_part_of_a_context():
     # A camera enters context "a" far from where it was taught, stays, then drifts back: the
     # class its first frames founded is merged into "a" (docs/NOVELTY.md, merge).
     rng = np.random.default_rng(4)
-    m = vctx.Model()
+    m = vctx.Model(THESIS)
     mu = {k: rng.normal(size=35) * 20 for k in "ab"}
     for k, c in mu.items():
         m.train(c + rng.normal(size=(80, 35)), [k] * 80)
@@ -246,7 +259,7 @@ def test_cluster_merges_a_class_founded_in_an_unseen_part_of_a_context():
 
 def test_classify_returns_a_classification_read_by_attribute_or_key():
     rng = np.random.default_rng(5)
-    m = vctx.Model()
+    m = vctx.Model(THESIS)
     X = np.vstack([rng.normal(size=(12, 35)), rng.normal(size=(12, 35)) + 4.0])
     m.train(X, ["a"] * 12 + ["b"] * 12)
     r = m.classify(X[:3])
@@ -270,3 +283,30 @@ def test_a_constant_frame_is_degenerate_not_an_error():
     assert ex.degenerate and np.all(v == 0)
     ex.extract(frame())
     assert not ex.degenerate
+
+
+def test_tune_scores_every_candidate_on_contiguous_blocks_as_the_command_line_does(tmp_path):
+    train = os.path.join(TEXTURES, "train")
+    r = vctx.tune(train, folds=3)
+    assert r["frames"] == 18 and r["classes"] == 3 and r["folds"] == 3
+    assert len(r["rows"]) == 72 and r["best"] == r["rows"][0]["name"]
+    acc = [row["accuracy"] for row in r["rows"] if row["accuracy"] is not None]
+    assert acc == sorted(acc, reverse=True)
+    for row in r["rows"]:
+        if row["accuracy"] is not None:
+            assert len(row["folds"]) == 3 and abs(np.mean(row["folds"]) - row["accuracy"]) < 1e-12
+    assert sum("(default)" in row["name"] for row in r["rows"]) == 1
+    # The same scores as `vctx tune --json` (the same engine, the same blocks).
+    out = cli("tune", "--train", train, "--folds", "3", "--json", "-o", str(tmp_path / "best.toml"))
+    cl = json.loads(out.splitlines()[-1])
+    assert [row["candidate"]["name"] for row in cl["rows"]] == [row["name"] for row in r["rows"]]
+    assert [row["folds"] for row in cl["rows"]] == [row["folds"] for row in r["rows"]]
+    # The best configuration is a configuration file, and a list of pairs is a source too.
+    best = tomllib.loads(r["best_toml"])
+    assert best["features"] == r["rows"][0]["features"] and best["classifier"] == r["rows"][0]["classifier"]
+    assert vctx.Config(r["best_toml"]).to_toml() == vctx.Config((tmp_path / "best.toml").read_text()).to_toml()
+    assert vctx.tune(vctx.labelled(train), folds=3)["best"] == r["best"]
+    with pytest.raises(vctx.VctxError, match="objective"):
+        vctx.tune(train, objective="far")
+    with pytest.raises(vctx.VctxError, match="folds"):
+        vctx.tune(train, folds=1)

@@ -1,9 +1,11 @@
 //! `vctx demo`: the scale-invariance experiment on the bundled CC0 textures (brick, grass,
 //! gravel). Train on 128x128 windows of the upper half of each texture at one zoom; classify
 //! windows of the lower half seen from 1x, √2x and 2x the distance (a window √2 or 2 times
-//! larger, resampled to 128x128); compare 1 scale, 6 half-octave scales, and 6 scales trained
-//! with band shifts (SPEC §9.1: each training window also gives the samples of its bands
-//! shifted by one and two half-octaves, the views from √2x and 2x farther).
+//! larger, resampled to 128x128); compare the thesis's pipeline at 1 and 6 half-octave scales,
+//! trained with band shifts (SPEC §9.1: each training window also gives the samples of its
+//! bands shifted by one and two half-octaves, the views from √2x and 2x farther), and the
+//! default configuration (the thesis's bands concatenated, shrinkage, a signed square root,
+//! band shifts).
 
 use crate::app::eval::evaluate;
 use crate::classify::Model;
@@ -80,16 +82,23 @@ pub fn run(out_dir: &Path) -> Result<String> {
         report.push_str(&format!("{zn:>9}"));
     }
     report.push('\n');
-    let configs = [
-        ("1 scale", 1u32, 0u32),
-        ("6 half-octave scales", 6, 0),
-        ("6 scales + 2 band shifts", 6, 2),
-    ];
-    let mut plot_model = None;
-    for (label, scales, shifts) in configs {
-        let mut cfg = Config::default();
+    // The thesis's pipeline at one and six scales, with band shifts, and today's default.
+    let thesis = |scales: u32, shifts: u32| {
+        let mut cfg = Config::thesis();
         cfg.features.scales = scales;
         cfg.classifier.scale_shifts = shifts;
+        cfg
+    };
+    let configs = [
+        ("thesis, 1 scale", thesis(1, 0)),
+        ("thesis, 6 half-octave scales", thesis(6, 0)),
+        ("thesis + 2 band shifts", thesis(6, 2)),
+        ("default", Config::default()),
+    ];
+    let mut plot_model = None;
+    for (label, cfg) in configs {
+        let shifts = cfg.classifier.scale_shifts;
+        let is_default = cfg == Config::default();
         let mut ex = CpuExtractor::new(&cfg.features)?;
         let mut model = Model::new(cfg);
         for (i, (name, img)) in train.iter().enumerate() {
@@ -110,7 +119,7 @@ pub fn run(out_dir: &Path) -> Result<String> {
             test_feats.push((samples, labels, zi));
         }
         report.push('\n');
-        if shifts > 0 {
+        if is_default {
             let train_feats: Vec<(String, Vec<f64>)> = train
                 .iter()
                 .map(|(n, img)| Ok((n.clone(), ex.extract(img)?)))
@@ -138,13 +147,13 @@ pub fn run(out_dir: &Path) -> Result<String> {
         let path = out_dir.join("demo_lda.png");
         crate::app::plot::lda_scatter_png(
             &path,
-            "vctx demo: 6 scales with band shifts, test windows from 2x the distance",
+            "vctx demo: the default configuration, test windows from 2x the distance",
             lda,
             &names,
             &samples,
         )?;
         report.push_str(&format!(
-            "\nplot: {} (6 scales with band shifts; first two discriminant axes; filled: training windows, hollow: test windows at 2x)\n",
+            "\nplot: {} (the default configuration; first two discriminant axes; filled: training windows, hollow: test windows at 2x)\n",
             path.display()
         ));
     }

@@ -764,7 +764,7 @@ mod tests {
     #[test]
     fn continuity_finds_one_class_per_unseen_context_where_runs_alone_do_not() {
         // docs/NOVELTY.md's 3x3 configuration, views of 80-100%, six walks.
-        let mut cfg = Config::default();
+        let mut cfg = Config::thesis();
         cfg.features.intensity = crate::config::Intensity::Rms;
         cfg.classifier.power = 0.5;
         cfg.novelty.false_alarm = 1e-4;
@@ -839,7 +839,7 @@ mod tests {
                 "views",
             ),
         ] {
-            let e = evaluate(&Config::default(), 1, &bad)
+            let e = evaluate(&Config::thesis(), 1, &bad)
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(&format!("walks {key}")), "{e}");

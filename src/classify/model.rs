@@ -383,8 +383,17 @@ impl Model {
         if fnv1a(&bytes[..end]) != stored {
             return Err(bad("checksum mismatch: the file is corrupted".into()));
         }
-        let mut header: Header = serde_json::from_slice(&bytes[hstart..dlen_at])
+        let mut header: serde_json::Value = serde_json::from_slice(&bytes[hstart..dlen_at])
             .map_err(|e| bad(format!("corrupt header: {e}")))?;
+        // A key a model file lacks was written before the key existed: it takes the value
+        // that behaved as then, the thesis preset's (the defaults up to version 0.4).
+        if let Some(cfg) = header.get_mut("config") {
+            let mut base = serde_json::to_value(Config::thesis()).expect("a Config serialises");
+            overlay_json(&mut base, std::mem::take(cfg));
+            *cfg = base;
+        }
+        let mut header: Header =
+            serde_json::from_value(header).map_err(|e| bad(format!("corrupt header: {e}")))?;
         if version == 1 {
             // Version 1's epsilon was relative to the largest raw eigenvalue.
             header.config.classifier.epsilon = crate::config::ClassifierConfig::default().epsilon;
@@ -622,4 +631,21 @@ fn check_class(d: usize, c: &ClassStats) -> std::result::Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// `over`'s keys replace `base`'s; objects present in both are merged key by key.
+fn overlay_json(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => overlay_json(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
 }

@@ -9,8 +9,13 @@ impl Config {
     ///
     /// Keys and values are matched case-insensitively; blank lines and lines starting with `#`
     /// are skipped; a key given twice is an error (the thesis does not say which one wins).
+    /// Keys a file does not give take the thesis preset's values ([`Config::thesis`]).
     pub fn from_legacy(text: &str, name: &str) -> Result<Config> {
-        let mut cfg = Config::default();
+        let mut cfg = Config::thesis();
+        cfg.given = Given {
+            features: true,
+            classifier: true,
+        };
         let mut seen: HashMap<String, usize> = HashMap::new();
         let mut stereo_code: Option<u32> = None;
         let mut add_features = true;

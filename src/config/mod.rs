@@ -12,6 +12,7 @@
 //! border = "valid"        # valid | zero
 //! normalize = "mean"      # mean | sum
 //! intensity = "none"      # none | rms
+//! band_norm = "none"      # none | l2: each band's vector to unit norm before combining
 //! combine = "add"         # add | concat
 //! crop = [0, 0, 0, 0]     # pixels removed: left, right, top, bottom
 //! subsample = 0           # pyr_down halvings before the pyramid
@@ -171,6 +172,14 @@ string_enum!(
         Rms = "rms",
     } default None);
 string_enum!(
+    /// Per-band normalisation before the bands are combined (SPEC §9.2).
+    BandNorm {
+        /// The band vectors as they are.
+        None = "none",
+        /// Each band's vector divided by its Euclidean norm: its shape only.
+        L2 = "l2",
+    } default None);
+string_enum!(
     /// Sum the band vectors (Kreutz) or concatenate them finest first (Otsu) (SPEC §3.3).
     Combine {
         /// The band vectors added.
@@ -228,6 +237,17 @@ string_enum!(
         /// Only samples assigned to classes that clustering created.
         New = "new",
     } default All);
+string_enum!(
+    /// A named starting point for `[features]` and `[classifier]` (`preset = "..."` at the
+    /// top of a TOML file): the keys a file gives override it.
+    Preset {
+        /// The defaults: 6 half-octave Laplace bands concatenated, shrinkage "auto", a signed
+        /// square root, two band shifts (chosen by `vctx tune`'s candidates on every set).
+        Default = "default",
+        /// The thesis's pipeline (the defaults up to version 0.4): 6 half-octave Laplace bands
+        /// added, no shrinkage, no power, no band shifts. Legacy `recog.cfg` files start here.
+        Thesis = "thesis",
+    } default Default);
 
 impl Grid {
     /// Window radius r.
@@ -261,6 +281,8 @@ pub struct FeatureConfig {
     pub normalize: Normalize,
     /// Contrast normalisation (SPEC §3.2).
     pub intensity: Intensity,
+    /// Per-band normalisation before combining (SPEC §9.2).
+    pub band_norm: BandNorm,
     /// How bands combine (SPEC §3.3).
     pub combine: Combine,
     /// Pixels removed from the left, right, top and bottom, before subsampling.
@@ -285,11 +307,30 @@ impl Default for FeatureConfig {
             border: Border::Valid,
             normalize: Normalize::Mean,
             intensity: Intensity::None,
-            combine: Combine::Add,
+            band_norm: BandNorm::None,
+            combine: Combine::Concat,
             crop: [0; 4],
             subsample: 0,
             stereo: Stereo::Mono,
             precision: Precision::F64,
+        }
+    }
+}
+
+impl FeatureConfig {
+    /// The thesis preset's features: the 6 half-octave bands added (35 features on 3x3).
+    pub fn thesis() -> Self {
+        FeatureConfig {
+            combine: Combine::Add,
+            ..Self::default()
+        }
+    }
+
+    /// The features of a preset.
+    pub fn preset(p: Preset) -> Self {
+        match p {
+            Preset::Default => Self::default(),
+            Preset::Thesis => Self::thesis(),
         }
     }
 }
@@ -451,11 +492,31 @@ impl Default for ClassifierConfig {
         ClassifierConfig {
             mode: Mode::Transformed,
             priors: Priors::Empirical,
-            shrinkage: Shrinkage::Fixed(0.0),
+            shrinkage: Shrinkage::Auto,
             epsilon: 1.0,
             max_classes: 42,
+            scale_shifts: 2,
+            power: 0.5,
+        }
+    }
+}
+
+impl ClassifierConfig {
+    /// The thesis preset's classifier: no shrinkage, no power, no band shifts.
+    pub fn thesis() -> Self {
+        ClassifierConfig {
+            shrinkage: Shrinkage::Fixed(0.0),
             scale_shifts: 0,
             power: 1.0,
+            ..Self::default()
+        }
+    }
+
+    /// The classifier of a preset.
+    pub fn preset(p: Preset) -> Self {
+        match p {
+            Preset::Default => Self::default(),
+            Preset::Thesis => Self::thesis(),
         }
     }
 }
@@ -903,6 +964,10 @@ pub struct FilesConfig {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// The starting point the file's `[features]` and `[classifier]` keys override (read only:
+    /// a parsed configuration holds every value, and writes none).
+    #[serde(skip_serializing)]
+    pub preset: Option<Preset>,
     /// What a feature vector is.
     pub features: FeatureConfig,
     /// The classifier.
@@ -919,6 +984,26 @@ pub struct Config {
     pub service: ServiceConfig,
     /// Files of the legacy keys.
     pub files: FilesConfig,
+    /// Which sections the file gave (not part of the configuration's value).
+    #[serde(skip)]
+    pub given: Given,
+}
+
+/// Which parts of a configuration a file gave, so that a file that only sets, say, `[service]`
+/// never contradicts a model's features. Not part of a configuration's value: it never
+/// serialises, and any two compare equal.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Given {
+    /// The file gave `[features]` (or a preset, or is a legacy `recog.cfg`).
+    pub features: bool,
+    /// The file gave `[classifier]` (or a preset, or is a legacy `recog.cfg`).
+    pub classifier: bool,
+}
+
+impl PartialEq for Given {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl Config {
@@ -951,12 +1036,53 @@ impl Config {
                 message: e.message().trim().to_string(),
             }
         })?;
+        let table = text.parse::<toml::Table>().unwrap_or_default();
+        let given = Given {
+            features: cfg.preset.is_some() || table.contains_key("features"),
+            classifier: cfg.preset.is_some() || table.contains_key("classifier"),
+        };
+        let mut cfg = match cfg.preset {
+            None | Some(Preset::Default) => Config {
+                preset: None,
+                ..cfg
+            },
+            Some(p) => {
+                // The file's keys over the preset's values (the file parsed above, so its
+                // keys and values are known good).
+                let mut table: toml::Table = toml::from_str(text).expect("parsed above");
+                table.remove("preset");
+                let base = toml::Table::try_from(Config::preset(p)).expect("a Config serialises");
+                toml::Value::Table(overlay_toml(base, table))
+                    .try_into()
+                    .map_err(|e: toml::de::Error| Error::Config {
+                        file: name.to_string(),
+                        line: None,
+                        message: e.message().trim().to_string(),
+                    })?
+            }
+        };
+        cfg.given = given;
         cfg.validate().map_err(|e| Error::Config {
             file: name.to_string(),
             line: None,
             message: e.to_string(),
         })?;
         Ok(cfg)
+    }
+
+    /// A preset's configuration: its `[features]` and `[classifier]`, the other sections'
+    /// defaults.
+    pub fn preset(p: Preset) -> Config {
+        Config {
+            features: FeatureConfig::preset(p),
+            classifier: ClassifierConfig::preset(p),
+            ..Config::default()
+        }
+    }
+
+    /// The thesis preset ([`Preset::Thesis`]).
+    pub fn thesis() -> Config {
+        Config::preset(Preset::Thesis)
     }
 
     /// Checks all sections.
@@ -985,4 +1111,18 @@ impl Config {
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a Config always serialises")
     }
+}
+
+/// `over`'s keys replace `base`'s; tables present in both are merged key by key.
+fn overlay_toml(mut base: toml::Table, over: toml::Table) -> toml::Table {
+    for (k, v) in over {
+        let merged = match (base.remove(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => {
+                toml::Value::Table(overlay_toml(b, o))
+            }
+            (_, v) => v,
+        };
+        base.insert(k, merged);
+    }
+    base
 }

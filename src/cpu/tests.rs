@@ -60,7 +60,7 @@ fn streamed_engine_equals_planar_pyramid_and_block_sums() {
                     grid,
                     filter,
                     scales,
-                    ..FeatureConfig::default()
+                    ..FeatureConfig::thesis()
                 };
                 let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
                 // 64 and 160 wide: rows that fill their lanes exactly at every octave (8m = w),
@@ -232,7 +232,7 @@ impl Cases {
             intensity: Intensity::Rms,
             scales: 1 + self.next(7) as u32,
             scale_dist: [ScaleDist::HalfOctave, ScaleDist::Octave][self.next(2)],
-            ..FeatureConfig::default()
+            ..FeatureConfig::thesis()
         };
         let (mw, mh) = crate::FeatureSpec::min_input_size(&cfg);
         let (w, h) = (mw + self.next(360), mh + self.next(240));

@@ -62,7 +62,7 @@ fn every_shader_validates_with_naga_and_matches_its_rust_twins() {
                     grid,
                     orders: orders.clone(),
                     intensity,
-                    ..FeatureConfig::default()
+                    ..FeatureConfig::thesis()
                 };
                 let rows = super::plan::mask_rows(&cfg);
                 for shape in [super::Tuning::GPU, super::Tuning::CPU_ADAPTER] {

@@ -131,10 +131,16 @@ pub fn texture(split: &str, label: &str, n: usize) -> String {
 }
 
 /// Trains a model on the bundled texture set (tests/data/textures/train) through the binary.
+/// A model of the texture set under the thesis preset (35 features, one sample per image), the
+/// small model the service and fault tests count samples and offsets of.
 pub fn train_textures(model: &std::path::Path) {
     let labels = data("textures/train").display().to_string();
+    let cfg = model.with_extension("thesis.toml");
+    std::fs::write(&cfg, "preset = \"thesis\"\n").unwrap();
     let (ok, _, err) = vctx(&[
         "train",
+        "--config",
+        cfg.to_str().unwrap(),
         "--labels",
         &labels,
         "--model",

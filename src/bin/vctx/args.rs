@@ -305,6 +305,38 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Choose the configuration on your own labelled frames: every candidate of a documented
+    /// set (feature configurations x classifier settings) scored by cross-validation over
+    /// contiguous blocks of each class's frames (in their given, time order); writes the best
+    /// as TOML with a table of every candidate.
+    Tune {
+        /// The labelled frames: a manifest CSV (path,label, in time order) or DIR/<label>/<images>
+        /// (files sorted by name).
+        #[arg(long, value_name = "MANIFEST|DIR")]
+        train: PathBuf,
+        /// What candidates are scored on: the held-out frames as they are (same), their views
+        /// from 2x the distance (distance), or the mean of the two (both).
+        #[arg(long, value_enum, default_value_t = vctx::tune::Objective::Same)]
+        objective: vctx::tune::Objective,
+        /// Contiguous blocks per class (the folds), 2 to 20.
+        #[arg(long, default_value_t = 5)]
+        folds: usize,
+        /// Stop scoring after about this many seconds (the rest are reported as not scored).
+        #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
+        budget: Option<f64>,
+        /// The best configuration, as TOML (default or `-`: stdout).
+        #[arg(long, short = 'o', value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// End with one JSON line of every candidate's scores.
+        #[arg(long)]
+        json: bool,
+        /// Fail on hidden files and non-images in class folders instead of skipping them.
+        #[arg(long)]
+        strict: bool,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
     /// Evaluate novelty detection on synthetic robot walks over the bundled photos: classes
     /// founded, purity, detection delay, false foundings, and classify --reject's ROC points.
     Walks {

@@ -210,7 +210,9 @@ fn run(cli: Cli) -> Result<()> {
             let run_cfg = match &config {
                 Some(p) => {
                     let c = load_config(Some(p))?;
-                    if c.features != m.config.features || c.classifier != m.config.classifier {
+                    if (c.given.features && c.features != m.config.features)
+                        || (c.given.classifier && c.classifier != m.config.classifier)
+                    {
                         eprintln!(
                             "vctx: {}: its [features] and [classifier] differ from {}'s and do not apply (only [novelty], [stabilize] and [input] do)",
                             p.display(),
@@ -473,6 +475,51 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Tune {
+            train,
+            objective,
+            folds,
+            budget,
+            output,
+            json,
+            strict,
+            threads,
+        } => {
+            let set = labels(&train, strict)?;
+            let settings = vctx::tune::Settings {
+                objective,
+                folds,
+                budget: budget.map(std::time::Duration::from_secs_f64),
+                candidates: None,
+                threads,
+                limits: io::input_limits(),
+            };
+            let total = vctx::tune::candidates().len();
+            let bar = vctx::app::dataset::progress("tune", total);
+            let report = vctx::tune::run(&set.items, &settings, |done, _| {
+                bar.set_position(done as u64)
+            })?;
+            bar.finish_and_clear();
+            let toml = report.best_toml()?;
+            let mut out = Output::new(output.as_deref());
+            out.push(&toml)?;
+            if let Some(p) = out.finish()? {
+                eprint!("{}", report.table());
+                eprintln!(
+                    "vctx: scored {} candidates on {} frames of {} classes in {:.1} s; best: {}; wrote {}",
+                    report.rows.iter().filter(|r| r.accuracy.is_some()).count(),
+                    report.frames,
+                    report.classes,
+                    report.seconds,
+                    report.best().map_or("-", |r| r.candidate.name.as_str()),
+                    p.display()
+                );
+            }
+            if json {
+                println!("{}", serde_json::json!(report));
+            }
+            Ok(())
+        }
         Command::Walks {
             config,
             seeds,
@@ -715,13 +762,13 @@ pub fn without_files(mut cfg: Config) -> Config {
 }
 
 /// The model at `path`, or a new one under `cfg` when the file does not exist. A `--config`
-/// given for an existing model must agree with it on the features.
+/// given for an existing model must agree with it on the features, where it gives them.
 pub fn open_or_create(path: &Path, config_given: bool, cfg: &Config) -> Result<Model> {
     if !path.exists() {
         return Ok(Model::new(without_files(cfg.clone())));
     }
     let m = Model::load(path)?;
-    if config_given && m.config.features != cfg.features {
+    if config_given && cfg.given.features && m.config.features != cfg.features {
         return Err(Error::Model {
             path: path.to_path_buf(),
             message: format!(
