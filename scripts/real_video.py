@@ -16,6 +16,9 @@ taken gray at 320x240, every `--step`-th frame. Two tasks, for each choice of ta
 
     python3 scripts/real_video.py --vctx target/release/vctx [--config CFG] [--json]
 
+`--manifests DIR` writes the recognition task instead (all five contexts taught on the first
+30% of their frames: DIR/train.csv; the rest: DIR/test.csv), for `vctx eval` and `vctx tune`.
+
 The videos come from `--videos DIR` (holding tree.avi, Megamind.avi, vtest.avi, cup.mp4,
 box.mp4), or from `apt-get download opencv-doc` into --cache (default target/real-video).
 """
@@ -180,10 +183,21 @@ def main():
     ap.add_argument("--taught", type=int, default=3, help="contexts taught of the five")
     ap.add_argument("--choices", type=int, default=0, help="only the first N choices (0: all)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--manifests", help="write DIR/train.csv and DIR/test.csv and stop")
     a = ap.parse_args()
     os.makedirs(a.cache, exist_ok=True)
     videos = a.videos or fetch(a.cache)
     fr = frames(videos, a.cache, a.step)
+    if a.manifests:
+        os.makedirs(a.manifests, exist_ok=True)
+        split = {n: max(2, int(0.3 * len(fr[n]))) for n in fr}
+        for part, pick in [("train", lambda n: fr[n][:split[n]]), ("test", lambda n: fr[n][split[n]:])]:
+            with open(os.path.join(a.manifests, f"{part}.csv"), "w") as f:
+                f.write("path,label\n")
+                for n in fr:
+                    f.write("".join(f"{p},{n}\n" for p in pick(n)))
+        print(f"wrote {a.manifests}/train.csv ({sum(split.values())} frames) and test.csv")
+        return
     choices = list(itertools.combinations(list(fr), a.taught))
     if a.choices:
         choices = choices[: a.choices]

@@ -138,22 +138,13 @@ impl Extractor {
     }
 
     /// Band-shift training samples of one mono image (SPEC §9.1; see
-    /// [`CpuExtractor::extract_shifts`]): the CPU engine computes them.
+    /// [`CpuExtractor::extract_shifts`]): the CPU engine computes them (on the GPU backend too).
     pub fn extract_shifts<F: AsFrame + Sync>(
         &mut self,
         image: &F,
         shifts: usize,
     ) -> Result<Vec<Vec<f64>>> {
-        match self {
-            Extractor::Cpu(e) => e.extract_shifts(image, shifts),
-            #[cfg(feature = "gpu")]
-            Extractor::Gpu(e) if shifts == 0 => Ok(vec![e.extract(image)?]),
-            #[cfg(feature = "gpu")]
-            Extractor::Gpu(_) => Err(Error::Unsupported {
-                what: "band-shift training on the GPU engine".into(),
-                why: "train with --backend cpu (training is not the time-critical path)".into(),
-            }),
-        }
+        each!(self, e => e.extract_shifts(image, shifts))
     }
 
     /// The samples of a stereo pair under the configured stereo mode.

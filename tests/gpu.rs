@@ -774,3 +774,22 @@ fn the_gpu_kit_stops_on_a_software_adapter() {
         .iter()
         .any(|b| b["backend"] == "gpu" && b["dispatches"] == 4));
 }
+
+#[test]
+fn band_shift_training_views_on_the_gpu_backend_are_the_cpu_engines() {
+    let Some(ctx) = gpu() else { return };
+    // The default trains two band shifts: the GPU backend must train it too.
+    let cfg = FeatureConfig::default();
+    let frame = common::random_plane(64, 48, 77);
+    let mut g = GpuExtractor::with_context(Arc::clone(&ctx), &cfg).unwrap();
+    let views = g.extract_shifts(&frame, 2).unwrap();
+    let want = vctx::CpuExtractor::new(&cfg)
+        .unwrap()
+        .extract_shifts(&frame, 2)
+        .unwrap();
+    assert_eq!(views, want);
+    assert_eq!(
+        g.extract_shifts(&frame, 0).unwrap(),
+        vec![g.extract(&frame).unwrap()]
+    );
+}

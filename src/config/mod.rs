@@ -2,6 +2,8 @@
 //! (`legacy.rs`). Every key is optional; defaults are the SPEC's.
 //!
 //! ```toml
+//! preset = "default"      # default | thesis: the starting point the keys below override
+//!
 //! [features]      # SPEC §1-§3: what a feature vector is
 //! features = "acf"        # acf | acv
 //! grid = "3x3"            # 3x3 | 5x5
@@ -13,7 +15,7 @@
 //! normalize = "mean"      # mean | sum
 //! intensity = "none"      # none | rms
 //! band_norm = "none"      # none | l2: each band's vector to unit norm before combining
-//! combine = "add"         # add | concat
+//! combine = "concat"      # add | concat (thesis: add)
 //! crop = [0, 0, 0, 0]     # pixels removed: left, right, top, bottom
 //! subsample = 0           # pyr_down halvings before the pyramid
 //! stereo = "mono"         # mono | add | concat | pair
@@ -22,11 +24,11 @@
 //! [classifier]    # SPEC §4
 //! mode = "transformed"    # transformed | complete | euclidean
 //! priors = "empirical"    # empirical | uniform
-//! shrinkage = 0.0         # 0 <= alpha < 1, or "auto" (OAS on the correlation scale)
+//! shrinkage = "auto"      # 0 <= alpha < 1, or "auto" (OAS on the correlation scale; thesis: 0)
 //! epsilon = 1.0           # rank tolerance, a multiple of numpy's D·2⁻⁵² (SPEC §4.2)
 //! max_classes = 42        # 2..200
-//! scale_shifts = 0        # band-shift training (SPEC §9.1): k extra shifted samples per image
-//! power = 1.0             # signed power of the features before the classifier (1 = off)
+//! scale_shifts = 2        # band-shift training (SPEC §9.1): k extra shifted samples per image (thesis: 0)
+//! power = 0.5             # signed power of the features before the classifier (1 = off; thesis: 1)
 //!
 //! [cluster]       # SPEC §5
 //! border = "between"      # none | between | within | novelty

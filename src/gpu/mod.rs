@@ -552,6 +552,8 @@ pub struct GpuExtractor {
     dispatches: usize,
     /// See [`GpuExtractor::degenerate`].
     degenerate: bool,
+    /// The CPU engine that computes band-shifted training views (made on first use).
+    shifts: Option<Box<crate::cpu::CpuExtractor>>,
 }
 
 impl GpuExtractor {
@@ -600,7 +602,28 @@ impl GpuExtractor {
             plans: Vec::new(),
             dispatches: 0,
             degenerate: false,
+            shifts: None,
         })
+    }
+
+    /// Band-shift training samples of one mono image (SPEC §9.1): with shifts, computed by the
+    /// CPU engine (training is not the time-critical path, and its features agree with this
+    /// engine's within SPEC §3's tolerance); without, this engine's vector.
+    pub fn extract_shifts<F: AsFrame + Sync>(
+        &mut self,
+        image: &F,
+        shifts: usize,
+    ) -> Result<Vec<Vec<f64>>> {
+        if shifts == 0 {
+            return Ok(vec![self.extract(image)?]);
+        }
+        if self.shifts.is_none() {
+            self.shifts = Some(Box::new(crate::cpu::CpuExtractor::new(&self.config)?));
+        }
+        let cpu = self.shifts.as_mut().expect("made above");
+        let views = cpu.extract_shifts(image, shifts)?;
+        self.degenerate = cpu.degenerate();
+        Ok(views)
     }
 
     /// Sets the largest batch one submission takes (at least 1; lowered per frame size where the
