@@ -70,6 +70,42 @@ fn presets_are_starting_points_the_files_keys_override() {
     assert_eq!(l, want);
 }
 
+#[test]
+fn a_files_keys_go_over_a_models_settings_key_by_key() {
+    // A thesis model (margin 1, no shifts) run under a file that sets only persist and a
+    // service limit: everything else stays the model's.
+    let mut model = Config::thesis();
+    model.novelty.blocks = 7;
+    let file = Config::from_toml(
+        "[novelty]\npersist = 5\n[service]\nmax_connections = 3\n",
+        "run.toml",
+    )
+    .unwrap();
+    assert!(!file.given.features && !file.given.classifier);
+    let run = file.over(&model);
+    let mut want = model.clone();
+    want.novelty.persist = 5;
+    want.service.max_connections = 3;
+    assert_eq!(run, want);
+    assert_eq!(run.novelty.margin, 1.0);
+    // A preset gives its sections and margin; the file's keys still win over it.
+    let file = Config::from_toml(
+        "preset = \"default\"\n[classifier]\nmode = \"complete\"\n",
+        "p.toml",
+    )
+    .unwrap();
+    assert!(file.given.features && file.given.classifier);
+    let run = file.over(&model);
+    assert_eq!(run.features, FeatureConfig::default());
+    assert_eq!(run.classifier.mode, Mode::Complete);
+    assert_eq!(run.classifier.power, 0.5);
+    assert_eq!((run.novelty.margin, run.novelty.blocks), (0.5, 7));
+    // No file: the model's settings; a legacy file: all of its own.
+    assert_eq!(Config::default().over(&model), model);
+    let legacy = Config::from_legacy("Scales=3\n", "recog.cfg").unwrap();
+    assert_eq!(legacy.over(&Config::default()), legacy);
+}
+
 fn config_err(text: &str) -> String {
     match Config::from_toml(text, "bad.toml") {
         Err(e @ Error::Config { .. }) => e.to_string(),

@@ -439,10 +439,12 @@ fn held_out_blocks_accept_a_drifting_class_and_reject_an_unseen_one() {
         (known as f64 / 300.0, unseen as f64 / 300.0)
     };
     let (g_known, _) = rates(&gaussian());
-    let (b_known, b_unseen) = rates(&NoveltyConfig::default());
+    // The thesis preset's margin (1): these classes are trained without band shifts.
+    let blocks = Config::thesis().novelty;
+    let (b_known, b_unseen) = rates(&blocks);
     let class = NoveltyConfig {
         covariance: Covariance::Class,
-        ..NoveltyConfig::default()
+        ..blocks
     };
     let (c_known, c_unseen) = rates(&class);
     // Measured: gaussian 0.58, blocks 0.94, class 1.0 of the later frames; every unseen one

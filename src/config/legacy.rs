@@ -15,6 +15,8 @@ impl Config {
         cfg.given = Given {
             features: true,
             classifier: true,
+            all: true,
+            ..Given::default()
         };
         let mut seen: HashMap<String, usize> = HashMap::new();
         let mut stereo_code: Option<u32> = None;

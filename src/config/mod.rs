@@ -38,7 +38,7 @@
 //! [novelty]       # SPEC §5.1: the novelty test of classify --reject and border = "novelty"
 //! calibrate = "blocks"    # blocks (held-out stretches of each class) | gaussian (F quantile)
 //! blocks = 5              # 2..100 held-out blocks per class
-//! margin = 1.0            # threshold = margin x the largest held-out score
+//! margin = 0.5            # threshold = margin x the largest held-out score (thesis: 1)
 //! covariance = "pooled"   # pooled | class (each class's own, shrunk toward the pooled)
 //! retain = 256            # training vectors kept per class for calibration (0..65536)
 //! false_alarm = 0.01      # 0 < rate < 1: known-class samples called novel (gaussian)
@@ -240,14 +240,15 @@ string_enum!(
         New = "new",
     } default All);
 string_enum!(
-    /// A named starting point for `[features]` and `[classifier]` (`preset = "..."` at the
-    /// top of a TOML file): the keys a file gives override it.
+    /// A named starting point for `[features]`, `[classifier]` and `[novelty] margin`
+    /// (`preset = "..."` at the top of a TOML file): the keys a file gives override it.
     Preset {
         /// The defaults: 6 half-octave Laplace bands concatenated, shrinkage "auto", a signed
         /// square root, two band shifts (chosen by `vctx tune`'s candidates on every set).
         Default = "default",
         /// The thesis's pipeline (the defaults up to version 0.4): 6 half-octave Laplace bands
-        /// added, no shrinkage, no power, no band shifts. Legacy `recog.cfg` files start here.
+        /// added, no shrinkage, no power, no band shifts, novelty margin 1. Legacy `recog.cfg`
+        /// files start here.
         Thesis = "thesis",
     } default Default);
 
@@ -642,7 +643,7 @@ impl Default for NoveltyConfig {
         NoveltyConfig {
             calibrate: Calibrate::Blocks,
             blocks: 5,
-            margin: 1.0,
+            margin: 0.5,
             covariance: Covariance::Pooled,
             retain: 256,
             false_alarm: 0.01,
@@ -994,12 +995,17 @@ pub struct Config {
 /// Which parts of a configuration a file gave, so that a file that only sets, say, `[service]`
 /// never contradicts a model's features. Not part of a configuration's value: it never
 /// serialises, and any two compare equal.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct Given {
     /// The file gave `[features]` (or a preset, or is a legacy `recog.cfg`).
     pub features: bool,
     /// The file gave `[classifier]` (or a preset, or is a legacy `recog.cfg`).
     pub classifier: bool,
+    /// A TOML file's keys as it gave them, over its preset's values where it names one (None:
+    /// no TOML file; a legacy file gives every value).
+    keys: Option<toml::Table>,
+    /// A legacy `recog.cfg`: every value is given.
+    all: bool,
 }
 
 impl PartialEq for Given {
@@ -1038,10 +1044,33 @@ impl Config {
                 message: e.message().trim().to_string(),
             }
         })?;
-        let table = text.parse::<toml::Table>().unwrap_or_default();
+        let mut table = text.parse::<toml::Table>().unwrap_or_default();
+        table.remove("preset");
+        let keys = match cfg.preset {
+            // A preset gives its [features], [classifier] and novelty margin.
+            Some(p) => {
+                let mut base = toml::Table::new();
+                let full = toml::Table::try_from(Config::preset(p)).expect("a Config serialises");
+                for k in ["features", "classifier"] {
+                    if let Some(v) = full.get(k) {
+                        base.insert(k.into(), v.clone());
+                    }
+                }
+                let mut novelty = toml::Table::new();
+                novelty.insert(
+                    "margin".into(),
+                    toml::Value::Float(Config::preset(p).novelty.margin),
+                );
+                base.insert("novelty".into(), toml::Value::Table(novelty));
+                overlay_toml(base, table.clone())
+            }
+            None => table.clone(),
+        };
         let given = Given {
-            features: cfg.preset.is_some() || table.contains_key("features"),
-            classifier: cfg.preset.is_some() || table.contains_key("classifier"),
+            features: keys.contains_key("features"),
+            classifier: keys.contains_key("classifier"),
+            keys: Some(keys),
+            all: false,
         };
         let mut cfg = match cfg.preset {
             None | Some(Preset::Default) => Config {
@@ -1072,14 +1101,42 @@ impl Config {
         Ok(cfg)
     }
 
-    /// A preset's configuration: its `[features]` and `[classifier]`, the other sections'
-    /// defaults.
+    /// The settings to run a model under: `base` (the model's configuration) with the keys this
+    /// configuration's file gave over it, key by key; `[input]`, `[service]` and `[files]`
+    /// always this configuration's (the operator's, never a model's). A configuration not
+    /// read from a file gives nothing; a legacy `recog.cfg` gives every value.
+    pub fn over(&self, base: &Config) -> Config {
+        let mut out = match (&self.given.keys, self.given.all) {
+            (_, true) => self.clone(),
+            (None, false) => base.clone(),
+            (Some(keys), false) => {
+                let b = toml::Table::try_from(base).expect("a Config serialises");
+                toml::Value::Table(overlay_toml(b, keys.clone()))
+                    .try_into()
+                    .expect("the file's keys parsed once already")
+            }
+        };
+        out.input = self.input.clone();
+        out.service = self.service.clone();
+        out.files = self.files.clone();
+        out.given = self.given.clone();
+        out
+    }
+
+    /// A preset's configuration: its `[features]` and `[classifier]` and the novelty margin
+    /// that suits them, the other settings' defaults.
     pub fn preset(p: Preset) -> Config {
-        Config {
+        let mut cfg = Config {
             features: FeatureConfig::preset(p),
             classifier: ClassifierConfig::preset(p),
             ..Config::default()
+        };
+        if p == Preset::Thesis {
+            // Without band shifts a class's held-out frames lie closer to its other frames:
+            // the largest held-out score itself is the threshold (the default up to 0.4).
+            cfg.novelty.margin = 1.0;
         }
+        cfg
     }
 
     /// The thesis preset ([`Preset::Thesis`]).

@@ -219,7 +219,8 @@ fn run(cli: Cli) -> Result<()> {
                             model.display()
                         );
                     }
-                    c
+                    // Its [novelty] and [stabilize] keys over the model's, key by key.
+                    c.over(&m.config)
                 }
                 None => m.config.clone(),
             };
@@ -327,10 +328,11 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = load_config(config.as_deref())?;
             let m = open_or_create(&model, config.is_some(), &cfg)?;
             let images = gather_images(images, list.as_deref())?;
-            // The settings come from --config when given, else from the model (never its
-            // file keys: those only from --config).
+            // The settings: the model's, with the keys --config gives over them (never the
+            // model's file keys: those only from --config).
+            // (Key by key: a --config's keys over the model's.)
             let mut settings = match config.is_some() {
-                true => cfg,
+                true => cfg.over(&without_files(m.config.clone())),
                 false => without_files(m.config.clone()),
             };
             if let Some(b) = border {

@@ -64,10 +64,10 @@ pub fn run(
     }
     let m = crate::open_or_create(&load, config_given, &cfg)?;
     let save = cfg.files.save_classifier.clone().unwrap_or(load);
-    // The operator's settings; without --config, the model's own classifier, clustering,
-    // novelty and stabilisation settings, but never its files or service keys.
+    // The model's own classifier, clustering, novelty and stabilisation settings with the keys
+    // --config gives over them, key by key; files and service keys only from the operator.
     let settings = match config_given {
-        true => cfg.clone(),
+        true => cfg.over(&crate::without_files(m.config.clone())),
         false => Config {
             service: cfg.service.clone(),
             input: cfg.input.clone(),
