@@ -1,8 +1,8 @@
 //! Which vector instructions the CPU kernels use, detected once at run time (the binary itself
-//! targets baseline x86-64, so it runs on any machine).
+//! targets baseline x86-64, so it runs on any machine; on aarch64, NEON is always there).
 //!
-//! `VCTX_ISA=baseline|avx2|avx512` caps the choice (to compare the paths, or to rule one out);
-//! a request above what the CPU has falls back to the best it has.
+//! `VCTX_ISA=baseline|neon|avx2|avx512` caps the choice (to compare the paths, or to rule one
+//! out); a request above what the CPU has falls back to the best it has.
 
 use std::sync::OnceLock;
 
@@ -10,6 +10,8 @@ use std::sync::OnceLock;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Isa {
     Baseline,
+    /// aarch64 NEON (f64x2 / f32x4, 32 registers).
+    Neon,
     Avx2,
     Avx512,
 }
@@ -19,6 +21,7 @@ impl Isa {
     pub fn name(self) -> &'static str {
         match self {
             Isa::Baseline => "baseline",
+            Isa::Neon => "neon",
             Isa::Avx2 => "avx2",
             Isa::Avx512 => "avx512",
         }
@@ -36,6 +39,12 @@ fn detect() -> Isa {
             return Isa::Avx2;
         }
     }
+    #[cfg(target_arch = "aarch64")]
+    {
+        if std::arch::is_aarch64_feature_detected!("neon") {
+            return Isa::Neon;
+        }
+    }
     Isa::Baseline
 }
 
@@ -46,10 +55,15 @@ pub fn isa() -> Isa {
         let best = detect();
         let cap = match std::env::var("VCTX_ISA").as_deref() {
             Ok("baseline") => Isa::Baseline,
+            Ok("neon") => Isa::Neon,
             Ok("avx2") => Isa::Avx2,
             _ => Isa::Avx512,
         };
-        best.min(cap)
+        match best.min(cap) {
+            // NEON is aarch64's only: elsewhere a cap at it is the baseline.
+            Isa::Neon if !cfg!(target_arch = "aarch64") => Isa::Baseline,
+            isa => isa,
+        }
     })
 }
 

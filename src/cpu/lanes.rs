@@ -290,10 +290,16 @@ macro_rules! with_simd {
         unsafe fn avx2<E: Real>($($arg: $ty),*) {
             body::<E, <E as Real>::Avx2>($($arg),*)
         }
+        #[cfg(target_arch = "aarch64")]
+        unsafe fn neon<E: Real>($($arg: $ty),*) {
+            body::<E, <E as Real>::Neon>($($arg),*)
+        }
         unsafe fn baseline<E: Real>($($arg: $ty),*) {
             body::<E, <E as Real>::Portable>($($arg),*)
         }
         match crate::cpu::isa::isa() {
+            #[cfg(target_arch = "aarch64")]
+            crate::cpu::isa::Isa::Neon => neon::<E>($($arg),*),
             #[cfg(target_arch = "x86_64")]
             crate::cpu::isa::Isa::Avx512 => avx512::<E>($($arg),*),
             #[cfg(target_arch = "x86_64")]

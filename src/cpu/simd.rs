@@ -1,7 +1,7 @@
 //! The few vector operations the CPU kernels need, on [`Real::LANES`] values at once (8 f64
 //! or 16 f32: one AVX-512 register), and one implementation per instruction set and element
 //! type: [`Portable`] / [`Portable32`] (plain arrays, what LLVM makes of them with SSE2) and, on
-//! x86-64, AVX2 + FMA and AVX-512 ([`x86`]). Kernels are written once, generic over [`Simd`],
+//! x86-64, AVX2 + FMA and AVX-512 (`x86`), on aarch64 NEON (`neon`). Kernels are written once, generic over [`Simd`],
 //! and instantiated per ISA behind a `#[target_feature]` function that
 //! [`crate::cpu::isa::isa`] picks at run time.
 
@@ -43,6 +43,8 @@ pub(crate) trait Real:
     type Avx2: Simd<E = Self>;
     #[cfg(target_arch = "x86_64")]
     type Avx512: Simd<E = Self>;
+    #[cfg(target_arch = "aarch64")]
+    type Neon: Simd<E = Self>;
 }
 
 impl Real for f64 {
@@ -66,6 +68,8 @@ impl Real for f64 {
     type Avx2 = x86::Avx2;
     #[cfg(target_arch = "x86_64")]
     type Avx512 = x86::Avx512;
+    #[cfg(target_arch = "aarch64")]
+    type Neon = neon::Neon;
 }
 
 impl Real for f32 {
@@ -89,6 +93,8 @@ impl Real for f32 {
     type Avx2 = x86::Avx2F32;
     #[cfg(target_arch = "x86_64")]
     type Avx512 = x86::Avx512F32;
+    #[cfg(target_arch = "aarch64")]
+    type Neon = neon::NeonF32;
 }
 
 /// Pairwise sum of the lane accumulators (8 or 16 values), in f64.
@@ -234,5 +240,7 @@ pub(crate) fn align64<E: Real>(v: &[E]) -> usize {
     v.as_ptr().align_offset(64).min(E::LANES)
 }
 
+#[cfg(target_arch = "aarch64")]
+pub(crate) mod neon;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86;

@@ -289,41 +289,12 @@ fn f32_streamed_engine_agrees_with_f64_at_random_sizes_and_strips() {
             intensity: [Intensity::Rms, Intensity::None][cases.next(2)],
             ..cfg
         };
-        let grid = cfg.grid;
         if !super::stream::supports(&cfg, w) {
             continue;
         }
-        let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
-        let spec = crate::FeatureSpec::new(&cfg, w, h).unwrap();
-        let img = random_plane(w, h, 9000 + case);
-        let at = Image {
-            frame: Frame::from(&img),
-            x0: 0,
-            y0: 0,
-        };
-        let n = cfg.scales as usize * (plan.len() + 1);
-        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
-        Streamed::<f64>::with_strips(&cfg, w, h, &plan, strip).run(at, &plan, &mut a, None);
-        let mut st = Streamed::<f32>::with_strips(&cfg, w, h, &plan, strip);
-        striped += (st.columns()[0] > 1) as usize;
-        st.run(at, &plan, &mut b, None);
-        let (mut fa, mut fb) = (vec![0.0; spec.image_len()], vec![0.0; spec.image_len()]);
-        spec.finish(&a, plan.orders(), &mut fa);
-        spec.finish(&b, plan.orders(), &mut fb);
-        let tol = crate::tolerance::tolerance(&cfg, &img).unwrap();
-        let w5 = crate::tolerance::worst(&fb, &fa, &tol).unwrap();
-        assert!(
-            w5.ratio() <= 1.0 && fa != fb,
-            "case {case} {}x{} strips of {strip} ({}): feature {} f32 {} f64 {} (tolerance {})",
-            w,
-            h,
-            cfg.summary(),
-            w5.index,
-            fb[w5.index],
-            fa[w5.index],
-            w5.tolerance
-        );
-        worst = worst.max(w5.ratio());
+        let (ratio, was_striped) = check_f32_against_f64(&cfg, w, h, strip, 9000 + case);
+        striped += was_striped as usize;
+        worst = worst.max(ratio);
     }
     assert!(striped >= 20, "{striped} cases striped");
     assert!(worst > 0.0);
@@ -381,5 +352,90 @@ fn the_window_kernels_map_masks_by_their_displacements() {
             a[i],
             c[i]
         );
+    }
+}
+
+/// The f32 streamed engine against the f64 one on one case: every feature within SPEC §3's
+/// tolerance and not equal to it (so f32 really ran); returns the worst ratio to the
+/// tolerance and whether the frame was cut into column strips.
+fn check_f32_against_f64(
+    cfg: &FeatureConfig,
+    w: usize,
+    h: usize,
+    strip: usize,
+    seed: u64,
+) -> (f64, bool) {
+    let grid = cfg.grid;
+    let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
+    let spec = crate::FeatureSpec::new(cfg, w, h).unwrap();
+    let img = random_plane(w, h, seed);
+    let at = Image {
+        frame: Frame::from(&img),
+        x0: 0,
+        y0: 0,
+    };
+    let n = cfg.scales as usize * (plan.len() + 1);
+    let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+    Streamed::<f64>::with_strips(cfg, w, h, &plan, strip).run(at, &plan, &mut a, None);
+    let mut st = Streamed::<f32>::with_strips(cfg, w, h, &plan, strip);
+    let striped = st.columns()[0] > 1;
+    st.run(at, &plan, &mut b, None);
+    let (mut fa, mut fb) = (vec![0.0; spec.image_len()], vec![0.0; spec.image_len()]);
+    spec.finish(&a, plan.orders(), &mut fa);
+    spec.finish(&b, plan.orders(), &mut fb);
+    let tol = crate::tolerance::tolerance(cfg, &img).unwrap();
+    let w5 = crate::tolerance::worst(&fb, &fa, &tol).unwrap();
+    assert!(
+        w5.ratio() <= 1.0 && fa != fb,
+        "seed {seed} {}x{} strips of {strip} ({}): feature {} f32 {} f64 {} (tolerance {})",
+        w,
+        h,
+        cfg.summary(),
+        w5.index,
+        fb[w5.index],
+        fa[w5.index],
+        w5.tolerance
+    );
+    (w5.ratio(), striped)
+}
+
+/// The kernels this machine dispatches to (`VCTX_ISA` caps them; CI runs every x86 variant, and
+/// NEON under qemu) on a few cases of each: 3x3 and 5x5, acf and acv, both spacings, with and
+/// without column strips; f64 against the planar pyramid and block sums, f32 against f64 within
+/// SPEC §3. Small enough for an emulator; `VCTX_EXPECT_ISA` names the variant that must run.
+#[test]
+fn this_machines_kernels_on_a_few_sizes() {
+    if let Ok(want) = std::env::var("VCTX_EXPECT_ISA") {
+        assert_eq!(isa::isa().name(), want, "the kernel variant in use");
+    }
+    let mut seed = 31_000;
+    for grid in [Grid::G3x3, Grid::G5x5] {
+        let plan = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), grid.radius());
+        for (w, h, strip, features, scale_dist) in [
+            (61, 47, 128, FeatureKind::Acf, ScaleDist::HalfOctave),
+            (150, 90, 24, FeatureKind::Acv, ScaleDist::HalfOctave),
+            (97, 130, 40, FeatureKind::Acf, ScaleDist::Octave),
+        ] {
+            let cfg = FeatureConfig {
+                grid,
+                features,
+                scale_dist,
+                scales: 3,
+                intensity: Intensity::Rms,
+                ..FeatureConfig::thesis()
+            };
+            if !super::stream::supports(&cfg, w) {
+                continue;
+            }
+            seed += 1;
+            let img = random_plane(w, h, seed);
+            let mut st = Streamed::with_strips(&cfg, w, h, &plan, strip);
+            check_against_planar(&cfg, &plan, &mut st, &img);
+            let (ratio, _) = check_f32_against_f64(&cfg, w, h, strip, seed);
+            assert!(
+                ratio <= 1.0,
+                "{grid:?} {w}x{h}: f32 at {ratio} of the tolerance"
+            );
+        }
     }
 }

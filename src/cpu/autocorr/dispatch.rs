@@ -29,8 +29,15 @@ impl Window5 for Portable32 {}
 /// An element type whose vector types all have a [`Window5`] (what the sums dispatch on).
 #[cfg(target_arch = "x86_64")]
 pub(crate) trait Kernels: Real<Portable: Window5, Avx2: Window5, Avx512: Window5> {}
-#[cfg(not(target_arch = "x86_64"))]
+#[cfg(target_arch = "aarch64")]
+pub(crate) trait Kernels: Real<Portable: Window5, Neon: Window5> {}
+#[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
 pub(crate) trait Kernels: Real<Portable: Window5> {}
+
+#[cfg(target_arch = "aarch64")]
+impl Window5 for crate::cpu::simd::neon::Neon {}
+#[cfg(target_arch = "aarch64")]
+impl Window5 for crate::cpu::simd::neon::NeonF32 {}
 
 impl Kernels for f64 {}
 impl Kernels for f32 {}

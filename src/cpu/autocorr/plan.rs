@@ -127,7 +127,8 @@ impl MaskPlan {
 }
 
 /// Most masks one row pass sums for this vector width: the accumulators, the product and a
-/// loaded row must fit the register file (16 for AVX-512, the cap; 6 for AVX2; 2 without).
+/// loaded row must fit the register file (16 for AVX-512, the cap; 6 for AVX2 and NEON; 2
+/// without).
 fn group_size(isa: crate::cpu::isa::Isa) -> usize {
     fn fit<S: Simd>() -> usize {
         (S::FILE / S::REGS).saturating_sub(2).clamp(1, MAX_GROUP)
@@ -137,6 +138,8 @@ fn group_size(isa: crate::cpu::isa::Isa) -> usize {
         crate::cpu::isa::Isa::Avx512 => fit::<crate::cpu::simd::x86::Avx512>(),
         #[cfg(target_arch = "x86_64")]
         crate::cpu::isa::Isa::Avx2 => fit::<crate::cpu::simd::x86::Avx2>(),
+        #[cfg(target_arch = "aarch64")]
+        crate::cpu::isa::Isa::Neon => fit::<crate::cpu::simd::neon::Neon>(),
         _ => fit::<Portable>(),
     }
 }

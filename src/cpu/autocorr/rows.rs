@@ -385,6 +385,8 @@ impl<E: Kernels> RowSums<E> {
                 crate::cpu::isa::Isa::Avx512 => self.push_avx512(plan, row, minus),
                 #[cfg(target_arch = "x86_64")]
                 crate::cpu::isa::Isa::Avx2 => self.push_avx2(plan, row, minus),
+                #[cfg(target_arch = "aarch64")]
+                crate::cpu::isa::Isa::Neon => self.push_impl::<E::Neon>(plan, row, minus),
                 _ => self.push_impl::<E::Portable>(plan, row, minus),
             }
         }

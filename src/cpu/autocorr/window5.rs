@@ -232,6 +232,7 @@ pub(super) const WINDOW5: [&[Disp]; 219] = [
 /// row dy at the vector of column −2 (so dx is vector j + 2 + dx), `up` the reference row with
 /// positions past the row zeroed, `out[k]` the accumulator of [`WINDOW5`]`[k]`.
 #[inline(always)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))] // the AVX-512 kernel's only
 pub(super) unsafe fn window5<S: Simd>(
     rows: [*const S::E; 5],
     up: *const S::E,

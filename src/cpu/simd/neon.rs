@@ -1,0 +1,99 @@
+//! The aarch64 NEON implementations of [`Simd`]: 8 f64 lanes as four `float64x2_t`, 16 f32
+//! lanes as four `float32x4_t` (NEON has 32 such q registers). NEON and FMA are part of every
+//! aarch64 CPU (ARMv8-A), so no run-time detection is needed beyond the architecture.
+
+use super::{Simd, LANES};
+use core::arch::aarch64::*;
+
+/// Four 2-lane registers per 8-lane f64 value.
+pub struct Neon;
+/// Four 4-lane registers per 16-lane f32 value.
+pub struct NeonF32;
+
+macro_rules! neon {
+    ($name:ident, $e:ty, $v:ty, $per:expr, $dup:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident) => {
+        impl Simd for $name {
+            type E = $e;
+            type V = [$v; 4];
+            const REGS: usize = 4;
+            const FILE: usize = 32;
+            #[inline(always)]
+            unsafe fn zero() -> Self::V {
+                [$dup(0.0); 4]
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const $e) -> Self::V {
+                [
+                    $ld(p),
+                    $ld(p.add($per)),
+                    $ld(p.add(2 * $per)),
+                    $ld(p.add(3 * $per)),
+                ]
+            }
+            #[inline(always)]
+            unsafe fn store(p: *mut $e, v: Self::V) {
+                $st(p, v[0]);
+                $st(p.add($per), v[1]);
+                $st(p.add(2 * $per), v[2]);
+                $st(p.add(3 * $per), v[3]);
+            }
+            #[inline(always)]
+            unsafe fn splat(x: $e) -> Self::V {
+                [$dup(x); 4]
+            }
+            #[inline(always)]
+            unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+                [
+                    $add(a[0], b[0]),
+                    $add(a[1], b[1]),
+                    $add(a[2], b[2]),
+                    $add(a[3], b[3]),
+                ]
+            }
+            #[inline(always)]
+            unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+                [
+                    $mul(a[0], b[0]),
+                    $mul(a[1], b[1]),
+                    $mul(a[2], b[2]),
+                    $mul(a[3], b[3]),
+                ]
+            }
+            /// a·b + c, fused (`vfmaq(c, a, b)` = c + a·b rounded once).
+            #[inline(always)]
+            unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+                [
+                    $fma(c[0], a[0], b[0]),
+                    $fma(c[1], a[1], b[1]),
+                    $fma(c[2], a[2], b[2]),
+                    $fma(c[3], a[3], b[3]),
+                ]
+            }
+        }
+    };
+}
+
+neon!(
+    Neon,
+    f64,
+    float64x2_t,
+    LANES / 4,
+    vdupq_n_f64,
+    vld1q_f64,
+    vst1q_f64,
+    vaddq_f64,
+    vmulq_f64,
+    vfmaq_f64
+);
+neon!(
+    NeonF32,
+    f32,
+    float32x4_t,
+    4,
+    vdupq_n_f32,
+    vld1q_f32,
+    vst1q_f32,
+    vaddq_f32,
+    vmulq_f32,
+    vfmaq_f32
+);
