@@ -48,6 +48,14 @@ impl Objective {
             Objective::Both => "both",
         }
     }
+
+    /// The objective a name ([`Objective::as_str`]) names.
+    pub fn parse(name: &str) -> Result<Objective> {
+        [Objective::Same, Objective::Distance, Objective::Both]
+            .into_iter()
+            .find(|o| o.as_str() == name)
+            .ok_or_else(|| Error::invalid("objective", name, "same | distance | both"))
+    }
 }
 
 /// One configuration to score.

@@ -81,8 +81,8 @@ fn a_files_keys_go_over_a_models_settings_key_by_key() {
         "run.toml",
     )
     .unwrap();
-    assert!(!file.given.features && !file.given.classifier);
-    let run = file.over(&model);
+    assert!(!file.given.features() && !file.given.classifier());
+    let run = file.over(&model).unwrap();
     let mut want = model.clone();
     want.novelty.persist = 5;
     want.service.max_connections = 3;
@@ -94,16 +94,16 @@ fn a_files_keys_go_over_a_models_settings_key_by_key() {
         "p.toml",
     )
     .unwrap();
-    assert!(file.given.features && file.given.classifier);
-    let run = file.over(&model);
+    assert!(file.given.features() && file.given.classifier());
+    let run = file.over(&model).unwrap();
     assert_eq!(run.features, FeatureConfig::default());
     assert_eq!(run.classifier.mode, Mode::Complete);
     assert_eq!(run.classifier.power, 0.5);
     assert_eq!((run.novelty.margin, run.novelty.blocks), (0.5, 7));
     // No file: the model's settings; a legacy file: all of its own.
-    assert_eq!(Config::default().over(&model), model);
+    assert_eq!(Config::default().over(&model).unwrap(), model);
     let legacy = Config::from_legacy("Scales=3\n", "recog.cfg").unwrap();
-    assert_eq!(legacy.over(&Config::default()), legacy);
+    assert_eq!(legacy.over(&Config::default()).unwrap(), legacy);
 }
 
 fn config_err(text: &str) -> String {

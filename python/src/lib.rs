@@ -725,12 +725,7 @@ fn _tune(
     threads: usize,
 ) -> PyResult<(String, String, String)> {
     use vctx::tune::{Objective, Settings};
-    let objective = match objective {
-        "same" => Objective::Same,
-        "distance" => Objective::Distance,
-        "both" => Objective::Both,
-        other => return Err(invalid("objective", other, "same | distance | both")),
-    };
+    let objective = Objective::parse(objective).map_err(err)?;
     let budget = budget
         .map(|b| vctx::config::check_seconds("budget", b, 0.01))
         .transpose()

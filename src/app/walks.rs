@@ -104,40 +104,77 @@ pub fn view(img: &Plane, x0: f64, y0: f64, zoom: f64) -> Plane {
     out
 }
 
+/// A camera's path over a photo: where it looks, how much of it it sees, where it is heading.
+struct CameraPath {
+    x: f64,
+    y: f64,
+    zoom: f64,
+    dir: f64,
+    dz: f64,
+    zmin: f64,
+    zmax: f64,
+}
+
+impl CameraPath {
+    /// A random start: the camera sees `views` (MIN, MAX) of the photo's width.
+    fn start(img: &Plane, views: (f64, f64), rng: &mut Rng) -> CameraPath {
+        let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
+        // The largest view of the frame's aspect that fits, in frame widths.
+        let full = (img.width as f64 / fw).min(img.height as f64 / fh);
+        let (zmin, zmax) = (views.0 * full, views.1 * full);
+        let zoom = zmin + (zmax - zmin) * rng.uniform();
+        let x = rng.uniform() * (img.width as f64 - fw * zoom);
+        let y = rng.uniform() * (img.height as f64 - fh * zoom);
+        let dir = rng.uniform() * std::f64::consts::TAU;
+        CameraPath {
+            x,
+            y,
+            zoom,
+            dir,
+            dz: 0.004 * full,
+            zmin,
+            zmax,
+        }
+    }
+
+    /// One step: turn by `turn`, move `speed` pixels, zoom in or out slowly (bouncing between
+    /// the view limits), bouncing off the photo's edges.
+    fn step(&mut self, img: &Plane, turn: f64, speed: f64) {
+        let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
+        self.dir += turn;
+        self.x += speed * self.dir.cos();
+        self.y += speed * self.dir.sin();
+        self.zoom += self.dz;
+        if self.zoom > self.zmax || self.zoom < self.zmin {
+            self.dz = -self.dz;
+            self.zoom = self.zoom.clamp(self.zmin, self.zmax);
+        }
+        let (xmax, ymax) = (
+            img.width as f64 - fw * self.zoom,
+            img.height as f64 - fh * self.zoom,
+        );
+        if self.x < 0.0 || self.x > xmax {
+            self.dir = std::f64::consts::PI - self.dir;
+            self.x = self.x.clamp(0.0, xmax);
+        }
+        if self.y < 0.0 || self.y > ymax {
+            self.dir = -self.dir;
+            self.y = self.y.clamp(0.0, ymax);
+        }
+    }
+}
+
 /// `n` frames of a slow walk over `img`: the camera sees `views` (MIN, MAX) of the photo's
 /// width (by default 45% to 75%: a room seen from inside it), drifting a few pixels a frame in
 /// a slowly turning direction (bouncing off the photo's edges) and zooming in and out slowly.
 fn walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Plane> {
-    let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
-    // The largest view of the frame's aspect that fits, in frame widths.
-    let full = (img.width as f64 / fw).min(img.height as f64 / fh);
-    let (zmin, zmax) = (views.0 * full, views.1 * full);
-    let mut zoom = zmin + (zmax - zmin) * rng.uniform();
-    let mut x = rng.uniform() * (img.width as f64 - fw * zoom);
-    let mut y = rng.uniform() * (img.height as f64 - fh * zoom);
-    let mut dir = rng.uniform() * std::f64::consts::TAU;
-    let mut dz = 0.004 * full;
+    let mut p = CameraPath::start(img, views, rng);
     let mut out = Vec::with_capacity(n);
     for _ in 0..n {
-        out.push(view(img, x, y, zoom));
-        dir += (rng.uniform() - 0.5) * 0.6;
+        out.push(view(img, p.x, p.y, p.zoom));
+        let turn = (rng.uniform() - 0.5) * 0.6;
         let speed = 1.0 + 2.0 * rng.uniform();
-        x += speed * dir.cos();
-        y += speed * dir.sin();
-        zoom += dz;
-        if zoom > zmax || zoom < zmin {
-            dz = -dz;
-            zoom = zoom.clamp(zmin, zmax);
-        }
-        let (xmax, ymax) = (img.width as f64 - fw * zoom, img.height as f64 - fh * zoom);
-        if x < 0.0 || x > xmax {
-            dir = std::f64::consts::PI - dir;
-            x = x.clamp(0.0, xmax);
-        }
-        if y < 0.0 || y > ymax {
-            dir = -dir;
-            y = y.clamp(0.0, ymax);
-        }
+        p.step(img, turn, speed);
     }
     out
 }
@@ -148,14 +185,7 @@ fn walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Plane> {
 /// 1.4) and sometimes jumps (1 frame in 40), with motion blur on 1 frame in 5 (a 2 to 7
 /// pixel streak in the direction of travel) and sensor noise (σ 0.01, more when dark).
 fn hard_walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Plane> {
-    let (fw, fh) = (FRAME.0 as f64, FRAME.1 as f64);
-    let full = (img.width as f64 / fw).min(img.height as f64 / fh);
-    let (zmin, zmax) = (views.0 * full, views.1 * full);
-    let mut zoom = zmin + (zmax - zmin) * rng.uniform();
-    let mut x = rng.uniform() * (img.width as f64 - fw * zoom);
-    let mut y = rng.uniform() * (img.height as f64 - fh * zoom);
-    let mut dir = rng.uniform() * std::f64::consts::TAU;
-    let mut dz = 0.004 * full;
+    let mut p = CameraPath::start(img, views, rng);
     let (mut tilt_x, mut tilt_y, mut turn) = (0.0f64, 0.0f64, 0.0f64);
     let (mut gain, mut gamma) = (1.0f64, 1.0f64);
     let mut normal = || {
@@ -166,16 +196,10 @@ fn hard_walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Pla
     let mut states = Vec::with_capacity(n);
     // The path first (as `walk` moves), then each frame rendered.
     for _ in 0..n {
-        states.push((x, y, zoom, tilt_x, tilt_y, turn, gain, gamma, dir));
-        dir += 0.3 * normal().clamp(-2.0, 2.0);
+        states.push((p.x, p.y, p.zoom, tilt_x, tilt_y, turn, gain, gamma, p.dir));
+        let heading = 0.3 * normal().clamp(-2.0, 2.0);
         let speed = 1.0 + normal().abs();
-        x += speed * dir.cos();
-        y += speed * dir.sin();
-        zoom += dz;
-        if zoom > zmax || zoom < zmin {
-            dz = -dz;
-            zoom = zoom.clamp(zmin, zmax);
-        }
+        p.step(img, heading, speed);
         tilt_x = (tilt_x + 0.01 * normal()).clamp(-0.25, 0.25);
         tilt_y = (tilt_y + 0.01 * normal()).clamp(-0.25, 0.25);
         turn = (turn + 0.005 * normal()).clamp(-0.21, 0.21);
@@ -184,15 +208,6 @@ fn hard_walk(img: &Plane, n: usize, views: (f64, f64), rng: &mut Rng) -> Vec<Pla
         if normal().abs() > 2.24 {
             // An exposure jump (about 1 frame in 40).
             gain = 0.55 + 0.95 * ((normal() * 0.3 + 0.5).clamp(0.0, 1.0));
-        }
-        let (xmax, ymax) = (img.width as f64 - fw * zoom, img.height as f64 - fh * zoom);
-        if x < 0.0 || x > xmax {
-            dir = std::f64::consts::PI - dir;
-            x = x.clamp(0.0, xmax);
-        }
-        if y < 0.0 || y > ymax {
-            dir = -dir;
-            y = y.clamp(0.0, ymax);
         }
     }
     for (x, y, zoom, tx, ty, turn, gain, gamma, dir) in states {

@@ -12,12 +12,7 @@ impl Config {
     /// Keys a file does not give take the thesis preset's values ([`Config::thesis`]).
     pub fn from_legacy(text: &str, name: &str) -> Result<Config> {
         let mut cfg = Config::thesis();
-        cfg.given = Given {
-            features: true,
-            classifier: true,
-            all: true,
-            ..Given::default()
-        };
+        cfg.given = Given::all();
         let mut seen: HashMap<String, usize> = HashMap::new();
         let mut stereo_code: Option<u32> = None;
         let mut add_features = true;

@@ -997,15 +997,35 @@ pub struct Config {
 /// serialises, and any two compare equal.
 #[derive(Clone, Debug, Default)]
 pub struct Given {
-    /// The file gave `[features]` (or a preset, or is a legacy `recog.cfg`).
-    pub features: bool,
-    /// The file gave `[classifier]` (or a preset, or is a legacy `recog.cfg`).
-    pub classifier: bool,
-    /// A TOML file's keys as it gave them, over its preset's values where it names one (None:
-    /// no TOML file; a legacy file gives every value).
+    /// A TOML file's keys as it gave them, over its preset's where it names one (None: no TOML
+    /// file).
     keys: Option<toml::Table>,
     /// A legacy `recog.cfg`: every value is given.
     all: bool,
+}
+
+impl Given {
+    /// Every value (a legacy `recog.cfg`).
+    fn all() -> Given {
+        Given {
+            keys: None,
+            all: true,
+        }
+    }
+
+    fn section(&self, name: &str) -> bool {
+        self.all || self.keys.as_ref().is_some_and(|k| k.contains_key(name))
+    }
+
+    /// The file gave `[features]` (or a preset, or is a legacy `recog.cfg`).
+    pub fn features(&self) -> bool {
+        self.section("features")
+    }
+
+    /// The file gave `[classifier]` (or a preset, or is a legacy `recog.cfg`).
+    pub fn classifier(&self) -> bool {
+        self.section("classifier")
+    }
 }
 
 impl PartialEq for Given {
@@ -1044,53 +1064,38 @@ impl Config {
                 message: e.message().trim().to_string(),
             }
         })?;
-        let mut table = text.parse::<toml::Table>().unwrap_or_default();
+        // The text parsed as a Config above, so it is a TOML table.
+        let mut table: toml::Table = text.parse().unwrap_or_default();
         table.remove("preset");
-        let keys = match cfg.preset {
-            // A preset gives its [features], [classifier] and novelty margin.
+        let (mut cfg, keys) = match cfg.preset {
+            None => (cfg, table),
             Some(p) => {
-                let mut base = toml::Table::new();
-                let full = toml::Table::try_from(Config::preset(p)).expect("a Config serialises");
-                for k in ["features", "classifier"] {
-                    if let Some(v) = full.get(k) {
-                        base.insert(k.into(), v.clone());
-                    }
-                }
-                let mut novelty = toml::Table::new();
-                novelty.insert(
-                    "margin".into(),
-                    toml::Value::Float(Config::preset(p).novelty.margin),
+                let preset = Config::preset(p);
+                let full = toml::Table::try_from(&preset).expect("a Config serialises");
+                // A preset gives its [features], [classifier] and novelty margin.
+                let mut gives: toml::Table = ["features", "classifier"]
+                    .into_iter()
+                    .filter_map(|k| Some((k.to_string(), full.get(k)?.clone())))
+                    .collect();
+                let margin = toml::Value::Float(preset.novelty.margin);
+                gives.insert(
+                    "novelty".into(),
+                    toml::Value::Table([("margin".to_string(), margin)].into_iter().collect()),
                 );
-                base.insert("novelty".into(), toml::Value::Table(novelty));
-                overlay_toml(base, table.clone())
-            }
-            None => table.clone(),
-        };
-        let given = Given {
-            features: keys.contains_key("features"),
-            classifier: keys.contains_key("classifier"),
-            keys: Some(keys),
-            all: false,
-        };
-        let mut cfg = match cfg.preset {
-            None | Some(Preset::Default) => Config {
-                preset: None,
-                ..cfg
-            },
-            Some(p) => {
-                // The file's keys over the preset's values (the file parsed above, so its
-                // keys and values are known good).
-                let mut table: toml::Table = toml::from_str(text).expect("parsed above");
-                table.remove("preset");
-                let base = toml::Table::try_from(Config::preset(p)).expect("a Config serialises");
-                toml::Value::Table(overlay_toml(base, table))
+                // The file's keys over the preset's values.
+                let cfg: Config = toml::Value::Table(overlay_toml(full, table.clone()))
                     .try_into()
                     .map_err(|e: toml::de::Error| Error::Config {
                         file: name.to_string(),
                         line: None,
                         message: e.message().trim().to_string(),
-                    })?
+                    })?;
+                (cfg, overlay_toml(gives, table))
             }
+        };
+        let given = Given {
+            keys: Some(keys),
+            all: false,
         };
         cfg.given = given;
         cfg.validate().map_err(|e| Error::Config {
@@ -1105,22 +1110,27 @@ impl Config {
     /// configuration's file gave over it, key by key; `[input]`, `[service]` and `[files]`
     /// always this configuration's (the operator's, never a model's). A configuration not
     /// read from a file gives nothing; a legacy `recog.cfg` gives every value.
-    pub fn over(&self, base: &Config) -> Config {
+    pub fn over(&self, base: &Config) -> Result<Config> {
+        let bad = |e: String| Error::Config {
+            file: "(the model's configuration under --config's keys)".into(),
+            line: None,
+            message: e,
+        };
         let mut out = match (&self.given.keys, self.given.all) {
             (_, true) => self.clone(),
             (None, false) => base.clone(),
             (Some(keys), false) => {
-                let b = toml::Table::try_from(base).expect("a Config serialises");
+                let b = toml::Table::try_from(base).map_err(|e| bad(e.to_string()))?;
                 toml::Value::Table(overlay_toml(b, keys.clone()))
                     .try_into()
-                    .expect("the file's keys parsed once already")
+                    .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?
             }
         };
         out.input = self.input.clone();
         out.service = self.service.clone();
         out.files = self.files.clone();
         out.given = self.given.clone();
-        out
+        Ok(out)
     }
 
     /// A preset's configuration: its `[features]` and `[classifier]` and the novelty margin

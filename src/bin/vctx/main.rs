@@ -210,8 +210,8 @@ fn run(cli: Cli) -> Result<()> {
             let run_cfg = match &config {
                 Some(p) => {
                     let c = load_config(Some(p))?;
-                    if (c.given.features && c.features != m.config.features)
-                        || (c.given.classifier && c.classifier != m.config.classifier)
+                    if (c.given.features() && c.features != m.config.features)
+                        || (c.given.classifier() && c.classifier != m.config.classifier)
                     {
                         eprintln!(
                             "vctx: {}: its [features] and [classifier] differ from {}'s and do not apply (only [novelty], [stabilize] and [input] do)",
@@ -220,7 +220,7 @@ fn run(cli: Cli) -> Result<()> {
                         );
                     }
                     // Its [novelty] and [stabilize] keys over the model's, key by key.
-                    c.over(&m.config)
+                    c.over(&m.config)?
                 }
                 None => m.config.clone(),
             };
@@ -332,7 +332,7 @@ fn run(cli: Cli) -> Result<()> {
             // model's file keys: those only from --config).
             // (Key by key: a --config's keys over the model's.)
             let mut settings = match config.is_some() {
-                true => cfg.over(&without_files(m.config.clone())),
+                true => cfg.over(&without_files(m.config.clone()))?,
                 false => without_files(m.config.clone()),
             };
             if let Some(b) = border {
@@ -770,7 +770,7 @@ pub fn open_or_create(path: &Path, config_given: bool, cfg: &Config) -> Result<M
         return Ok(Model::new(without_files(cfg.clone())));
     }
     let m = Model::load(path)?;
-    if config_given && cfg.given.features && m.config.features != cfg.features {
+    if config_given && cfg.given.features() && m.config.features != cfg.features {
         return Err(Error::Model {
             path: path.to_path_buf(),
             message: format!(

@@ -67,7 +67,7 @@ pub fn run(
     // The model's own classifier, clustering, novelty and stabilisation settings with the keys
     // --config gives over them, key by key; files and service keys only from the operator.
     let settings = match config_given {
-        true => cfg.over(&crate::without_files(m.config.clone())),
+        true => cfg.over(&crate::without_files(m.config.clone()))?,
         false => Config {
             service: cfg.service.clone(),
             input: cfg.input.clone(),
