@@ -114,6 +114,7 @@ impl GpuContext {
             label: Some("vctx"),
             required_features,
             required_limits: limits,
+            default_queue: wgpu::QueueDescriptor::default(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,

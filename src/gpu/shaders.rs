@@ -320,7 +320,7 @@ fn specialise(window: &str, walk: &str, r: i32, rows: i32) -> String {
     replace_block(&src, "GENERIC WALK", walk)
 }
 
-/// `tile_sums`'s subgroup builtins (naga 30 takes subgroup operations without `enable`).
+/// `tile_sums`'s subgroup builtins (naga 31 takes subgroup operations without `enable`).
 const SUBGROUP_BUILTINS: &str = "    @builtin(subgroup_id) sg_id: u32,
     @builtin(subgroup_invocation_id) sg_lane: u32,
     @builtin(num_subgroups) sg_count: u32,

@@ -97,8 +97,9 @@ struct Slot {
     writable: MapState,
     readback: wgpu::Buffer,
     readable: MapState,
-    /// The submission using this slot, the first frame's index and the frame count.
-    pending: Option<(wgpu::SubmissionIndex, usize, usize)>,
+    /// The submission using this slot (None where the backend gives no index: waiting then
+    /// waits for all work), the first frame's index and the frame count.
+    pending: Option<(Option<wgpu::SubmissionIndex>, usize, usize)>,
 }
 
 /// Every buffer and bind group of one (width, height, batch).
@@ -452,7 +453,7 @@ impl GpuPlan {
     pub fn drain(&mut self, ctx: &GpuContext, s: usize, out: &mut [f64]) -> Result<()> {
         let t = Instant::now();
         if let Some((index, start, n)) = self.slots[s].pending.take() {
-            ctx.wait_until(Some(index), ctx.deadline())?;
+            ctx.wait_until(index, ctx.deadline())?;
             self.host.wait += t.elapsed().as_secs_f64();
             let len = self.spec.image_len();
             self.collect(ctx, s, n, &mut out[start * len..(start + n) * len])?;
