@@ -59,7 +59,7 @@ pub mod tune;
 pub use classify::{Clusterer, Decided, Decision, Lda, Model, Novelty, Space, Status};
 pub use config::{Config, FeatureConfig};
 pub use cpu::pyramid;
-pub use cpu::CpuExtractor;
+pub use cpu::{fma_rate, CpuExtractor, KernelSet};
 pub use engine::{Backend, Extractor};
 pub use error::{Error, Result};
 pub use frame::{AsFrame, Encoding, Frame, Pixels};

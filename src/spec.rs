@@ -64,6 +64,34 @@ impl FeatureSpec {
         (m + l + r, m + t + b)
     }
 
+    /// Vector-lane operations the autocorrelation sums of one image need at the least
+    /// (`vctx bench --peak` measures against it): per reference point of every band, one
+    /// multiply-add per mask (an add for order 0) and one multiplication per distinct first
+    /// displacement a_1 of the order-2 masks (the product u·v their group shares). Reference
+    /// points: the valid interior (w − 2r)(h − 2r), or every pixel for `border = "zero"`.
+    /// The pyramid's blurs are not counted (a few percent of it).
+    pub fn multiply_adds(&self) -> u64 {
+        let r = self.config.grid.radius();
+        let mut firsts: Vec<_> = self
+            .masks
+            .iter()
+            .filter(|m| m.order() == 2)
+            .map(|m| m.disps[0])
+            .collect();
+        firsts.sort_unstable();
+        firsts.dedup();
+        let per_point = (self.masks.len() + firsts.len()) as u64;
+        let points: usize = self
+            .bands
+            .iter()
+            .map(|&(w, h)| match self.config.border {
+                Border::Zero => w * h,
+                Border::Valid => w.saturating_sub(2 * r) * h.saturating_sub(2 * r),
+            })
+            .sum();
+        per_point * points as u64
+    }
+
     /// Features per band (the mask count).
     pub fn masks_len(&self) -> usize {
         self.masks.len()
@@ -328,4 +356,51 @@ pub(crate) fn check_frame_sizes<'a>(mut images: impl Iterator<Item = Frame<'a>>)
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FeatureSpec;
+    use crate::config::{Border, FeatureConfig, Grid};
+
+    /// The multiply-add count by hand: the full 3x3 table is 1 + 5 + 29 masks, whose order-2
+    /// masks start at 7 distinct first displacements ((−1, −1), (−1, 0), (−1, 1), (0, −1),
+    /// (0, 0), (0, 1), (1, −1)): 42 operations per reference point. One band of 10x8: 8 x 6
+    /// valid points, or all 80 with `border = "zero"`.
+    #[test]
+    fn multiply_adds_count_masks_and_shared_products_per_reference_point() {
+        let one = FeatureConfig {
+            scales: 1,
+            ..FeatureConfig::thesis()
+        };
+        let spec = FeatureSpec::new(&one, 10, 8).unwrap();
+        assert_eq!(spec.bands, [(10, 8)]);
+        assert_eq!(spec.multiply_adds(), 42 * 8 * 6);
+        let zero = FeatureConfig {
+            border: Border::Zero,
+            ..one.clone()
+        };
+        assert_eq!(
+            FeatureSpec::new(&zero, 10, 8).unwrap().multiply_adds(),
+            42 * 80
+        );
+        // Orders 0 and 1 only: 6 masks, no shared products.
+        let low = FeatureConfig {
+            orders: vec![0, 1],
+            ..one.clone()
+        };
+        assert_eq!(
+            FeatureSpec::new(&low, 10, 8).unwrap().multiply_adds(),
+            6 * 48
+        );
+        // 5x5: 219 masks whose order-2 masks start at 21 distinct first displacements (every
+        // window point but (1, 0), (2, 0), (2, 1), (2, 2): `scripts/gen_window5.py`'s table,
+        // rebuilt from SPEC §3.1, lists them): 240 per point, 6 x 4 valid points.
+        let five = FeatureConfig {
+            grid: Grid::G5x5,
+            ..one
+        };
+        let spec = FeatureSpec::new(&five, 10, 8).unwrap();
+        assert_eq!(spec.multiply_adds(), 240 * 6 * 4);
+    }
 }

@@ -258,6 +258,61 @@ fn bench_reports_json() {
     assert_eq!(v["precision"], "f32");
 }
 
+/// `bench --peak` names the kernels, counts the frame's multiply-adds as the library does, and
+/// its limit and fraction follow from the measured FMA rate; the baseline forced by `VCTX_ISA`
+/// sums by mask groups.
+#[test]
+fn bench_names_its_kernels_and_measures_against_the_fma_limit() {
+    let args = [
+        "bench",
+        "--width",
+        "96",
+        "--height",
+        "64",
+        "--frames",
+        "4",
+        "--threads",
+        "1",
+        "--peak",
+        "--json",
+    ];
+    let (ok, out, err) = vctx(&args);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let k = &v["kernel_set"];
+    assert_eq!(k["isa"], v["kernels"]);
+    let passes: u64 = k["passes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_u64().unwrap())
+        .sum();
+    assert_eq!(passes, 35, "{k}");
+    let spec = vctx::FeatureSpec::new(&vctx::FeatureConfig::default(), 96, 64).unwrap();
+    assert_eq!(v["multiply_adds"].as_u64(), Some(spec.multiply_adds()));
+    let f = |x: &serde_json::Value| x.as_f64().unwrap();
+    let p = &v["peak"];
+    assert!(f(&p["fma_per_thread"]) > 1e6, "{p}");
+    let limit = f(&p["fma_per_thread"]) / spec.multiply_adds() as f64;
+    assert!((f(&p["limit_fps"]) / limit - 1.0).abs() < 1e-9, "{p}");
+    assert!((f(&p["fraction"]) * f(&p["limit_fps"]) / f(&v["fps"]) - 1.0).abs() < 1e-9);
+    let summary = out.lines().next().unwrap();
+    assert!(summary.contains(k["kernel"].as_str().unwrap()), "{summary}");
+    assert!(out.contains("% of it"), "{out}");
+
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vctx"))
+        .args(&args[..args.len() - 2])
+        .arg("--json")
+        .env("VCTX_ISA", "baseline")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(v["kernel_set"]["kernel"], "groups", "{text}");
+    assert_eq!(v["kernel_set"]["isa"], "baseline");
+    assert!(v["peak"].is_null());
+}
+
 #[test]
 fn models_record_their_precision_and_classify_says_when_it_differs() {
     let dir = common::tempdir("precision");

@@ -74,6 +74,23 @@ pub struct Workload {
     /// stay in cache when they are small; more: each call's frames come from memory, as a
     /// camera's do).
     pub distinct: usize,
+    /// Also measure this machine's FMA rate and the frame rate as a fraction of its limit
+    /// (`--peak`, CPU only).
+    pub peak: bool,
+}
+
+/// The frame rate against this machine's multiply-add limit (`vctx bench --peak`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Peak {
+    /// Vector-lane multiply-adds per second per thread of the dispatched ISA, in the
+    /// engine's precision, with every worker thread running them at once
+    /// ([`crate::fma_rate`]).
+    pub fma_per_thread: f64,
+    /// Frames per second the threads could reach if the sums ran at that rate:
+    /// threads x `fma_per_thread` / `multiply_adds`.
+    pub limit_fps: f64,
+    /// `fps` / `limit_fps`.
+    pub fraction: f64,
 }
 
 /// What a benchmark run measured.
@@ -111,8 +128,15 @@ pub struct BenchReport {
     pub ms_p90: f64,
     /// The frames' pixel type.
     pub pixels: Pixel,
-    /// The CPU kernels in use (avx512, avx2, baseline; null on the GPU).
+    /// The CPU kernels in use (avx512, avx2, neon, baseline; null on the GPU).
     pub kernels: Option<String>,
+    /// What sums the masks on the CPU: ISA, registers, kernel and its passes (null on the GPU).
+    pub kernel_set: Option<crate::KernelSet>,
+    /// Vector-lane operations one frame's autocorrelation sums need at the least
+    /// ([`crate::FeatureSpec::multiply_adds`]).
+    pub multiply_adds: u64,
+    /// `--peak`: the rate against this machine's FMA limit.
+    pub peak: Option<Peak>,
     /// The engine's arithmetic: `"f64"` or `"f32"` (`[features] precision`; the GPU's is f32).
     pub precision: String,
     /// GPU: batches per call in flight (0: one submission per call).
@@ -172,7 +196,7 @@ impl BenchReport {
             self.height,
             self.features,
             self.backend,
-            match &self.kernels {
+            match &self.kernel_set {
                 Some(k) => format!(" ({k}, {})", self.precision),
                 None => format!(" ({})", self.precision),
             },
@@ -193,7 +217,16 @@ impl BenchReport {
             self.ms_min,
             self.ms_median,
             self.ms_p90
-        )
+        ) + &match &self.peak {
+            Some(p) => format!(
+                "\npeak: {:.2} G multiply-adds/s per thread ({} per frame): limit {:.0} frames/s, this run {:.1}% of it",
+                p.fma_per_thread / 1e9,
+                self.multiply_adds,
+                p.limit_fps,
+                100.0 * p.fraction
+            ),
+            None => String::new(),
+        }
     }
 }
 
@@ -213,6 +246,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         pixels,
         stream,
         distinct,
+        peak,
     } = work;
     let (batch, sets) = (batch.max(1), distinct.max(1));
     #[cfg(feature = "gpu")]
@@ -281,6 +315,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
     }
     let secs = t0.elapsed().as_secs_f64();
     let done = rounds * batch;
+    let multiply_adds = crate::FeatureSpec::new(extractor.config(), width, height)?.multiply_adds();
     calls.sort_by(f64::total_cmp);
     // Nearest-rank percentile of the sorted per-frame times.
     let rank = |q: f64| calls[((q * rounds as f64).ceil() as usize).clamp(1, rounds) - 1];
@@ -303,6 +338,24 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         kernels: match extractor {
             Extractor::Cpu(c) => Some(c.kernels().to_string()),
             #[cfg(feature = "gpu")]
+            _ => None,
+        },
+        kernel_set: match extractor {
+            Extractor::Cpu(c) => Some(c.kernel_set()),
+            #[cfg(feature = "gpu")]
+            _ => None,
+        },
+        multiply_adds,
+        peak: match (peak, &*extractor) {
+            (true, Extractor::Cpu(c)) => {
+                let per = crate::fma_rate(c.config().precision, c.threads(), 0.2);
+                let limit = c.threads() as f64 * per / multiply_adds.max(1) as f64;
+                Some(Peak {
+                    fma_per_thread: per,
+                    limit_fps: limit,
+                    fraction: done as f64 / secs / limit,
+                })
+            }
             _ => None,
         },
         precision: match extractor {

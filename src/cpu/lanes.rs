@@ -231,7 +231,16 @@ unsafe fn blur_row<E: Real, S: Simd<E = E>>(
 ) {
     let k = taps::<E, S>();
     for j in 0..lanes.m {
-        let v = rows.map(|r| S::load(r.add(j * E::LANES)));
+        // Indexed, not `rows.map(..)`: a closure does not inherit the caller's target features,
+        // and left out of line it turned every load into a call (half the AVX2 frame time).
+        let o = j * E::LANES;
+        let v = [
+            S::load(rows[0].add(o)),
+            S::load(rows[1].add(o)),
+            S::load(rows[2].add(o)),
+            S::load(rows[3].add(o)),
+            S::load(rows[4].add(o)),
+        ];
         S::store(
             t.add(j * E::LANES),
             tap5::<E, S>(&k, v[0], v[1], v[2], v[3], v[4]),

@@ -14,6 +14,7 @@
 pub(crate) mod autocorr;
 pub(crate) mod isa;
 pub(crate) mod lanes;
+mod peak;
 mod planar;
 pub mod pyramid;
 pub(crate) mod simd;
@@ -26,7 +27,9 @@ use crate::error::{Error, Result};
 use crate::frame::{AsFrame, Frame};
 use crate::plane::Plane;
 use crate::spec::FeatureSpec;
+pub use autocorr::KernelSet;
 use autocorr::MaskPlan;
+pub use peak::fma_rate;
 use planar::Planar;
 use pyramid::pyr_down;
 use rayon::prelude::*;
@@ -248,6 +251,15 @@ impl CpuExtractor {
     /// has, capped by `VCTX_ISA`).
     pub fn kernels(&self) -> &'static str {
         isa::isa().name()
+    }
+
+    /// What sums the configuration's masks here: the ISA, its registers and the kernel's
+    /// passes (`vctx bench` prints it).
+    pub fn kernel_set(&self) -> KernelSet {
+        match self.config.precision {
+            Precision::F64 => self.masks.kernel_set::<f64>(),
+            Precision::F32 => self.masks.kernel_set::<f32>(),
+        }
     }
 
     /// Length of one sample's feature vector.

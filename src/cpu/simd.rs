@@ -240,6 +240,60 @@ pub(crate) fn align64<E: Real>(v: &[E]) -> usize {
     v.as_ptr().align_offset(64).min(E::LANES)
 }
 
+/// What the register-window kernels need, on a *part* of the layout's `L`-lane vectors: `W`
+/// consecutive lanes in one register (AVX2's halves, NEON's quarters), so that a kernel whose
+/// accumulators fit a register file of `FILE` single registers runs once per part, where the
+/// whole `L`-lane values (several registers each) would spill. Vector j of the layout is still
+/// at offset j·L; a part's pointers are offset by its first lane. Every [`Simd`] is a part of
+/// its own width (`W = L`).
+pub(crate) trait Part {
+    /// The element type.
+    type E: Real;
+    /// `W` lanes in one register.
+    type V: Copy;
+    /// Elements between consecutive vectors of the layout.
+    const L: usize = <Self::E as Real>::LANES;
+    /// Lanes a value holds.
+    const W: usize;
+    unsafe fn zero() -> Self::V;
+    unsafe fn load(p: *const Self::E) -> Self::V;
+    unsafe fn store(p: *mut Self::E, v: Self::V);
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+    /// a·b + c (fused where the ISA has FMA, as [`Simd::fma`]).
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+}
+
+impl<S: Simd> Part for S {
+    type E = S::E;
+    type V = S::V;
+    const W: usize = <S::E as Real>::LANES;
+    #[inline(always)]
+    unsafe fn zero() -> S::V {
+        S::zero()
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const S::E) -> S::V {
+        S::load(p)
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut S::E, v: S::V) {
+        S::store(p, v)
+    }
+    #[inline(always)]
+    unsafe fn add(a: S::V, b: S::V) -> S::V {
+        S::add(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: S::V, b: S::V) -> S::V {
+        S::mul(a, b)
+    }
+    #[inline(always)]
+    unsafe fn fma(a: S::V, b: S::V, c: S::V) -> S::V {
+        S::fma(a, b, c)
+    }
+}
+
 #[cfg(target_arch = "aarch64")]
 pub(crate) mod neon;
 #[cfg(target_arch = "x86_64")]

@@ -300,13 +300,13 @@ fn f32_streamed_engine_agrees_with_f64_at_random_sizes_and_strips() {
     assert!(worst > 0.0);
 }
 
-/// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512) find each mask
-/// wherever the table lists it: a reversed table gives the reversed sums, bit for bit (to 1e-13
+/// The register-window kernels (the full 3x3 and 5x5 tables on AVX-512, AVX2 and NEON; the
+/// baseline sums them by mask groups) find each mask wherever the table lists it: a reversed table gives the reversed sums, bit for bit (to 1e-13
 /// where the mask groups sum it). A table one mask short is summed by the mask groups instead,
 /// and agrees with the window kernel to 1e-13.
 #[test]
 fn the_window_kernels_map_masks_by_their_displacements() {
-    let avx512 = isa::isa() == isa::Isa::Avx512;
+    let windows = isa::isa() != isa::Isa::Baseline;
     for (grid, r) in [(Grid::G3x3, 1), (Grid::G5x5, 2)] {
         let uses = |p: &MaskPlan| match grid {
             Grid::G3x3 => p.uses_window3(),
@@ -314,11 +314,11 @@ fn the_window_kernels_map_masks_by_their_displacements() {
         };
         let table = mask_table(grid, &[0, 1, 2]);
         let plan = MaskPlan::new(&table, r);
-        assert_eq!(uses(&plan), avx512, "{grid}");
+        assert_eq!(uses(&plan), windows, "{grid}");
         assert!(!plan.uses_window3() || !plan.uses_window5());
         let reversed: Vec<_> = table.iter().rev().cloned().collect();
         let rplan = MaskPlan::new(&reversed, r);
-        assert_eq!(uses(&rplan), avx512);
+        assert_eq!(uses(&rplan), windows);
         let short = MaskPlan::new(&table[..table.len() - 1], r);
         assert!(!uses(&short));
         // 63 + 2r columns: 63 reference columns, so the last lanes hold positions past the row.
@@ -336,7 +336,7 @@ fn the_window_kernels_map_masks_by_their_displacements() {
         block_sums(&rplan, &band.data, w, blk, &mut b);
         b.reverse();
         let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if avx512 {
+        if windows {
             assert_eq!(a, b, "{grid}");
         } else {
             // The groups follow the table's order, so their summation order changes with it.
@@ -437,5 +437,36 @@ fn this_machines_kernels_on_a_few_sizes() {
                 "{grid:?} {w}x{h}: f32 at {ratio} of the tolerance"
             );
         }
+    }
+}
+
+/// The kernel set a plan names: the window kernel of this machine's ISA for the full tables
+/// (the 16-register cut on AVX2, run on its two halves; the 32-register one on AVX-512 and, per
+/// quarter, NEON), the mask groups elsewhere; every kernel's passes sum each mask once.
+#[test]
+fn the_kernel_set_names_what_sums_each_table() {
+    let isa = isa::isa();
+    for (grid, r, n) in [(Grid::G3x3, 1, 35), (Grid::G5x5, 2, 219)] {
+        let full = MaskPlan::new(&mask_table(grid, &[0, 1, 2]), r);
+        let k = full.kernel_set::<f64>();
+        assert_eq!(k.isa, isa.name());
+        let (kernel, parts) = match isa {
+            isa::Isa::Avx2 => (format!("window{}_16", 2 * r + 1), 2),
+            isa::Isa::Avx512 => (format!("window{}", 2 * r + 1), 1),
+            isa::Isa::Neon => (format!("window{}", 2 * r + 1), 4),
+            isa::Isa::Baseline => ("groups".to_string(), 1),
+        };
+        assert_eq!((k.kernel, k.parts), (kernel.as_str(), parts), "{grid}");
+        assert_eq!(k.passes.iter().sum::<usize>(), n, "{grid}: {k}");
+        if k.kernel != "groups" {
+            // The parts cover the vector's 8 f64 lanes.
+            assert_eq!(k.parts * k.register_lanes, 8);
+        }
+        assert_eq!(full.kernel_set::<f32>().lanes, 16);
+        // A table the window kernels do not cover goes to the groups, each mask once.
+        let part = MaskPlan::new(&mask_table(grid, &[1, 2]), r);
+        let g = part.kernel_set::<f64>();
+        assert_eq!((g.kernel, g.parts), ("groups", 1));
+        assert_eq!(g.passes.iter().sum::<usize>(), n - 1);
     }
 }

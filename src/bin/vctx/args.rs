@@ -450,6 +450,11 @@ pub enum Command {
         /// in cache when small, which a camera's frames do not).
         #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
         distinct: usize,
+        /// Also measure this machine's FMA rate (independent FMA chains of the kernels' ISA and
+        /// precision on every thread) and print the frame rate as a fraction of the limit it
+        /// sets (the frame's multiply-adds counted from the masks and band sizes). CPU only.
+        #[arg(long)]
+        peak: bool,
         /// End with one JSON line of the figures.
         #[arg(long)]
         json: bool,

@@ -614,6 +614,7 @@ fn run(cli: Cli) -> Result<()> {
             pixels,
             precision,
             distinct,
+            peak,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
@@ -657,7 +658,15 @@ fn run(cli: Cli) -> Result<()> {
                 pixels,
                 stream,
                 distinct,
+                peak,
             };
+            if peak && ex.backend_name() != "cpu" {
+                return Err(Error::invalid(
+                    "--peak",
+                    "with --backend gpu",
+                    "--peak with the CPU engine only (it measures the CPU's FMA units)",
+                ));
+            }
             let r = vctx::app::bench::run(&mut ex, work)?;
             println!("{}", r.summary());
             if json {

@@ -1,7 +1,7 @@
 //! The row-pass kernels of the mask groups (see [`super::plan`]): Σ u·v·q_j over the lane
 //! vectors of one reference row, with enough independent FMA chains in flight.
 
-use crate::cpu::simd::Simd;
+use crate::cpu::simd::{Part, Simd};
 
 /// Σ_j u·v·q_k (v = None: Σ_j u·q_k) over `m` lane vectors, added into the lane accumulators
 /// `acc[k]`. With few masks two vectors go per step, so enough FMA chains are in flight.
@@ -97,7 +97,7 @@ pub(super) unsafe fn sum0<S: Simd>(u: *const S::E, m: usize, acc: *mut S::E) {
 /// Adds a window kernel pass's lane accumulators `a` into `acc`, accumulator k at output
 /// `out[k]` (one vector per output).
 #[inline(always)]
-pub(super) unsafe fn flush<S: Simd>(a: &[S::V], out: &[usize], acc: *mut S::E) {
+pub(super) unsafe fn flush<S: Part>(a: &[S::V], out: &[usize], acc: *mut S::E) {
     for (a, &o) in a.iter().zip(out) {
         let p = acc.add(o * S::L);
         S::store(p, S::add(S::load(p), *a));

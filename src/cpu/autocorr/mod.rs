@@ -23,9 +23,11 @@ mod kernels;
 mod plan;
 mod rows;
 mod window3;
+mod window3_16;
 mod window5;
+mod window5_16;
 
 pub use blocks::{block_sum_squares, block_sums, row_blocks, RowBlock};
 pub(crate) use dispatch::Kernels;
-pub use plan::MaskPlan;
+pub use plan::{KernelSet, MaskPlan};
 pub use rows::RowSums;

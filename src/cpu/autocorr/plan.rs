@@ -3,9 +3,13 @@
 //! kernel variant in use; or, for the full 3x3 and 5x5 tables on AVX-512, the register-window
 //! kernels ([`super::window3`], [`super::window5`]).
 
-use super::window3::WINDOW3;
-use super::window5::WINDOW5;
-use crate::cpu::simd::{Portable, Simd};
+use super::dispatch::tables;
+use super::window3::WINDOW3_PASSES;
+use super::window3_16::WINDOW3_16_PASSES;
+use super::window5::WINDOW5_PASSES;
+use super::window5_16::WINDOW5_16_PASSES;
+use crate::cpu::isa::Isa;
+use crate::cpu::simd::{Portable, Real, Simd};
 use crate::masks::{Disp, Mask};
 
 /// Most masks summed in one pass over a row (the kernels are instantiated up to this many).
@@ -90,8 +94,14 @@ impl MaskPlan {
             len: masks.len(),
             orders: masks.iter().map(|m| m.order()).collect(),
             groups,
-            window3: window_outputs(&WINDOW3, 1, masks, radius, isa).map(Box::new),
-            window5: window_outputs(&WINDOW5, 2, masks, radius, isa).map(Box::new),
+            window3: tables(isa)
+                .0
+                .and_then(|t| window_outputs(t, 1, masks, radius))
+                .map(Box::new),
+            window5: tables(isa)
+                .1
+                .and_then(|t| window_outputs(t, 2, masks, radius))
+                .map(Box::new),
             isa,
         }
     }
@@ -124,6 +134,97 @@ impl MaskPlan {
     pub fn orders(&self) -> &[usize] {
         &self.orders
     }
+
+    /// What sums this table for element type `E` (what `vctx bench` reports).
+    pub fn kernel_set<E: Real>(&self) -> KernelSet {
+        let (isa, lanes) = (self.isa, E::LANES);
+        let (kernel, passes): (&'static str, Vec<usize>) =
+            match (self.window3.is_some(), self.window5.is_some(), isa) {
+                (true, _, Isa::Avx2) => ("window3_16", WINDOW3_16_PASSES.to_vec()),
+                (true, _, _) => ("window3", WINDOW3_PASSES.to_vec()),
+                (_, true, Isa::Avx2) => ("window5_16", WINDOW5_16_PASSES.to_vec()),
+                (_, true, _) => ("window5", WINDOW5_PASSES.to_vec()),
+                _ => (
+                    "groups",
+                    self.groups
+                        .iter()
+                        .map(|g| match g {
+                            Group::Order0(_) => 1,
+                            Group::Shared { seconds, .. } => seconds.len(),
+                            Group::Pairs(p) => p.len(),
+                        })
+                        .collect(),
+                ),
+            };
+        // Lanes in one register, and registers in the file.
+        let (register_lanes, registers) = match isa {
+            Isa::Avx512 => (lanes, 32),
+            Isa::Avx2 => (lanes / 2, 16),
+            Isa::Neon => (lanes / 4, 32),
+            Isa::Baseline => (lanes / 4, 16),
+        };
+        // The window kernels run once per register's worth of lanes; the groups on whole
+        // vectors.
+        let parts = match kernel {
+            "groups" => 1,
+            _ => lanes / register_lanes,
+        };
+        KernelSet {
+            isa: isa.name(),
+            lanes,
+            register_lanes,
+            registers,
+            kernel,
+            parts,
+            passes,
+        }
+    }
+}
+
+/// The kernels that sum a mask table on this machine, as `vctx bench` names them.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct KernelSet {
+    /// The instruction set (`VCTX_ISA`'s name: avx512, avx2, neon, baseline).
+    pub isa: &'static str,
+    /// Lanes of the interleaved layout's vectors (8 in f64, 16 in f32).
+    pub lanes: usize,
+    /// Lanes one register holds (baseline: SSE2's 128 bits, as LLVM compiles it).
+    pub register_lanes: usize,
+    /// Vector registers of the ISA.
+    pub registers: usize,
+    /// `window3` / `window5` (the register-window kernels for 32 registers), `window3_16` /
+    /// `window5_16` (cut for 16), or `groups` (masks sharing a first displacement summed
+    /// together, for other tables and the baseline).
+    pub kernel: &'static str,
+    /// Slices of a vector the kernel runs on in turn (AVX2's halves, NEON's quarters).
+    pub parts: usize,
+    /// Accumulators of each pass over a reference row.
+    pub passes: Vec<usize>,
+}
+
+impl std::fmt::Display for KernelSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (lo, hi) = (
+            self.passes.iter().min().copied().unwrap_or(0),
+            self.passes.iter().max().copied().unwrap_or(0),
+        );
+        write!(
+            f,
+            "{} {} ({}x{} lanes, {} registers, {} passes of {}{} accumulators)",
+            self.isa,
+            self.kernel,
+            self.parts,
+            self.lanes / self.parts,
+            self.registers,
+            self.passes.len(),
+            lo,
+            if hi > lo {
+                format!("-{hi}")
+            } else {
+                String::new()
+            }
+        )
+    }
 }
 
 /// Most masks one row pass sums for this vector width: the accumulators, the product and a
@@ -145,16 +246,14 @@ fn group_size(isa: crate::cpu::isa::Isa) -> usize {
 }
 
 /// Where each mask of a window kernel's `table` (for window radius `table_radius`) sits in
-/// `masks`, when `masks` is exactly that set (in any order), the radius is the table's and the
-/// kernel is AVX-512 (32 registers: the others would spill).
+/// `masks`, when `masks` is exactly that set (in any order) and the radius is the table's.
 fn window_outputs<const N: usize>(
     table: &[&[Disp]; N],
     table_radius: usize,
     masks: &[Mask],
     radius: usize,
-    isa: crate::cpu::isa::Isa,
 ) -> Option<[usize; N]> {
-    if radius != table_radius || masks.len() != N || isa != crate::cpu::isa::Isa::Avx512 {
+    if radius != table_radius || masks.len() != N {
         return None;
     }
     let mut out = [0; N];

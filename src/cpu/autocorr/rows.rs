@@ -2,10 +2,9 @@
 //! 2r + 1 rows in the interleaved layout once, and every reference row is summed by the
 //! kernels of its [`MaskPlan`] as soon as its window is complete.
 
-use super::dispatch::{Kernels, Window5};
+use super::dispatch::{centre_from_ring, Kernels, Windows};
 use super::kernels::{pair_sums, sum0, sums};
 use super::plan::{Group, MaskPlan};
-use super::window3::window3;
 use crate::cpu::simd::{align64, hsum, Real, Simd, MAX_LANES};
 use crate::masks::Disp;
 
@@ -86,7 +85,7 @@ unsafe fn interleave<E: Real, S: Simd<E = E>>(
 /// in `uref`, scratch for m vectors).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn reference_row<E: Real, S: Window5<E = E>>(
+unsafe fn reference_row<E: Real, S: Windows<E = E>>(
     plan: &MaskPlan,
     ring: &[E],
     slot: &[usize],
@@ -107,7 +106,7 @@ unsafe fn reference_row<E: Real, S: Window5<E = E>>(
     // valid ones, and the last lanes after). The window kernel reads u from the ring where
     // every lane is valid, so only the vectors outside that are copied for it.
     let (head, tail) = match (&plan.window3, squares) {
-        (Some(_), false) => (lo(0), hi(E::LANES - 1).max(lo(0))),
+        (Some(_), false) if centre_from_ring(plan.isa) => (lo(0), hi(E::LANES - 1).max(lo(0))),
         _ => (0, 0),
     };
     let s = slot[r] + r * E::LANES;
@@ -131,7 +130,7 @@ unsafe fn reference_row<E: Real, S: Window5<E = E>>(
     }
     if let Some(out) = &plan.window3 {
         let rows = [at((-1, -1)), at((0, -1)), at((1, -1))];
-        window3::<S>(rows, up, head..tail, m, out, accp);
+        S::window3(rows, up, head..tail, m, out, accp);
         return;
     }
     if let Some(out) = &plan.window5 {
@@ -405,7 +404,7 @@ impl<E: Kernels> RowSums<E> {
     }
 
     #[inline(always)]
-    unsafe fn push_impl<S: Window5<E = E>>(
+    unsafe fn push_impl<S: Windows<E = E>>(
         &mut self,
         plan: &MaskPlan,
         row: &[E],

@@ -2,7 +2,7 @@
 //! keeping the 3x3 neighbourhood in registers, so a step loads 3 vectors instead of one per mask.
 
 use super::kernels::flush;
-use crate::cpu::simd::Simd;
+use crate::cpu::simd::Part;
 use crate::masks::Disp;
 
 /// The masks [`window3`] sums, in the order of its accumulators (the SPEC's 3x3 table).
@@ -44,6 +44,9 @@ pub(super) const WINDOW3: [&[Disp]; 35] = [
     &[(1, -1), (1, 1)],
 ];
 
+/// Accumulators of each of [`window3`]'s passes.
+pub(super) const WINDOW3_PASSES: [usize; 3] = [15, 13, 7];
+
 /// The full 3x3 table of one reference row in three passes, each keeping a sliding window of
 /// the 3x3 neighbourhood in registers: a step loads one new vector per window row (and u),
 /// where the groups load one vector per mask. `rows[dy + 1]` is the interleaved row dy at the
@@ -51,7 +54,7 @@ pub(super) const WINDOW3: [&[Disp]; 35] = [
 /// `centre` and is read from `u` (the reference row with the points not summed zeroed)
 /// elsewhere; `out[k]` is the accumulator of [`WINDOW3`]`[k]`.
 #[inline(always)]
-pub(super) unsafe fn window3<S: Simd>(
+pub(super) unsafe fn window3<S: Part>(
     rows: [*const S::E; 3],
     u: *const S::E,
     centre: std::ops::Range<usize>,

@@ -2,7 +2,7 @@
 //! The register-window kernel for the full 5x5 table (see `scripts/gen_window5.py`).
 
 use super::kernels::flush;
-use crate::cpu::simd::Simd;
+use crate::cpu::simd::Part;
 use crate::masks::Disp;
 
 /// The masks [`window5`] sums, in the order of its accumulators.
@@ -228,12 +228,16 @@ pub(super) const WINDOW5: [&[Disp]; 219] = [
     &[(2, -1), (2, 2)],
 ];
 
+/// Accumulators of each of [`window5`]'s passes over a reference row.
+pub(super) const WINDOW5_PASSES: [usize; 17] = [
+    15, 14, 13, 13, 13, 14, 13, 13, 14, 14, 12, 16, 16, 13, 10, 13, 3,
+];
+
 /// The full 5x5 table of one reference row, pass by pass; `rows[dy + 2]` is the interleaved
 /// row dy at the vector of column −2 (so dx is vector j + 2 + dx), `up` the reference row with
 /// positions past the row zeroed, `out[k]` the accumulator of [`WINDOW5`]`[k]`.
 #[inline(always)]
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))] // the AVX-512 kernel's only
-pub(super) unsafe fn window5<S: Simd>(
+pub(super) unsafe fn window5<S: Part>(
     rows: [*const S::E; 5],
     up: *const S::E,
     m: usize,

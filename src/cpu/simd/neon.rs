@@ -97,3 +97,67 @@ neon!(
     vmulq_f32,
     vfmaq_f32
 );
+
+/// One quarter (2 f64 lanes, one q register) of [`Neon`]'s 8-lane vectors: with 32 q
+/// registers, the AVX-512 register-window kernels fit, run once per quarter.
+pub struct NeonQuarter;
+/// One quarter (4 f32 lanes) of [`NeonF32`]'s 16-lane vectors.
+pub struct NeonQuarterF32;
+
+macro_rules! neon_quarter {
+    ($name:ident, $e:ty, $v:ty, $dup:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident) => {
+        impl super::Part for $name {
+            type E = $e;
+            type V = $v;
+            const W: usize = <$e as super::Real>::LANES / 4;
+            #[inline(always)]
+            unsafe fn zero() -> $v {
+                $dup(0.0)
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const $e) -> $v {
+                $ld(p)
+            }
+            #[inline(always)]
+            unsafe fn store(p: *mut $e, v: $v) {
+                $st(p, v)
+            }
+            #[inline(always)]
+            unsafe fn add(a: $v, b: $v) -> $v {
+                $add(a, b)
+            }
+            #[inline(always)]
+            unsafe fn mul(a: $v, b: $v) -> $v {
+                $mul(a, b)
+            }
+            /// a·b + c, fused (`vfmaq(c, a, b)`).
+            #[inline(always)]
+            unsafe fn fma(a: $v, b: $v, c: $v) -> $v {
+                $fma(c, a, b)
+            }
+        }
+    };
+}
+
+neon_quarter!(
+    NeonQuarter,
+    f64,
+    float64x2_t,
+    vdupq_n_f64,
+    vld1q_f64,
+    vst1q_f64,
+    vaddq_f64,
+    vmulq_f64,
+    vfmaq_f64
+);
+neon_quarter!(
+    NeonQuarterF32,
+    f32,
+    float32x4_t,
+    vdupq_n_f32,
+    vld1q_f32,
+    vst1q_f32,
+    vaddq_f32,
+    vmulq_f32,
+    vfmaq_f32
+);

@@ -318,3 +318,66 @@ impl Simd for Avx2F32 {
         )
     }
 }
+
+/// One half (4 f64 lanes, one ymm) of [`Avx2`]'s 8-lane vectors: the 16-register kernels run
+/// once per half.
+pub struct Avx2Half;
+/// One half (8 f32 lanes) of [`Avx2F32`]'s 16-lane vectors.
+pub struct Avx2HalfF32;
+
+macro_rules! avx2_half {
+    ($name:ident, $e:ty, $v:ty, $zero:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident) => {
+        impl super::Part for $name {
+            type E = $e;
+            type V = $v;
+            const W: usize = <$e as super::Real>::LANES / 2;
+            #[inline(always)]
+            unsafe fn zero() -> $v {
+                $zero()
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const $e) -> $v {
+                $ld(p)
+            }
+            #[inline(always)]
+            unsafe fn store(p: *mut $e, v: $v) {
+                $st(p, v)
+            }
+            #[inline(always)]
+            unsafe fn add(a: $v, b: $v) -> $v {
+                $add(a, b)
+            }
+            #[inline(always)]
+            unsafe fn mul(a: $v, b: $v) -> $v {
+                $mul(a, b)
+            }
+            #[inline(always)]
+            unsafe fn fma(a: $v, b: $v, c: $v) -> $v {
+                $fma(a, b, c)
+            }
+        }
+    };
+}
+
+avx2_half!(
+    Avx2Half,
+    f64,
+    __m256d,
+    _mm256_setzero_pd,
+    _mm256_loadu_pd,
+    _mm256_storeu_pd,
+    _mm256_add_pd,
+    _mm256_mul_pd,
+    _mm256_fmadd_pd
+);
+avx2_half!(
+    Avx2HalfF32,
+    f32,
+    __m256,
+    _mm256_setzero_ps,
+    _mm256_loadu_ps,
+    _mm256_storeu_ps,
+    _mm256_add_ps,
+    _mm256_mul_ps,
+    _mm256_fmadd_ps
+);
