@@ -104,6 +104,10 @@ pub enum Error {
     #[error("GPU: {0}")]
     Gpu(String),
 
+    /// The ROS 2 node cannot run: the DDS participant, a topic, a publication.
+    #[error("ROS 2: {0}")]
+    Ros2(String),
+
     /// A value given to the library or CLI is out of range.
     #[error("invalid {name} = {value}: accepted {accepted}")]
     InvalidValue {

@@ -50,6 +50,8 @@ pub mod image;
 pub mod masks;
 mod persist;
 mod plane;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod service;
 pub mod spec;
 mod stabilize;

@@ -478,3 +478,45 @@ fn images_decode_to_unit_range_for_8_and_16_bit() {
     ));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `[ros2]`: defaults, a file's keys, and the values a node could not run with refused by
+/// name; an operator's setting, never written into a model's configuration.
+#[test]
+fn ros2_section_parses_validates_and_stays_out_of_models() {
+    let d = Config::default().ros2;
+    assert_eq!(
+        (
+            d.image_topic.as_str(),
+            d.namespace.as_str(),
+            d.node_name.as_str()
+        ),
+        ("/camera/image_raw", "/", "vctx")
+    );
+    assert_eq!(
+        (d.reliable, d.depth, d.mode.as_str(), d.reject),
+        (false, 5, "classify", false)
+    );
+    let c = Config::from_toml(
+        "[ros2]\nimage_topic = \"front/image\"\nnamespace = \"/robot1\"\ndepth = 1\nmode = \"cluster\"\n",
+        "t",
+    )
+    .unwrap();
+    assert_eq!(
+        (c.ros2.image_topic.as_str(), c.ros2.namespace.as_str()),
+        ("front/image", "/robot1")
+    );
+    assert_eq!((c.ros2.depth, c.ros2.mode.as_str()), (1, "cluster"));
+    for (bad, key) in [
+        ("depth = 0", "ros2.depth"),
+        ("mode = \"track\"", "ros2.mode"),
+        ("mode = \"cluster\"\nreject = true", "ros2.reject"),
+        ("node_name = \"my node\"", "ros2.node_name"),
+        ("namespace = \"robot1\"", "ros2.namespace"),
+        ("image_topic = \"/cam//image\"", "ros2.image_topic"),
+    ] {
+        let e = config_err(&format!("[ros2]\n{bad}\n"));
+        assert!(e.contains(key), "{bad}: {e}");
+    }
+    let json = serde_json::to_string(&c).unwrap();
+    assert!(!json.contains("image_topic"), "{json}");
+}

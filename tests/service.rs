@@ -221,6 +221,15 @@ fn serve_answers_every_request_and_keeps_going() {
         ok,
         [true, false, false, false, true, true, true, true, true, true, false, false]
     );
+    // Every class's posterior (summing to 1), the best one the answer's class and posterior.
+    let post = resp[0]["posteriors"].as_object().unwrap();
+    assert_eq!(post.len(), resp[0]["distances"].as_object().unwrap().len());
+    let sum: f64 = post.values().map(|v| v.as_f64().unwrap()).sum();
+    assert!((sum - 1.0).abs() < 1e-12, "{}", resp[0]);
+    assert_eq!(
+        post[resp[0]["class"].as_str().unwrap()],
+        resp[0]["posterior"]
+    );
     let err = |i: usize| resp[i]["error"].as_str().unwrap().to_string();
     assert!(err(1).contains("malformed"), "{}", err(1));
     assert!(err(2).contains("test/no/such.png"), "{}", err(2));

@@ -65,6 +65,15 @@
 //! request_timeout = 10    # seconds a request may take to arrive once it has begun
 //! workers = 0             # extractors serving requests at once (0: one per two cores)
 //!
+//! [ros2]          # vctx ros2 (built with the `ros2` feature); the command line overrides
+//! image_topic = "/camera/image_raw"   # sensor_msgs/msg/Image in
+//! namespace = "/"         # the node's namespace; its topics are ~/context, ~/context_json, ...
+//! node_name = "vctx"
+//! reliable = false        # false: the sensor-data QoS (best effort); true: reliable
+//! depth = 5               # 1..100: history kept per topic (keep last)
+//! mode = "classify"       # classify | cluster (on-line learning, [cluster] border)
+//! reject = false          # classify: the novelty test; a novel frame is class "unknown"
+//!
 //! [files]         # the legacy file keys; only from a configuration the operator passes,
 //! use_classifier = "model.vctx"   # never from a model file
 //! ```
@@ -963,6 +972,94 @@ pub struct FilesConfig {
     pub save_features: Option<PathBuf>,
 }
 
+/// The ROS 2 node's settings (`vctx ros2`; the command line's options go over them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Ros2Config {
+    /// The `sensor_msgs/msg/Image` topic the node subscribes to.
+    pub image_topic: String,
+    /// The node's namespace (its own topics are `<namespace>/<node_name>/...`).
+    pub namespace: String,
+    /// The node's name.
+    pub node_name: String,
+    /// Reliable QoS for the image subscription (default: best effort, the sensor-data profile).
+    pub reliable: bool,
+    /// History depth (keep last) of every topic.
+    pub depth: u32,
+    /// `classify`, or `cluster` (on-line learning under `[cluster]`).
+    pub mode: String,
+    /// classify: apply the novelty test (SPEC §5.1).
+    pub reject: bool,
+}
+
+impl Default for Ros2Config {
+    fn default() -> Self {
+        Ros2Config {
+            image_topic: "/camera/image_raw".into(),
+            namespace: "/".into(),
+            node_name: "vctx".into(),
+            reliable: false,
+            depth: 5,
+            mode: "classify".into(),
+            reject: false,
+        }
+    }
+}
+
+impl Ros2Config {
+    /// Checks every value.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=100).contains(&self.depth) {
+            return Err(Error::invalid("ros2.depth", self.depth, "1 to 100"));
+        }
+        if !["classify", "cluster"].contains(&self.mode.as_str()) {
+            return Err(Error::invalid(
+                "ros2.mode",
+                &self.mode,
+                "classify or cluster",
+            ));
+        }
+        if self.reject && self.mode == "cluster" {
+            return Err(Error::invalid(
+                "ros2.reject",
+                true,
+                "reject with mode classify (cluster mode applies [cluster] border instead)",
+            ));
+        }
+        let name_ok = |s: &str| {
+            !s.is_empty()
+                && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+                && !s.starts_with(|c: char| c.is_ascii_digit())
+        };
+        if !name_ok(&self.node_name) {
+            return Err(Error::invalid(
+                "ros2.node_name",
+                &self.node_name,
+                "a ROS 2 name: letters, digits and _, not starting with a digit",
+            ));
+        }
+        // Names separated by '/'.
+        let tokens_ok = |s: &str| s.split('/').all(name_ok);
+        let ns = &self.namespace;
+        if !(ns == "/" || ns.strip_prefix('/').is_some_and(tokens_ok)) {
+            return Err(Error::invalid(
+                "ros2.namespace",
+                ns,
+                "an absolute ROS 2 namespace such as / or /robot1",
+            ));
+        }
+        let topic = &self.image_topic;
+        if !tokens_ok(topic.strip_prefix('/').unwrap_or(topic)) {
+            return Err(Error::invalid(
+                "ros2.image_topic",
+                topic,
+                "a ROS 2 topic name such as /camera/image_raw",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A whole configuration file.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -985,6 +1082,9 @@ pub struct Config {
     pub input: InputConfig,
     /// The recognition service.
     pub service: ServiceConfig,
+    /// The ROS 2 node (an operator's setting: never from a model file).
+    #[serde(skip_serializing)]
+    pub ros2: Ros2Config,
     /// Files of the legacy keys.
     pub files: FilesConfig,
     /// Which sections the file gave (not part of the configuration's value).
@@ -1128,6 +1228,7 @@ impl Config {
         };
         out.input = self.input.clone();
         out.service = self.service.clone();
+        out.ros2 = self.ros2.clone();
         out.files = self.files.clone();
         out.given = self.given.clone();
         Ok(out)
@@ -1173,6 +1274,7 @@ impl Config {
         self.stabilize.stabilizer()?;
         self.input.validate()?;
         self.service.validate()?;
+        self.ros2.validate()?;
         Ok(())
     }
 

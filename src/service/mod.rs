@@ -437,6 +437,8 @@ impl Service {
                     out["novelty"] = json!(v.statistic);
                     out["threshold"] = json!(v.threshold);
                 }
+                // Every class's posterior (SPEC §4.3), as ROS's Classification carries them.
+                out["posteriors"] = named_distances(&names, &d.posteriors);
                 warnings.into_answer(&mut out);
                 Ok(out)
             }

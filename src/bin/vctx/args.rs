@@ -238,6 +238,43 @@ pub enum Command {
         #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
         request_timeout: Option<f64>,
     },
+    /// A ROS 2 node: subscribes to a camera's sensor_msgs/msg/Image topic and publishes each
+    /// frame's context on ~/context (vision_msgs/msg/Classification, the image's header) and
+    /// ~/context_json (the service's JSON answer); ~/train, ~/train_new, ~/save and ~/stats
+    /// control it. Pure Rust (no ROS install); needs a vctx built with `--features ros2`. The
+    /// model is saved on SIGINT/SIGTERM if it changed.
+    Ros2 {
+        /// The model file (default: the configuration's use_classifier).
+        #[arg(long, value_name = "FILE")]
+        model: Option<PathBuf>,
+        /// Start a new, empty model when the model file does not exist.
+        #[arg(long)]
+        create: bool,
+        /// Configuration: its [ros2] section, and keys over the model's settings as for serve.
+        #[command(flatten)]
+        config: ConfigArg,
+        /// The image topic (default: [ros2] image_topic, /camera/image_raw).
+        #[arg(long, value_name = "TOPIC")]
+        image_topic: Option<String>,
+        /// The node's namespace (default: [ros2] namespace, /).
+        #[arg(long, value_name = "NS")]
+        namespace: Option<String>,
+        /// The node's name (default: [ros2] node_name, vctx).
+        #[arg(long, value_name = "NAME")]
+        node_name: Option<String>,
+        /// Reliable QoS for the images (default: best effort, the sensor-data profile).
+        #[arg(long)]
+        reliable: bool,
+        /// History depth of every topic, keep last (default: [ros2] depth, 5).
+        #[arg(long, value_name = "N")]
+        depth: Option<u32>,
+        /// classify, or cluster (on-line learning of new contexts; default: [ros2] mode).
+        #[arg(long, value_parser = ["classify", "cluster"])]
+        mode: Option<String>,
+        /// classify: the novelty test; a novel frame's class is "unknown".
+        #[arg(long)]
+        reject: bool,
+    },
     /// Send request lines to a running `vctx serve` and print the responses.
     Request {
         /// The service's Unix socket.

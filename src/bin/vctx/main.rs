@@ -3,6 +3,7 @@
 mod args;
 mod cluster;
 mod plot;
+mod ros2;
 mod scenario;
 mod serve;
 
@@ -392,6 +393,30 @@ fn run(cli: Cli) -> Result<()> {
             }
             cfg.validate()?;
             serve::run(model, create, cfg, config.config.is_some(), socket, listen)
+        }
+        Command::Ros2 {
+            model,
+            create,
+            config,
+            image_topic,
+            namespace,
+            node_name,
+            reliable,
+            depth,
+            mode,
+            reject,
+        } => {
+            let mut cfg = load_config(config.config.as_deref())?;
+            let r = &mut cfg.ros2;
+            r.image_topic = image_topic.unwrap_or(r.image_topic.clone());
+            r.namespace = namespace.unwrap_or(r.namespace.clone());
+            r.node_name = node_name.unwrap_or(r.node_name.clone());
+            r.reliable |= reliable;
+            r.depth = depth.unwrap_or(r.depth);
+            r.mode = mode.unwrap_or(r.mode.clone());
+            r.reject |= reject;
+            cfg.validate()?;
+            ros2::run(model, create, cfg, config.config.is_some())
         }
         Command::Request {
             socket,

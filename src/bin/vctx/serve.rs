@@ -14,32 +14,34 @@ use vctx::error::{Error, Result};
 use vctx::service::logs::Logs;
 use vctx::service::{server, Service};
 
-/// Saves on exit (if changed) and says so; the exit status tells whether it worked.
-fn save_on_exit(service: &Service, why: &str) -> bool {
+/// Saves on exit (if changed) and says so (`who`: the command); the exit status tells whether
+/// it worked.
+pub fn save_on_exit(service: &Service, who: &str, why: &str) -> bool {
     match service.save_if_dirty(Duration::from_millis(800)) {
         Ok(Some(p)) => {
-            eprintln!("vctx serve: {why}: saved {}", p.display());
+            eprintln!("vctx {who}: {why}: saved {}", p.display());
             true
         }
         Ok(None) => {
-            eprintln!("vctx serve: {why}: model unchanged, not saved");
+            eprintln!("vctx {who}: {why}: model unchanged, not saved");
             true
         }
         Err(e) => {
-            eprintln!("vctx serve: {why}: error: the model was not saved: {e}");
+            eprintln!("vctx {who}: {why}: error: the model was not saved: {e}");
             false
         }
     }
 }
 
-pub fn run(
+/// The service of `vctx serve` and `vctx ros2` (`who`): the model loaded (or, with `create`, a
+/// new one), run under its own settings with `--config`'s keys over them.
+pub fn open(
     model: Option<PathBuf>,
     create: bool,
-    cfg: Config,
+    cfg: &Config,
     config_given: bool,
-    socket: Option<PathBuf>,
-    listen: Option<String>,
-) -> Result<()> {
+    who: &str,
+) -> Result<Arc<Service>> {
     let load = model
         .clone()
         .or_else(|| cfg.files.use_classifier.clone())
@@ -58,11 +60,11 @@ pub fn run(
             });
         }
         eprintln!(
-            "vctx serve: {} does not exist: starting a new, empty model (saved there on save, at the end of input or on a signal)",
+            "vctx {who}: {} does not exist: starting a new, empty model (saved there on save, at the end of input or on a signal)",
             load.display()
         );
     }
-    let m = crate::open_or_create(&load, config_given, &cfg)?;
+    let m = crate::open_or_create(&load, config_given, cfg)?;
     let save = cfg.files.save_classifier.clone().unwrap_or(load);
     // The model's own classifier, clustering, novelty and stabilisation settings with the keys
     // --config gives over them, key by key; files and service keys only from the operator.
@@ -71,18 +73,30 @@ pub fn run(
         false => Config {
             service: cfg.service.clone(),
             input: cfg.input.clone(),
+            ros2: cfg.ros2.clone(),
             ..crate::without_files(m.config.clone())
         },
     };
     let logs = Logs::open(&settings.files)?;
-    let service = Arc::new(Service::new(m, save, &settings, logs)?);
+    Ok(Arc::new(Service::new(m, save, &settings, logs)?))
+}
+
+pub fn run(
+    model: Option<PathBuf>,
+    create: bool,
+    cfg: Config,
+    config_given: bool,
+    socket: Option<PathBuf>,
+    listen: Option<String>,
+) -> Result<()> {
+    let service = open(model, create, &cfg, config_given, "serve")?;
     let (workers, threads) = service.workers();
     eprintln!("vctx serve: {workers} workers x {threads} threads");
     let socket_path = socket.clone();
     {
         let service = Arc::clone(&service);
         ctrlc::set_handler(move || {
-            let ok = save_on_exit(&service, "signal");
+            let ok = save_on_exit(&service, "serve", "signal");
             if let Some(p) = &socket_path {
                 let _ = std::fs::remove_file(p);
             }
@@ -101,7 +115,7 @@ pub fn run(
             let stdin = std::io::stdin();
             let stdout = std::io::stdout();
             let r = server::serve_stream(&service, stdin.lock(), stdout.lock());
-            let saved = save_on_exit(&service, "end of input");
+            let saved = save_on_exit(&service, "serve", "end of input");
             r.map_err(|e| Error::io("<stdin>", e))?;
             if !saved {
                 return Err(Error::invalid(
