@@ -185,3 +185,31 @@ if speed:
         node.sort()
         out(speed=label, frames=speed, answered=len(lat), rate=len(lat) / wall, p50_ms=q(0.5), p99_ms=q(0.99),
             node_p50_ms=node[len(node) // 2] if node else None)
+    # Open loop: frames published back to back, answers collected as they come (the node
+    # drops what it cannot keep up with): its sustained rate.
+    sent, lat, t_start = {}, [], time.time()
+    t_last = t_start
+    for k in range(speed):
+        stamp = (3000 + k, 0)
+        msg0.header.stamp = Time(*stamp)
+        sent[stamp] = time.time()
+        images.write(msg0)
+        for s in context.take(N=100):
+            st = (s.header.stamp.sec, s.header.stamp.nanosec)
+            if st in sent:
+                t_last = time.time()
+                lat.append(t_last - sent[st])
+    t_end = time.time() + 1.0
+    while time.time() < t_end:
+        for s in context.take(N=100):
+            st = (s.header.stamp.sec, s.header.stamp.nanosec)
+            if st in sent:
+                t_last = time.time()
+                lat.append(t_last - sent[st])
+                t_end = t_last + 0.2
+        time.sleep(0.001)
+    wall = max(sent.values()) - t_start
+    lat.sort()
+    q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1e3 if lat else None
+    out(speed="flood", frames=speed, offered=speed / wall, answered=len(lat), rate=len(lat) / (t_last - t_start),
+        p50_ms=q(0.5), p99_ms=q(0.99))
