@@ -117,6 +117,30 @@ fn topic(
         .map_err(|e| ros(&format!("topic {name}"), e))
 }
 
+/// A subscription to topic `name` of message type `ty`.
+fn subscribe<D: 'static>(
+    node: &mut Node,
+    name: &Name,
+    ty: (&str, &str),
+    qos: &QosProfile,
+) -> Result<Subscription<D>> {
+    let t = topic(node, name, ty, qos)?;
+    node.create_subscription(&t, Some(qos.clone()))
+        .map_err(|e| ros(&format!("subscription {name}"), e))
+}
+
+/// A publisher on topic `name` of message type `ty`.
+fn advertise<D: serde::Serialize>(
+    node: &mut Node,
+    name: &Name,
+    ty: (&str, &str),
+    qos: &QosProfile,
+) -> Result<Publisher<D>> {
+    let t = topic(node, name, ty, qos)?;
+    node.create_publisher(&t, Some(qos.clone()))
+        .map_err(|e| ros(&format!("publisher {name}"), e))
+}
+
 /// Runs the node until `stop` is set (or the DDS participant fails): frames in, answers out.
 /// The caller saves the model on exit (as `vctx serve` does).
 pub fn run(service: Arc<Service>, cfg: &Ros2Config, stop: Arc<AtomicBool>) -> Result<Counts> {
@@ -142,37 +166,15 @@ pub fn run(service: Arc<Service>, cfg: &Ros2Config, stop: Arc<AtomicBool>) -> Re
         .map_err(|e| ros("image subscription", e))?;
     let string_type = ("std_msgs", "String");
     let empty_type = ("std_msgs", "Empty");
-    let sub = |node: &mut Node, base: &str, ty| -> Result<Subscription<StringMsg>> {
-        let t = topic(node, &mine(base)?, ty, &qos)?;
-        node.create_subscription(&t, Some(qos.clone()))
-            .map_err(|e| ros(&format!("subscription ~/{base}"), e))
-    };
-    let train = sub(&mut node, "train", string_type)?;
-    let train_new = sub(&mut node, "train_new", string_type)?;
-    let empty_sub = |node: &mut Node, base: &str| -> Result<Subscription<Empty>> {
-        let t = topic(node, &mine(base)?, empty_type, &qos)?;
-        node.create_subscription(&t, Some(qos.clone()))
-            .map_err(|e| ros(&format!("subscription ~/{base}"), e))
-    };
-    let save = empty_sub(&mut node, "save")?;
-    let stats = empty_sub(&mut node, "stats")?;
-    let publisher = |node: &mut Node, base: &str, ty| -> Result<Publisher<StringMsg>> {
-        let t = topic(node, &mine(base)?, ty, &qos)?;
-        node.create_publisher(&t, Some(qos.clone()))
-            .map_err(|e| ros(&format!("publisher ~/{base}"), e))
-    };
-    let context_topic = topic(
-        &node,
-        &mine("context")?,
-        ("vision_msgs", "Classification"),
-        &qos,
-    )?;
+    let train = subscribe(&mut node, &mine("train")?, string_type, &qos)?;
+    let train_new = subscribe(&mut node, &mine("train_new")?, string_type, &qos)?;
+    let save = subscribe(&mut node, &mine("save")?, empty_type, &qos)?;
+    let stats = subscribe(&mut node, &mine("stats")?, empty_type, &qos)?;
+    let classification = ("vision_msgs", "Classification");
     let topics = Topics {
-        context: node
-            .create_publisher(&context_topic, Some(qos.clone()))
-            .map_err(|e| ros("publisher ~/context", e))?,
-        context_json: publisher(&mut node, "context_json", string_type)?,
-        answers: publisher(&mut node, "answers", string_type)?,
+        context: advertise(&mut node, &mine("context")?, classification, &qos)?,
+        context_json: advertise(&mut node, &mine("context_json")?, string_type, &qos)?,
+        answers: advertise(&mut node, &mine("answers")?, string_type, &qos)?,
     };
     log::info!(
         "vctx ros2: node {} on {} ({})",
