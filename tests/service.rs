@@ -31,14 +31,25 @@ fn cluster_command_founds_classes_and_saves_the_model() {
     let (ok, out, err) = vctx(&args);
     assert!(ok, "{err}");
     let (header, rows) = csv(&out);
-    assert_eq!(&header[..5], ["path", "class", "new", "status", "distance"]);
+    assert_eq!(
+        &header[..7],
+        [
+            "path",
+            "class",
+            "new",
+            "status",
+            "distance",
+            "novelty",
+            "threshold"
+        ]
+    );
     assert_eq!(rows.len(), 18);
     // The first image founds class 0 with nothing to compare; the next two are its extras.
     assert_eq!(&rows[0][1..5], ["0", "true", "founded", ""]);
     assert_eq!(&rows[1][1..4], ["0", "false", "extra"]);
     assert_eq!(&rows[2][1..4], ["0", "false", "extra"]);
     let new_rows = rows.iter().filter(|r| r[2] == "true").count();
-    let classes = header.len() - 5;
+    let classes = header.len() - 7;
     assert_eq!(new_rows, classes, "one d_ column per founded class");
     assert!(classes >= 2);
     // Every row's distance is its class's d_ cell (extras: the distance before training).

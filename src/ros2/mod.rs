@@ -465,6 +465,8 @@ fn hypotheses(answer: &Value) -> Vec<ObjectHypothesis> {
                 .then_with(|| a.class_id.cmp(&b.class_id))
         });
         out.extend(classes);
+    } else if answer["status"] == json!("pending") {
+        // Not assigned yet: its answer's class is only the nearest (the run resolves later).
     } else if let Some(c) = answer["class"].as_str() {
         out.push(ObjectHypothesis {
             class_id: c.into(),

@@ -13,7 +13,9 @@ use vctx::service::logs::Logs;
 use vctx::{Backend, Config, Extractor, Model};
 
 /// Clusters `images` into `model` under `cfg` (saved to `model_path` at the end), writing the
-/// CSV `path,class,new,status,distance,d_<class>...` to `output` (stdout when None).
+/// CSV `path,class,new,status,distance,novelty,threshold,d_<class>...` to `output` (stdout
+/// when None; `novelty` and `threshold` are the frame's T² and τ under `--border novelty`,
+/// empty otherwise).
 pub fn run(
     mut model: Model,
     model_path: &Path,
@@ -66,7 +68,7 @@ pub fn run(
         record(d, &model, &mut logs)?;
     }
     let names = model.class_names();
-    let mut text = String::from("path,class,new,status,distance");
+    let mut text = String::from("path,class,new,status,distance,novelty,threshold");
     for n in &names {
         text.push_str(&format!(",d_{}", io::csv_field(n)));
     }
@@ -78,13 +80,16 @@ pub fn run(
     for (p, r) in images.iter().zip(&rows) {
         let r = r.as_ref().expect("every frame is decided by the end");
         let class = r.class.map_or("", |k| names[k].as_str());
+        let (t2, tau) = r.novelty.unwrap_or((f64::NAN, f64::NAN));
         text.push_str(&format!(
-            "{},{},{},{},{}",
+            "{},{},{},{},{},{},{}",
             io::csv_field(&p.display().to_string()),
             io::csv_field(class),
             r.new,
             r.status.as_str(),
-            cell(r.distance)
+            cell(r.distance),
+            cell(t2),
+            cell(tau)
         ));
         for k in 0..names.len() {
             text.push(',');
