@@ -791,6 +791,41 @@ mod tests {
         })
     }
 
+    /// `up` and `down` of the ISA in use on a vector at `v`, into `out` (two vectors).
+    unsafe fn shifts_here<E: Real>(v: *const E, fill: E, out: *mut E) {
+        with_simd!(unsafe fn go(v: *const E, fill: E, out: *mut E) {
+            S => {
+                S::store(out, S::up(S::load(v), fill));
+                S::store(out.add(E::LANES), S::down(S::load(v), fill));
+            }
+        })
+    }
+
+    /// The lane shifts the margins are made of, the ISA's (in registers on AVX-512, AVX2 and
+    /// NEON) against their definition, for both element types.
+    #[test]
+    fn the_lane_shifts_move_every_lane_by_one() {
+        fn check<E: Real + std::fmt::Debug>(of: impl Fn(usize) -> E) {
+            let n = E::LANES;
+            let v: Vec<E> = (0..n).map(&of).collect();
+            let fill = of(99);
+            let mut got = vec![E::ZERO; 2 * n];
+            unsafe { shifts_here(v.as_ptr(), fill, got.as_mut_ptr()) };
+            let up: Vec<E> = std::iter::once(fill)
+                .chain(v[..n - 1].iter().copied())
+                .collect();
+            let down: Vec<E> = v[1..]
+                .iter()
+                .copied()
+                .chain(std::iter::once(fill))
+                .collect();
+            assert_eq!(&got[..n], &up[..], "up, {n} lanes");
+            assert_eq!(&got[n..], &down[..], "down, {n} lanes");
+        }
+        check::<f64>(|i| 1.5 + i as f64);
+        check::<f32>(|i| 0.25 - i as f32);
+    }
+
     /// The f32 instantiation (16 lanes): the L x L transpose against the scalar one, both
     /// blurs against the row-major blur in f32 (the same operations, so the same bits), the
     /// copy, the decimation and the ranged sum.

@@ -11,7 +11,7 @@ pub struct Neon;
 pub struct NeonF32;
 
 macro_rules! neon {
-    ($name:ident, $e:ty, $v:ty, $per:expr, $dup:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident) => {
+    ($name:ident, $e:ty, $v:ty, $per:expr, $dup:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident, $ext:ident) => {
         impl Simd for $name {
             type E = $e;
             type V = [$v; 4];
@@ -69,6 +69,27 @@ macro_rules! neon {
                     $fma(c[3], a[3], b[3]),
                 ]
             }
+            /// In registers: `vext` joins the tail of one register to the head of the next.
+            #[inline(always)]
+            unsafe fn up(v: Self::V, fill: $e) -> Self::V {
+                let f = $dup(fill);
+                [
+                    $ext::<{ $per as i32 - 1 }>(f, v[0]),
+                    $ext::<{ $per as i32 - 1 }>(v[0], v[1]),
+                    $ext::<{ $per as i32 - 1 }>(v[1], v[2]),
+                    $ext::<{ $per as i32 - 1 }>(v[2], v[3]),
+                ]
+            }
+            #[inline(always)]
+            unsafe fn down(v: Self::V, fill: $e) -> Self::V {
+                let f = $dup(fill);
+                [
+                    $ext::<1>(v[0], v[1]),
+                    $ext::<1>(v[1], v[2]),
+                    $ext::<1>(v[2], v[3]),
+                    $ext::<1>(v[3], f),
+                ]
+            }
         }
     };
 }
@@ -83,7 +104,8 @@ neon!(
     vst1q_f64,
     vaddq_f64,
     vmulq_f64,
-    vfmaq_f64
+    vfmaq_f64,
+    vextq_f64
 );
 neon!(
     NeonF32,
@@ -95,7 +117,8 @@ neon!(
     vst1q_f32,
     vaddq_f32,
     vmulq_f32,
-    vfmaq_f32
+    vfmaq_f32,
+    vextq_f32
 );
 
 /// One quarter (2 f64 lanes, one q register) of [`Neon`]'s 8-lane vectors: with 32 q

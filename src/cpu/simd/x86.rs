@@ -138,6 +138,18 @@ impl Simd for Avx2 {
             _mm256_fmadd_pd(a.1, b.1, c.1),
         )
     }
+    /// In registers (the trait's default goes through memory, and its narrow reload of a
+    /// wide store waits for the store: a fifth of an AVX2 blur).
+    #[inline(always)]
+    unsafe fn up(v: Self::V, fill: f64) -> Self::V {
+        let f = _mm256_set1_pd(fill);
+        (up4(f, v.0), up4(v.0, v.1))
+    }
+    #[inline(always)]
+    unsafe fn down(v: Self::V, fill: f64) -> Self::V {
+        let f = _mm256_set1_pd(fill);
+        (down4(v.0, v.1), down4(v.1, f))
+    }
     /// Four 4x4 transposes (unpack, then 128-bit permutes).
     #[inline(always)]
     unsafe fn transpose(
@@ -317,6 +329,52 @@ impl Simd for Avx2F32 {
             _mm256_fmadd_ps(a.1, b.1, c.1),
         )
     }
+    /// In registers, as [`Avx2`]'s.
+    #[inline(always)]
+    unsafe fn up(v: Self::V, fill: f32) -> Self::V {
+        let f = _mm256_set1_ps(fill);
+        (up8(f, v.0), up8(v.0, v.1))
+    }
+    #[inline(always)]
+    unsafe fn down(v: Self::V, fill: f32) -> Self::V {
+        let f = _mm256_set1_ps(fill);
+        (down8(v.0, v.1), down8(v.1, f))
+    }
+}
+
+/// `[prev₃, cur₀, cur₁, cur₂]`: `cur`'s lanes up one, lane 0 from `prev`'s last (the
+/// 128-bit halves swapped across the pair, then one shuffle).
+#[inline(always)]
+unsafe fn up4(prev: __m256d, cur: __m256d) -> __m256d {
+    let t = _mm256_permute2f128_pd::<0x21>(prev, cur); // [prev₂, prev₃, cur₀, cur₁]
+    _mm256_shuffle_pd::<0b0101>(t, cur)
+}
+
+/// `[cur₁, cur₂, cur₃, next₀]`: `cur`'s lanes down one, the last from `next`'s first.
+#[inline(always)]
+unsafe fn down4(cur: __m256d, next: __m256d) -> __m256d {
+    let t = _mm256_permute2f128_pd::<0x21>(cur, next); // [cur₂, cur₃, next₀, next₁]
+    _mm256_shuffle_pd::<0b0101>(cur, t)
+}
+
+/// `[prev₇, cur₀ ..= cur₆]` (`alignr` shifts each 128-bit half of a pair of vectors).
+#[inline(always)]
+unsafe fn up8(prev: __m256, cur: __m256) -> __m256 {
+    let t = _mm256_permute2f128_ps::<0x21>(prev, cur); // [prev₄..₇, cur₀..₃]
+    _mm256_castsi256_ps(_mm256_alignr_epi8::<12>(
+        _mm256_castps_si256(cur),
+        _mm256_castps_si256(t),
+    ))
+}
+
+/// `[cur₁ ..= cur₇, next₀]`.
+#[inline(always)]
+unsafe fn down8(cur: __m256, next: __m256) -> __m256 {
+    let t = _mm256_permute2f128_ps::<0x21>(cur, next); // [cur₄..₇, next₀..₃]
+    _mm256_castsi256_ps(_mm256_alignr_epi8::<4>(
+        _mm256_castps_si256(t),
+        _mm256_castps_si256(cur),
+    ))
 }
 
 /// One half (4 f64 lanes, one ymm) of [`Avx2`]'s 8-lane vectors: the 16-register kernels run
