@@ -291,7 +291,7 @@ impl Simd for Avx512F32 {
     }
 }
 
-/// Two 8-lane registers per 16-lane value (the transposes are the trait's scalar ones).
+/// Two 8-lane registers per 16-lane value.
 impl Simd for Avx2F32 {
     type E = f32;
     type V = (__m256, __m256);
@@ -328,6 +328,78 @@ impl Simd for Avx2F32 {
             _mm256_fmadd_ps(a.0, b.0, c.0),
             _mm256_fmadd_ps(a.1, b.1, c.1),
         )
+    }
+    /// Four 8x8 transposes (unpack, shuffle, then 128-bit permutes); the trait's scalar one
+    /// was a tenth of an f32 frame (the image's rows enter the layout through it).
+    #[inline(always)]
+    unsafe fn transpose(
+        src: &[*const f32; MAX_LANES],
+        minus: Option<&[*const f32; MAX_LANES]>,
+        dst: *mut f32,
+    ) {
+        // Macros, not closures: a closure does not inherit the caller's target features.
+        macro_rules! load {
+            ($l:expr, $c:expr) => {
+                match minus {
+                    Some(b) => _mm256_sub_ps(
+                        _mm256_loadu_ps(src[$l].add($c)),
+                        _mm256_loadu_ps(b[$l].add($c)),
+                    ),
+                    None => _mm256_loadu_ps(src[$l].add($c)),
+                }
+            };
+        }
+        const L: usize = 16;
+        // Block (rows 8·rb .. 8·rb + 8, columns 8·cb ..): output vectors j = 8·cb + i,
+        // lanes 8·rb .. 8·rb + 8.
+        for rb in 0..2 {
+            for cb in 0..2 {
+                let r: [__m256; 8] = [
+                    load!(8 * rb, 8 * cb),
+                    load!(8 * rb + 1, 8 * cb),
+                    load!(8 * rb + 2, 8 * cb),
+                    load!(8 * rb + 3, 8 * cb),
+                    load!(8 * rb + 4, 8 * cb),
+                    load!(8 * rb + 5, 8 * cb),
+                    load!(8 * rb + 6, 8 * cb),
+                    load!(8 * rb + 7, 8 * cb),
+                ];
+                // Pairs of rows interleaved, then quadruples, then the 128-bit halves.
+                let t = [
+                    _mm256_unpacklo_ps(r[0], r[1]),
+                    _mm256_unpackhi_ps(r[0], r[1]),
+                    _mm256_unpacklo_ps(r[2], r[3]),
+                    _mm256_unpackhi_ps(r[2], r[3]),
+                    _mm256_unpacklo_ps(r[4], r[5]),
+                    _mm256_unpackhi_ps(r[4], r[5]),
+                    _mm256_unpacklo_ps(r[6], r[7]),
+                    _mm256_unpackhi_ps(r[6], r[7]),
+                ];
+                let u = [
+                    _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+                    _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+                    _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+                    _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+                    _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+                    _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+                    _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+                    _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+                ];
+                let cols = [
+                    _mm256_permute2f128_ps::<0x20>(u[0], u[4]),
+                    _mm256_permute2f128_ps::<0x20>(u[1], u[5]),
+                    _mm256_permute2f128_ps::<0x20>(u[2], u[6]),
+                    _mm256_permute2f128_ps::<0x20>(u[3], u[7]),
+                    _mm256_permute2f128_ps::<0x31>(u[0], u[4]),
+                    _mm256_permute2f128_ps::<0x31>(u[1], u[5]),
+                    _mm256_permute2f128_ps::<0x31>(u[2], u[6]),
+                    _mm256_permute2f128_ps::<0x31>(u[3], u[7]),
+                ];
+                for (i, v) in cols.into_iter().enumerate() {
+                    _mm256_storeu_ps(dst.add((8 * cb + i) * L + 8 * rb), v);
+                }
+            }
+        }
     }
     /// In registers, as [`Avx2`]'s.
     #[inline(always)]
