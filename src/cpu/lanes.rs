@@ -826,6 +826,24 @@ mod tests {
         check::<f32>(|i| 0.25 - i as f32);
     }
 
+    /// The f64 L x L transpose of the ISA in use against the trait's scalar one (f32's is in
+    /// `f32_lanes_equal_the_row_major_operations`).
+    #[test]
+    fn the_f64_transpose_equals_the_scalar_one() {
+        let block = noise(8 * 9 + 8, 4);
+        let minus = noise(8 * 9 + 8, 5);
+        let src: [*const f64; MAX_LANES] = std::array::from_fn(|l| block[(l % 8) * 9..].as_ptr());
+        let sub: [*const f64; MAX_LANES] = std::array::from_fn(|l| minus[(l % 8) * 9..].as_ptr());
+        for m in [None, Some(&sub)] {
+            let (mut got, mut want) = ([0f64; 64], [0f64; 64]);
+            unsafe {
+                transpose_here(&src, m, got.as_mut_ptr());
+                <crate::cpu::simd::Portable as Simd>::transpose(&src, m, want.as_mut_ptr());
+            }
+            assert_eq!(got, want, "transpose, minus {}", m.is_some());
+        }
+    }
+
     /// The f32 instantiation (16 lanes): the L x L transpose against the scalar one, both
     /// blurs against the row-major blur in f32 (the same operations, so the same bits), the
     /// copy, the decimation and the ranged sum.

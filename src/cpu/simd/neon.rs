@@ -2,7 +2,7 @@
 //! lanes as four `float32x4_t` (NEON has 32 such q registers). NEON and FMA are part of every
 //! aarch64 CPU (ARMv8-A), so no run-time detection is needed beyond the architecture.
 
-use super::{Simd, LANES};
+use super::{Simd, LANES, MAX_LANES};
 use core::arch::aarch64::*;
 
 /// Four 2-lane registers per 8-lane f64 value.
@@ -11,7 +11,7 @@ pub struct Neon;
 pub struct NeonF32;
 
 macro_rules! neon {
-    ($name:ident, $e:ty, $v:ty, $per:expr, $dup:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident, $ext:ident) => {
+    ($name:ident, $e:ty, $v:ty, $per:expr, $dup:ident, $ld:ident, $st:ident, $add:ident, $mul:ident, $fma:ident, $ext:ident, $transpose:ident) => {
         impl Simd for $name {
             type E = $e;
             type V = [$v; 4];
@@ -90,8 +90,78 @@ macro_rules! neon {
                     $ext::<1>(v[3], f),
                 ]
             }
+            #[inline(always)]
+            unsafe fn transpose(
+                src: &[*const $e; MAX_LANES],
+                minus: Option<&[*const $e; MAX_LANES]>,
+                dst: *mut $e,
+            ) {
+                $transpose(src, minus, dst)
+            }
         }
     };
+}
+
+/// `r` at `c`, less `minus`'s row `l` there when given.
+macro_rules! row {
+    ($ld:ident, $sub:ident, $src:expr, $minus:expr, $l:expr, $c:expr) => {
+        match $minus {
+            Some(b) => $sub($ld($src[$l].add($c)), $ld(b[$l].add($c))),
+            None => $ld($src[$l].add($c)),
+        }
+    };
+}
+
+/// The 8x8 f64 transpose as 2x2 blocks (`zip` of two rows' pairs), in registers: the trait's
+/// scalar one is an element at a time.
+#[inline(always)]
+unsafe fn transpose_f64(
+    src: &[*const f64; MAX_LANES],
+    minus: Option<&[*const f64; MAX_LANES]>,
+    dst: *mut f64,
+) {
+    for a in 0..LANES / 2 {
+        for b in 0..LANES / 2 {
+            let x = row!(vld1q_f64, vsubq_f64, src, minus, 2 * a, 2 * b);
+            let y = row!(vld1q_f64, vsubq_f64, src, minus, 2 * a + 1, 2 * b);
+            vst1q_f64(dst.add(2 * b * LANES + 2 * a), vzip1q_f64(x, y));
+            vst1q_f64(dst.add((2 * b + 1) * LANES + 2 * a), vzip2q_f64(x, y));
+        }
+    }
+}
+
+/// The 16x16 f32 transpose as 4x4 blocks (`trn` of lane pairs, then of 64-bit pairs).
+#[inline(always)]
+unsafe fn transpose_f32(
+    src: &[*const f32; MAX_LANES],
+    minus: Option<&[*const f32; MAX_LANES]>,
+    dst: *mut f32,
+) {
+    const L: usize = 16;
+    for a in 0..L / 4 {
+        for b in 0..L / 4 {
+            let r: [float32x4_t; 4] =
+                std::array::from_fn(|i| row!(vld1q_f32, vsubq_f32, src, minus, 4 * a + i, 4 * b));
+            let (t0, t1) = (vtrn1q_f32(r[0], r[1]), vtrn2q_f32(r[0], r[1]));
+            let (t2, t3) = (vtrn1q_f32(r[2], r[3]), vtrn2q_f32(r[2], r[3]));
+            let pairs = |p: float32x4_t, q: float32x4_t, hi: bool| {
+                let (p, q) = (vreinterpretq_f64_f32(p), vreinterpretq_f64_f32(q));
+                vreinterpretq_f32_f64(match hi {
+                    false => vtrn1q_f64(p, q),
+                    true => vtrn2q_f64(p, q),
+                })
+            };
+            let cols = [
+                pairs(t0, t2, false),
+                pairs(t1, t3, false),
+                pairs(t0, t2, true),
+                pairs(t1, t3, true),
+            ];
+            for (i, c) in cols.into_iter().enumerate() {
+                vst1q_f32(dst.add((4 * b + i) * L + 4 * a), c);
+            }
+        }
+    }
 }
 
 neon!(
@@ -105,7 +175,8 @@ neon!(
     vaddq_f64,
     vmulq_f64,
     vfmaq_f64,
-    vextq_f64
+    vextq_f64,
+    transpose_f64
 );
 neon!(
     NeonF32,
@@ -118,7 +189,8 @@ neon!(
     vaddq_f32,
     vmulq_f32,
     vfmaq_f32,
-    vextq_f32
+    vextq_f32,
+    transpose_f32
 );
 
 /// One quarter (2 f64 lanes, one q register) of [`Neon`]'s 8-lane vectors: with 32 q
