@@ -28,18 +28,18 @@ fn skip(why: &str) {
 
 /// `vctx classify` of one image: (class, posterior).
 fn classify(model: &std::path::Path, image: &str) -> (String, f64) {
-    let out = Command::new(BIN)
-        .args(["classify", "--model", model.to_str().unwrap(), image])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
-    (row[1].to_string(), row[3].parse().unwrap())
+    let (_, rows) = vctx_csv(&["classify", "--model", model.to_str().unwrap(), image]);
+    (rows[0][1].clone(), rows[0][3].parse().unwrap())
+}
+
+/// The peer's output: one JSON line per answer, `n` of them.
+fn parse_answers(stdout: &str, n: usize) -> Vec<Value> {
+    let v: Vec<Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(v.len(), n, "{stdout}");
+    v
 }
 
 /// The Python with the independent peer, or None (skipped, with the reason) where the test
@@ -146,11 +146,7 @@ fn the_node_answers_an_independent_dds_peer_as_classify_does() {
         {"train_new": "portrait", "path": "data/astronaut.png", "encoding": "rgb8"},
     ]);
     let (stdout, node_err) = in_namespace(&python, &d, &model, &[], &frames);
-    let answers: Vec<Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    assert_eq!(answers.len(), 8, "{stdout}");
+    let answers = parse_answers(&stdout, 8);
     for (k, a) in answers.iter().enumerate() {
         if let Some(c) = a.get("control") {
             // The train_new request, answered on ~/answers.
@@ -273,18 +269,10 @@ fn the_node_rejects_and_clusters_as_the_command_line_does() {
         .iter()
         .map(|f| f["path"].as_str().unwrap())
         .collect();
-    let parse = |stdout: &str| -> Vec<Value> {
-        let v: Vec<Value> = stdout
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect();
-        assert_eq!(v.len(), paths.len(), "{stdout}");
-        v
-    };
 
     // --reject, against `vctx classify --reject` of the same images.
     let (stdout, _) = in_namespace(&python, &d, &model, &["--reject"], &frames);
-    let answers = parse(&stdout);
+    let answers = parse_answers(&stdout, paths.len());
     let mut args = vec!["classify", "--model", m, "--reject"];
     args.extend(&paths);
     let (header, rows) = vctx_csv(&args);
@@ -325,7 +313,7 @@ fn the_node_rejects_and_clusters_as_the_command_line_does() {
         &["--mode", "cluster", "--config", c],
         &frames,
     );
-    let answers = parse(&stdout);
+    let answers = parse_answers(&stdout, paths.len());
     let mut args = vec!["cluster", "--model", copy.to_str().unwrap(), "--config", c];
     args.extend(&paths);
     let (header, rows) = vctx_csv(&args);
