@@ -294,6 +294,19 @@ impl<S: Simd> Part for S {
     }
 }
 
+/// A transpose's source row `l` at column `c`, loaded with `$load`, less the row `l` of
+/// `minus` (`$sub`) when given: every ISA's [`Simd::transpose`] reads its rows so. A macro, not
+/// a closure: a closure does not inherit the caller's target features.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+macro_rules! transpose_row {
+    ($load:ident, $sub:ident, $src:expr, $minus:expr, $l:expr, $c:expr) => {
+        match $minus {
+            Some(b) => $sub($load($src[$l].add($c)), $load(b[$l].add($c))),
+            None => $load($src[$l].add($c)),
+        }
+    };
+}
+
 #[cfg(target_arch = "aarch64")]
 pub(crate) mod neon;
 #[cfg(target_arch = "x86_64")]

@@ -102,16 +102,6 @@ macro_rules! neon {
     };
 }
 
-/// `r` at `c`, less `minus`'s row `l` there when given.
-macro_rules! row {
-    ($ld:ident, $sub:ident, $src:expr, $minus:expr, $l:expr, $c:expr) => {
-        match $minus {
-            Some(b) => $sub($ld($src[$l].add($c)), $ld(b[$l].add($c))),
-            None => $ld($src[$l].add($c)),
-        }
-    };
-}
-
 /// The 8x8 f64 transpose as 2x2 blocks (`zip` of two rows' pairs), in registers: the trait's
 /// scalar one is an element at a time.
 #[inline(always)]
@@ -122,8 +112,8 @@ unsafe fn transpose_f64(
 ) {
     for a in 0..LANES / 2 {
         for b in 0..LANES / 2 {
-            let x = row!(vld1q_f64, vsubq_f64, src, minus, 2 * a, 2 * b);
-            let y = row!(vld1q_f64, vsubq_f64, src, minus, 2 * a + 1, 2 * b);
+            let x = transpose_row!(vld1q_f64, vsubq_f64, src, minus, 2 * a, 2 * b);
+            let y = transpose_row!(vld1q_f64, vsubq_f64, src, minus, 2 * a + 1, 2 * b);
             vst1q_f64(dst.add(2 * b * LANES + 2 * a), vzip1q_f64(x, y));
             vst1q_f64(dst.add((2 * b + 1) * LANES + 2 * a), vzip2q_f64(x, y));
         }
@@ -140,8 +130,9 @@ unsafe fn transpose_f32(
     const L: usize = 16;
     for a in 0..L / 4 {
         for b in 0..L / 4 {
-            let r: [float32x4_t; 4] =
-                std::array::from_fn(|i| row!(vld1q_f32, vsubq_f32, src, minus, 4 * a + i, 4 * b));
+            let r: [float32x4_t; 4] = std::array::from_fn(|i| {
+                transpose_row!(vld1q_f32, vsubq_f32, src, minus, 4 * a + i, 4 * b)
+            });
             let (t0, t1) = (vtrn1q_f32(r[0], r[1]), vtrn2q_f32(r[0], r[1]));
             let (t2, t3) = (vtrn1q_f32(r[2], r[3]), vtrn2q_f32(r[2], r[3]));
             let pairs = |p: float32x4_t, q: float32x4_t, hi: bool| {

@@ -65,10 +65,7 @@ impl Simd for Avx512 {
     ) {
         let mut r = [_mm512_setzero_pd(); 8];
         for l in 0..8 {
-            r[l] = match minus {
-                Some(b) => _mm512_sub_pd(_mm512_loadu_pd(src[l]), _mm512_loadu_pd(b[l])),
-                None => _mm512_loadu_pd(src[l]),
-            };
+            r[l] = transpose_row!(_mm512_loadu_pd, _mm512_sub_pd, src, minus, l, 0);
         }
         // t[2i] = (r[2i]_0, r[2i+1]_0, r[2i]_2, r[2i+1]_2, ..), t[2i+1] the odd columns.
         let mut t = [_mm512_setzero_pd(); 8];
@@ -157,16 +154,9 @@ impl Simd for Avx2 {
         minus: Option<&[*const f64; MAX_LANES]>,
         dst: *mut f64,
     ) {
-        // Macros, not closures: a closure does not inherit the caller's target features.
         macro_rules! load {
             ($l:expr, $c:expr) => {
-                match minus {
-                    Some(b) => _mm256_sub_pd(
-                        _mm256_loadu_pd(src[$l].add($c)),
-                        _mm256_loadu_pd(b[$l].add($c)),
-                    ),
-                    None => _mm256_loadu_pd(src[$l].add($c)),
-                }
+                transpose_row!(_mm256_loadu_pd, _mm256_sub_pd, src, minus, $l, $c)
             };
         }
         // Block (rows 4·rb .. 4·rb + 4, columns 4·cb ..): output vectors j = 4·cb + i,
@@ -254,10 +244,7 @@ impl Simd for Avx512F32 {
     ) {
         let mut r = [_mm512_setzero_ps(); 16];
         for l in 0..16 {
-            r[l] = match minus {
-                Some(b) => _mm512_sub_ps(_mm512_loadu_ps(src[l]), _mm512_loadu_ps(b[l])),
-                None => _mm512_loadu_ps(src[l]),
-            };
+            r[l] = transpose_row!(_mm512_loadu_ps, _mm512_sub_ps, src, minus, l, 0);
         }
         let mut t = [_mm512_setzero_ps(); 16];
         for i in 0..8 {
@@ -337,16 +324,9 @@ impl Simd for Avx2F32 {
         minus: Option<&[*const f32; MAX_LANES]>,
         dst: *mut f32,
     ) {
-        // Macros, not closures: a closure does not inherit the caller's target features.
         macro_rules! load {
             ($l:expr, $c:expr) => {
-                match minus {
-                    Some(b) => _mm256_sub_ps(
-                        _mm256_loadu_ps(src[$l].add($c)),
-                        _mm256_loadu_ps(b[$l].add($c)),
-                    ),
-                    None => _mm256_loadu_ps(src[$l].add($c)),
-                }
+                transpose_row!(_mm256_loadu_ps, _mm256_sub_ps, src, minus, $l, $c)
             };
         }
         const L: usize = 16;
