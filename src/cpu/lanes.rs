@@ -826,26 +826,34 @@ mod tests {
         check::<f32>(|i| 0.25 - i as f32);
     }
 
-    /// The f64 L x L transpose of the ISA in use against the trait's scalar one (f32's is in
-    /// `f32_lanes_equal_the_row_major_operations`).
-    #[test]
-    fn the_f64_transpose_equals_the_scalar_one() {
-        let block = noise(8 * 9 + 8, 4);
-        let minus = noise(8 * 9 + 8, 5);
-        let src: [*const f64; MAX_LANES] = std::array::from_fn(|l| block[(l % 8) * 9..].as_ptr());
-        let sub: [*const f64; MAX_LANES] = std::array::from_fn(|l| minus[(l % 8) * 9..].as_ptr());
+    /// The L x L transpose of the ISA in use against the trait's scalar one (`E::Portable`),
+    /// with and without the rows to subtract, on rows of L + 1 values from `of`.
+    fn check_transpose<E: Real + std::fmt::Debug>(of: impl Fn(usize, u64) -> Vec<E>) {
+        let n = E::LANES;
+        let block = of(n * n + n, 1);
+        let minus = of(n * n + n, 2);
+        let src: [*const E; MAX_LANES] =
+            std::array::from_fn(|l| block[(l % n) * (n + 1)..].as_ptr());
+        let sub: [*const E; MAX_LANES] =
+            std::array::from_fn(|l| minus[(l % n) * (n + 1)..].as_ptr());
         for m in [None, Some(&sub)] {
-            let (mut got, mut want) = ([0f64; 64], [0f64; 64]);
+            let (mut got, mut want) = (vec![E::ZERO; n * n], vec![E::ZERO; n * n]);
             unsafe {
                 transpose_here(&src, m, got.as_mut_ptr());
-                <crate::cpu::simd::Portable as Simd>::transpose(&src, m, want.as_mut_ptr());
+                <E::Portable as Simd>::transpose(&src, m, want.as_mut_ptr());
             }
-            assert_eq!(got, want, "transpose, minus {}", m.is_some());
+            assert_eq!(got, want, "{n} lanes, minus {}", m.is_some());
         }
     }
 
-    /// The f32 instantiation (16 lanes): the L x L transpose against the scalar one, both
-    /// blurs against the row-major blur in f32 (the same operations, so the same bits), the
+    #[test]
+    fn the_transposes_equal_the_scalar_ones() {
+        check_transpose::<f64>(noise);
+        check_transpose::<f32>(|n, seed| noise(n, seed).iter().map(|&v| v as f32).collect());
+    }
+
+    /// The f32 instantiation (16 lanes; its transpose is in `the_transposes_equal_the_scalar_ones`):
+    /// both blurs against the row-major blur in f32 (the same operations, so the same bits), the
     /// copy, the decimation and the ranged sum.
     #[test]
     fn f32_lanes_equal_the_row_major_operations() {
@@ -853,19 +861,6 @@ mod tests {
         let f32s = |n: usize, seed: u64| -> Vec<f32> {
             noise(n, seed).iter().map(|&v| v as f32).collect()
         };
-        // Transpose: the ISA's against the trait's scalar default (Portable32).
-        let block = f32s(16 * 16 + 16, 1);
-        let minus = f32s(16 * 16 + 16, 2);
-        let src: [*const f32; MAX_LANES] = std::array::from_fn(|l| block[l * 17..].as_ptr());
-        let sub: [*const f32; MAX_LANES] = std::array::from_fn(|l| minus[l * 17..].as_ptr());
-        for m in [None, Some(&sub)] {
-            let (mut got, mut want) = ([0f32; 256], [0f32; 256]);
-            unsafe {
-                transpose_here(&src, m, got.as_mut_ptr());
-                <crate::cpu::simd::Portable32 as Simd>::transpose(&src, m, want.as_mut_ptr());
-            }
-            assert_eq!(got, want, "transpose, minus {}", m.is_some());
-        }
         for (i, &(w, m8)) in SHAPES.iter().enumerate() {
             let m = m8.div_ceil(2).max(MARGIN);
             if 16 * m < w {
