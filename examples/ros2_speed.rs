@@ -119,10 +119,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             return Err("no answer from the node in 20 s".into());
         }
     }
-    for (label, period) in [("closed loop", 0.0), ("30 Hz", 1.0 / 30.0)] {
+    for (round, (label, period)) in [("closed loop", 0.0), ("30 Hz", 1.0 / 30.0)]
+        .into_iter()
+        .enumerate()
+    {
         let (mut lat, start) = (Vec::new(), Instant::now());
         for k in 0..frames {
-            let sec = 1000 * (2 + period as i32) + k as i32 + 2;
+            // Stamps of their own per round: a late answer is never taken for another frame's.
+            let sec = 10_000 * (round as i32 + 1) + k as i32;
             msg.header.stamp.sec = sec;
             let t = Instant::now();
             images.publish(msg.clone())?;
@@ -144,26 +148,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     // Flood: back to back for about a second, answers counted as they come.
     let (start, mut sent, mut got, mut last) = (Instant::now(), 0, 0, Instant::now());
+    // The flood's answers so far: counted, and the time of the last.
+    let drain = |got: &mut u32, last: &mut Instant| {
+        while let Ok(Some((c, _))) = answers.take() {
+            if c.header.stamp.sec >= 100_000 {
+                *got += 1;
+                *last = Instant::now();
+            }
+        }
+    };
     while start.elapsed() < Duration::from_secs(1) {
         msg.header.stamp.sec = 100_000 + sent;
         images.publish(msg.clone())?;
         sent += 1;
-        while let Ok(Some((c, _))) = answers.take() {
-            if c.header.stamp.sec >= 100_000 {
-                got += 1;
-                last = Instant::now();
-            }
-        }
+        drain(&mut got, &mut last);
     }
     let offered = sent as f64 / start.elapsed().as_secs_f64();
     let end = Instant::now() + Duration::from_millis(500);
     while Instant::now() < end {
-        while let Ok(Some((c, _))) = answers.take() {
-            if c.header.stamp.sec >= 100_000 {
-                got += 1;
-                last = Instant::now();
-            }
-        }
+        drain(&mut got, &mut last);
         let _ = poll.poll(&mut events, Some(Duration::from_millis(5)));
     }
     println!(
