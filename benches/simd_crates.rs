@@ -93,18 +93,12 @@ mod pass {
                     acc[9 + i] = simd.mul_add_e_f64s(p, v, acc[9 + i]);
                 }
             }
-            let lanes = std::mem::size_of::<S::f64s>() / 8;
             for (o, a) in self.out.iter_mut().zip(acc) {
                 // pulp's vector is 4 lanes on AVX2 (as the intrinsics'); fewer elsewhere.
-                let v: &[f64] = bytemuck_slice(&a, lanes);
-                o[..lanes].copy_from_slice(v);
+                let v: &[f64] = pulp::bytemuck::cast_slice(std::slice::from_ref(&a));
+                o[..v.len()].copy_from_slice(v);
             }
         }
-    }
-
-    fn bytemuck_slice<T>(a: &T, lanes: usize) -> &[f64] {
-        // SAFETY: pulp's f64s are plain arrays of f64 (Pod), `lanes` of them.
-        unsafe { std::slice::from_raw_parts(a as *const T as *const f64, lanes) }
     }
 }
 
