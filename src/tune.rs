@@ -191,7 +191,8 @@ pub struct Settings {
     /// Contiguous blocks per class (folds), 2 to 20.
     pub folds: usize,
     /// Stop scoring candidates after this long (the rest are reported as not scored); the
-    /// first feature configuration's candidates are always scored.
+    /// first feature configuration's candidates are always scored, so `Duration::ZERO` scores
+    /// exactly those.
     pub budget: Option<Duration>,
     /// The candidates (None: the documented set, [`candidates`]).
     pub candidates: Option<Vec<Candidate>>,
@@ -407,7 +408,7 @@ pub fn run(
             .filter(|c| c.features == features)
             .cloned()
             .collect();
-        let over_budget = done > 0 && settings.budget.is_some_and(|b| t0.elapsed() > b);
+        let over_budget = done > 0 && settings.budget.is_some_and(|b| t0.elapsed() >= b);
         if over_budget {
             for c in group {
                 rows.push(unscored(c, "not scored: the time budget was spent"));

@@ -230,7 +230,9 @@ fn the_command_line_writes_the_best_configuration_and_it_beats_the_thesis_on_hel
     );
     assert!(tuned >= plain + 0.1, "tuned {tuned} vs thesis {plain}");
 
-    // A budget scores the first feature configuration's candidates and marks the rest.
+    // A budget: how far a run gets is a timing (a fast machine scores more than the first
+    // feature configuration in 10 ms), so only what holds on every machine is checked here;
+    // the exact cut is `budget_zero_scores_the_first_feature_configuration_only`.
     let (ok, out, err) = vctx(&[
         "tune",
         "--train",
@@ -244,14 +246,19 @@ fn the_command_line_writes_the_best_configuration_and_it_beats_the_thesis_on_hel
     assert!(ok, "{err}");
     let line = out.lines().last().unwrap();
     let report: serde_json::Value = serde_json::from_str(line).unwrap();
-    let scored = report["rows"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|r| !r["accuracy"].is_null())
-        .count();
-    assert_eq!(scored, vctx::tune::classifier_candidates().len());
-    assert!(out.contains("# 6 bands concatenated") && out.contains("time budget"));
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 72);
+    let per_features = vctx::tune::classifier_candidates().len();
+    let scored = rows.iter().filter(|r| !r["accuracy"].is_null()).count();
+    assert!(
+        scored >= per_features && scored % per_features == 0,
+        "{scored}"
+    );
+    for r in rows.iter().filter(|r| r["accuracy"].is_null()) {
+        assert!(r["note"].as_str().unwrap().contains("time budget"), "{r}");
+    }
+    assert!(out.contains("# 6 bands concatenated"));
+    assert_eq!(scored < 72, out.contains("time budget"));
     let (ok, _, err) = vctx(&[
         "tune",
         "--train",
@@ -260,4 +267,31 @@ fn the_command_line_writes_the_best_configuration_and_it_beats_the_thesis_on_hel
         "30",
     ]);
     assert!(!ok && err.contains("folds"), "{err}");
+}
+
+#[test]
+fn budget_zero_scores_the_first_feature_configuration_only() {
+    let set = items("textures/train");
+    let settings = Settings {
+        folds: 3,
+        threads: 1,
+        budget: Some(std::time::Duration::ZERO),
+        ..Settings::default()
+    };
+    let report = vctx::tune::run(&set, &settings, |_, _| {}).unwrap();
+    let all = vctx::tune::candidates();
+    assert_eq!(report.rows.len(), all.len());
+    let first = &all[0].features;
+    for row in &report.rows {
+        let in_first = row.candidate.features == *first;
+        assert_eq!(row.accuracy.is_some(), in_first, "{}", row.candidate.name);
+        if !in_first {
+            assert_eq!(
+                row.note.as_deref(),
+                Some("not scored: the time budget was spent")
+            );
+        }
+    }
+    let scored = report.rows.iter().filter(|r| r.accuracy.is_some()).count();
+    assert_eq!(scored, vctx::tune::classifier_candidates().len());
 }
