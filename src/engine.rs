@@ -116,6 +116,14 @@ impl Extractor {
         }
     }
 
+    /// No frame follows soon: see [`CpuExtractor::rest`] (the GPU engine has no spinning
+    /// threads).
+    pub fn rest(&self) {
+        if let Extractor::Cpu(e) = self {
+            e.rest();
+        }
+    }
+
     /// Length of one sample's feature vector.
     pub fn descriptor_len(&self) -> usize {
         each!(self, e => e.descriptor_len())

@@ -247,6 +247,15 @@ impl CpuExtractor {
         self.threads
     }
 
+    /// No frame follows soon (e.g. a service waiting for its next request): the worker
+    /// threads stop spinning for the next section and park until it comes, leaving the cores
+    /// to other threads. Extraction is unchanged; the next frame only starts with a wake-up.
+    pub fn rest(&self) {
+        if let Some(w) = &self.workers {
+            w.team.rest();
+        }
+    }
+
     /// The kernel variant in use: `"avx512"`, `"avx2"` or `"baseline"` (the best the CPU
     /// has, capped by `VCTX_ISA`).
     pub fn kernels(&self) -> &'static str {

@@ -10,7 +10,10 @@
 //!
 //! Idle helpers spin for [`SPIN`] and then park, so a service that extracts a frame every
 //! 33 ms burns at most that much of a core per frame and helper; a parked helper is woken by
-//! the next section, and the caller starts on the items meanwhile.
+//! the next section, and the caller starts on the items meanwhile. [`Team::rest`] says that no
+//! section follows soon (a service's extractor back in its pool, waiting for a request): the
+//! helpers park at once instead of spinning, leaving the core to the threads that bring the
+//! next frame (on a 2-core robot the DDS or TCP threads and the camera driver).
 
 use std::cell::UnsafeCell;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -42,6 +45,10 @@ struct Shared {
     /// A helper's job panicked in the current section.
     panicked: AtomicBool,
     stop: AtomicBool,
+    /// How long an idle helper spins before it parks ([`SPIN`]).
+    spin: Duration,
+    /// Set by [`Team::rest`], cleared by the next section: idle helpers park now.
+    resting: AtomicBool,
     /// A section is running: [`Team::broadcast`] takes `&self`, so two threads (or a job of
     /// its own) could call it at once; that is refused, not raced.
     busy: AtomicBool,
@@ -62,6 +69,11 @@ pub struct Team {
 impl Team {
     /// A team of `threads` members (the caller and `threads − 1` helpers, named `vctx-team-i`).
     pub fn new(threads: usize) -> std::io::Result<Team> {
+        Team::with_spin(threads, SPIN)
+    }
+
+    /// [`Team::new`] with idle helpers spinning for `spin` before they park.
+    fn with_spin(threads: usize, spin: Duration) -> std::io::Result<Team> {
         let helpers = threads.max(1) - 1;
         let shared = Arc::new(Shared {
             epoch: AtomicU64::new(0),
@@ -70,6 +82,8 @@ impl Team {
             parked: (0..helpers).map(|_| AtomicU64::new(0)).collect(),
             panicked: AtomicBool::new(false),
             stop: AtomicBool::new(false),
+            spin,
+            resting: AtomicBool::new(false),
             busy: AtomicBool::new(false),
         });
         let mut team = Team {
@@ -90,6 +104,22 @@ impl Team {
     #[cfg(test)]
     pub fn size(&self) -> usize {
         self.helpers.len() + 1
+    }
+
+    /// Helpers parked now.
+    #[cfg(test)]
+    fn parked(&self) -> usize {
+        let s = &*self.shared;
+        s.parked
+            .iter()
+            .filter(|p| p.load(Ordering::SeqCst) != 0)
+            .count()
+    }
+
+    /// No section follows soon: idle helpers park now instead of spinning (the next section
+    /// wakes them, as after [`SPIN`]).
+    pub fn rest(&self) {
+        self.shared.resting.store(true, Ordering::Release);
     }
 
     /// Runs `f` once on every member, the caller included, and returns when all have finished.
@@ -118,6 +148,9 @@ impl Team {
         unsafe { *s.job.get() = Some(job) };
         s.done.store(0, Ordering::Relaxed);
         s.panicked.store(false, Ordering::Relaxed);
+        // Published by the epoch bump: a helper that sees the new epoch runs it whatever it
+        // read of `resting`, and after the section it spins again.
+        s.resting.store(false, Ordering::Relaxed);
         let epoch = s.epoch.fetch_add(1, Ordering::SeqCst) + 1;
         for (p, h) in s.parked.iter().zip(&self.helpers) {
             let w = p.load(Ordering::SeqCst);
@@ -207,7 +240,8 @@ fn helper(s: &Shared, i: usize) {
     }
 }
 
-/// Waits until the epoch differs from `seen` and returns it: spins for [`SPIN`], then parks.
+/// Waits until the epoch differs from `seen` and returns it: spins for the team's spin time
+/// (or until [`Team::rest`]), then parks.
 fn wait(s: &Shared, i: usize, seen: u64) -> u64 {
     let start = Instant::now();
     let mut spins = 0u32;
@@ -218,7 +252,9 @@ fn wait(s: &Shared, i: usize, seen: u64) -> u64 {
         }
         std::hint::spin_loop();
         spins += 1;
-        if spins.is_multiple_of(256) && start.elapsed() > SPIN {
+        if spins.is_multiple_of(256)
+            && (s.resting.load(Ordering::Acquire) || start.elapsed() > s.spin)
+        {
             break;
         }
     }
@@ -274,6 +310,29 @@ mod tests {
                 assert_eq!(*v, i as u64 + added, "item {i} with {threads} threads");
             }
         }
+        done.send(()).unwrap();
+    }
+
+    #[test]
+    fn resting_helpers_park_at_once_and_the_next_sections_wake_them() {
+        // An hour's spin: only `rest` parks the helpers before the watchdog fires.
+        let done = watchdog("resting_helpers_park_at_once");
+        let team = Team::with_spin(3, Duration::from_secs(3600)).unwrap();
+        let mut items = vec![0u64; 16];
+        for round in 1..=50u64 {
+            team.for_each_mut(&mut items, |v| *v += round);
+            if round % 10 == 0 {
+                team.rest();
+                while team.parked() < 2 {
+                    std::thread::yield_now();
+                }
+            }
+        }
+        assert_eq!(items, vec![(1..=50).sum::<u64>(); 16]);
+        // After a section the helpers spin again (`rest` was cleared): none parks.
+        team.for_each_mut(&mut items, |v| *v += 1);
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(team.parked(), 0);
         done.send(()).unwrap();
     }
 

@@ -30,6 +30,9 @@ struct Lent<'a> {
 impl Drop for Lent<'_> {
     fn drop(&mut self) {
         if let Some(ex) = self.ex.take() {
+            // Back in the pool it waits for a request: its threads park rather than spin,
+            // so the threads reading the next frame (TCP, DDS) get the cores.
+            ex.rest();
             self.pool
                 .free
                 .lock()
