@@ -256,6 +256,33 @@ fn bench_reports_json() {
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
     assert_eq!(v["precision"], "f32");
+    assert_eq!(v["interval_ms"], 0.0);
+    // Paced like a camera: call k starts no earlier than k·20 ms, so 5 frames take at least
+    // 80 ms (a bound the sleeps guarantee, whatever the machine's speed).
+    let (ok, out, err) = vctx(&[
+        "bench",
+        "--width",
+        "96",
+        "--height",
+        "64",
+        "--frames",
+        "5",
+        "--interval",
+        "20",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    assert_eq!(v["interval_ms"], 20.0);
+    assert!(v["fps"].as_f64().unwrap() <= 5.0 / 0.080, "{v}");
+    assert!(out.contains("one every 20 ms"), "{out}");
+    for bad in ["0", "-3", "20000", "fast"] {
+        let (ok, _, err) = vctx(&["bench", &format!("--interval={bad}")]);
+        assert!(
+            !ok && err.contains("frame period in milliseconds"),
+            "{bad}: {err}"
+        );
+    }
 }
 
 /// `bench --peak` names the kernels, counts the frame's multiply-adds as the library does, and

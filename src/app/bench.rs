@@ -3,7 +3,7 @@
 use crate::engine::Extractor;
 use crate::error::Result;
 use crate::plane::Plane;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// A deterministic textured frame: a few gratings at different scales plus hashed noise, so
 /// every band of the pyramid carries energy.
@@ -77,6 +77,10 @@ pub struct Workload {
     /// Also measure this machine's FMA rate and the frame rate as a fraction of its limit
     /// (`--peak`, CPU only).
     pub peak: bool,
+    /// Milliseconds from one call's start to the next (a camera's frame period; 0: back to
+    /// back). Between paced calls the extractor rests as a service's does between requests
+    /// ([`Extractor::rest`]), so the per-frame times are what a frame at that rate costs.
+    pub interval_ms: f64,
 }
 
 /// The frame rate against this machine's multiply-add limit (`vctx bench --peak`).
@@ -143,6 +147,8 @@ pub struct BenchReport {
     pub stream: usize,
     /// Sets of distinct frames the calls cycled through.
     pub distinct: usize,
+    /// The calls' pacing in ms (0: back to back; see [`Workload::interval_ms`]).
+    pub interval_ms: f64,
     /// GPU: dispatches per batch.
     pub dispatches: Option<usize>,
     /// GPU: frames per submission (the batch, lowered where the device's buffer limits need it).
@@ -191,7 +197,7 @@ impl BenchReport {
     /// One line of the figures, as `vctx bench` prints it.
     pub fn summary(&self) -> String {
         format!(
-            "{}x{} {} features, backend {}{}, {} threads, batch {}{}, {:?} pixels: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
+            "{}x{} {} features, backend {}{}, {} threads, batch {}{}, {:?} pixels{}: {:.1} frames/s, {:.3} ms/frame ({} frames; per frame min {:.3}, median {:.3}, p90 {:.3} ms)",
             self.width,
             self.height,
             self.features,
@@ -211,6 +217,10 @@ impl BenchReport {
                 ),
             },
             self.pixels,
+            match self.interval_ms {
+                i if i > 0.0 => format!(", one every {i} ms"),
+                _ => String::new(),
+            },
             self.fps,
             self.ms_per_frame,
             self.frames,
@@ -247,6 +257,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         stream,
         distinct,
         peak,
+        interval_ms,
     } = work;
     let (batch, sets) = (batch.max(1), distinct.max(1));
     #[cfg(feature = "gpu")]
@@ -307,11 +318,20 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
     let batch = per_call;
     let rounds = frames.div_ceil(batch).max(1);
     let mut calls = Vec::with_capacity(rounds);
+    let period = Duration::from_secs_f64(interval_ms / 1e3);
     let t0 = Instant::now();
     for call in 0..rounds {
+        // Paced: each call starts at its tick (late ticks are not made up).
+        let tick = t0 + period * call as u32;
+        if let Some(wait) = tick.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
         let t = Instant::now();
         step(extractor, call)?;
         calls.push(t.elapsed().as_secs_f64() * 1e3 / batch as f64);
+        if interval_ms > 0.0 {
+            extractor.rest();
+        }
     }
     let secs = t0.elapsed().as_secs_f64();
     let done = rounds * batch;
@@ -365,6 +385,7 @@ pub fn run(extractor: &mut Extractor, work: Workload) -> Result<BenchReport> {
         },
         stream,
         distinct: sets,
+        interval_ms,
         dispatches: None,
         submitted: None,
         passes: None,

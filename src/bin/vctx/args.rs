@@ -492,6 +492,11 @@ pub enum Command {
         /// sets (the frame's multiply-adds counted from the masks and band sizes). CPU only.
         #[arg(long)]
         peak: bool,
+        /// Pace the calls like a camera: one every MS milliseconds (33.3 for 30 Hz; the
+        /// extractor rests between them as `serve` and `ros2` do), so the per-frame times are
+        /// those of frames at that rate. Default: back to back.
+        #[arg(long, value_name = "MS", value_parser = parse_interval)]
+        interval: Option<f64>,
         /// End with one JSON line of the figures.
         #[arg(long)]
         json: bool,
@@ -544,6 +549,16 @@ fn parse_seconds(s: &str) -> Result<f64, String> {
         )
     })?;
     Ok(v)
+}
+
+/// `--interval MS`: a frame period, more than 0 and at most 10 s.
+fn parse_interval(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 10_000.0 => Ok(v),
+        _ => Err(format!(
+            "`{s}`: a frame period in milliseconds, more than 0 and at most 10000"
+        )),
+    }
 }
 
 /// `--views MIN-MAX`: fractions of a photo's width, 0 < MIN <= MAX <= 1.

@@ -640,6 +640,7 @@ fn run(cli: Cli) -> Result<()> {
             precision,
             distinct,
             peak,
+            interval,
             json,
         } => {
             let cfg = load_config(config.config.as_deref())?;
@@ -684,6 +685,7 @@ fn run(cli: Cli) -> Result<()> {
                 stream,
                 distinct,
                 peak,
+                interval_ms: interval.unwrap_or(0.0),
             };
             if peak && ex.backend_name() != "cpu" {
                 return Err(Error::invalid(
