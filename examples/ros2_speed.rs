@@ -6,8 +6,11 @@
 //!
 //! - closed loop: the next frame as soon as the answer is back (latency and rate);
 //! - 30 Hz: a camera's rate (latency);
-//! - flood: frames back to back for a second (the node drops what it cannot keep up with):
-//!   its sustained rate.
+//! - pipelined: two frames in flight, the next published as each answer comes back (the node
+//!   always has a frame waiting: its sustained rate without overrunning the transport);
+//! - flood: frames back to back for a second (the node drops what it cannot keep up with).
+//!
+//! `--rounds closed,30hz,pipelined,flood` picks rounds, `--frames N` sizes them.
 //!
 //! Run beside a node, e.g. in a network namespace of one's own (as root):
 //!
@@ -45,6 +48,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let node_name = arg("--node", "/vctx");
     let topic = arg("--topic", "/camera/image_raw");
     let frames: usize = arg("--frames", "300").parse()?;
+    // Which rounds, of: closed, 30hz, pipelined, flood.
+    let rounds = arg("--rounds", "closed,30hz,pipelined,flood");
+    let rounds: Vec<&str> = rounds.split(',').collect();
+    if let Some(r) = rounds
+        .iter()
+        .find(|r| !["closed", "30hz", "pipelined", "flood"].contains(r))
+    {
+        return Err(
+            format!("--rounds: unknown round `{r}` (closed, 30hz, pipelined, flood)").into(),
+        );
+    }
     let context = Context::new()?;
     let mut node = context.new_node(
         NodeName::new("/", "vctx_speed")?,
@@ -119,10 +133,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             return Err("no answer from the node in 20 s".into());
         }
     }
-    for (round, (label, period)) in [("closed loop", 0.0), ("30 Hz", 1.0 / 30.0)]
-        .into_iter()
-        .enumerate()
+    for (round, (key, label, period)) in [
+        ("closed", "closed loop", 0.0),
+        ("30hz", "30 Hz", 1.0 / 30.0),
+    ]
+    .into_iter()
+    .enumerate()
     {
+        if !rounds.contains(&key) {
+            continue;
+        }
         let (mut lat, start) = (Vec::new(), Instant::now());
         for k in 0..frames {
             // Stamps of their own per round: a late answer is never taken for another frame's.
@@ -146,33 +166,88 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             quantile(&mut lat, 0.99)
         );
     }
-    // Flood: back to back for about a second, answers counted as they come.
-    let (start, mut sent, mut got, mut last) = (Instant::now(), 0, 0, Instant::now());
-    // The flood's answers so far: counted, and the time of the last.
-    let drain = |got: &mut u32, last: &mut Instant| {
-        while let Ok(Some((c, _))) = answers.take() {
-            if c.header.stamp.sec >= 100_000 {
-                *got += 1;
-                *last = Instant::now();
+    // Pipelined: two frames in flight (the next published as each answer comes back), so the
+    // node's worker always has the next frame waiting while it classifies one: the sustained
+    // rate without overrunning the transport. The node answers in order and, when two frames
+    // wait, only the newer: a frame older than an answered one was dropped (no waiting for
+    // it); one unanswered for 100 ms (30 frames' time) with nothing newer back counts as lost.
+    if rounds.contains(&"pipelined") {
+        let (mut lat, mut dropped, mut lost, start) = (Vec::new(), 0, 0, Instant::now());
+        let mut sent_at = std::collections::VecDeque::new();
+        let mut next = 0;
+        let publish = |k: usize, msg: &mut Image| -> Result<Instant, Box<dyn std::error::Error>> {
+            msg.header.stamp.sec = 50_000 + k as i32;
+            let t = Instant::now();
+            images.publish(msg.clone())?;
+            Ok(t)
+        };
+        while !sent_at.is_empty() || next < frames {
+            while sent_at.len() < 2 && next < frames {
+                sent_at.push_back((50_000 + next as i32, publish(next, &mut msg)?));
+                next += 1;
+            }
+            let mut progressed = false;
+            while let Ok(Some((c, _))) = answers.take() {
+                let (sec, at) = (c.header.stamp.sec, Instant::now());
+                while let Some(&(k, t)) = sent_at.front() {
+                    if k > sec {
+                        break;
+                    }
+                    sent_at.pop_front();
+                    progressed = true;
+                    if k == sec {
+                        lat.push((at - t).as_secs_f64() * 1e3);
+                    } else {
+                        dropped += 1;
+                    }
+                }
+            }
+            if let Some(&(_, t)) = sent_at.front() {
+                if t.elapsed() > Duration::from_millis(100) {
+                    sent_at.pop_front();
+                    lost += 1;
+                } else if !progressed {
+                    let _ = poll.poll(&mut events, Some(Duration::from_millis(1)));
+                }
             }
         }
-    };
-    while start.elapsed() < Duration::from_secs(1) {
-        msg.header.stamp.sec = 100_000 + sent;
-        images.publish(msg.clone())?;
-        sent += 1;
-        drain(&mut got, &mut last);
+        let rate = lat.len() as f64 / start.elapsed().as_secs_f64();
+        println!(
+            "pipelined (2 in flight): {} of {frames} answered ({dropped} dropped by the node, {lost} lost), {rate:.0} frames/s, latency p50 {:.2} ms, p99 {:.2} ms",
+            lat.len(),
+            quantile(&mut lat, 0.5),
+            quantile(&mut lat, 0.99)
+        );
     }
-    let offered = sent as f64 / start.elapsed().as_secs_f64();
-    let end = Instant::now() + Duration::from_millis(500);
-    while Instant::now() < end {
-        drain(&mut got, &mut last);
-        let _ = poll.poll(&mut events, Some(Duration::from_millis(5)));
+    if rounds.contains(&"flood") {
+        // Flood: back to back for about a second, answers counted as they come.
+        let (start, mut sent, mut got, mut last) = (Instant::now(), 0, 0, Instant::now());
+        // The flood's answers so far: counted, and the time of the last.
+        let drain = |got: &mut u32, last: &mut Instant| {
+            while let Ok(Some((c, _))) = answers.take() {
+                if c.header.stamp.sec >= 100_000 {
+                    *got += 1;
+                    *last = Instant::now();
+                }
+            }
+        };
+        while start.elapsed() < Duration::from_secs(1) {
+            msg.header.stamp.sec = 100_000 + sent;
+            images.publish(msg.clone())?;
+            sent += 1;
+            drain(&mut got, &mut last);
+        }
+        let offered = sent as f64 / start.elapsed().as_secs_f64();
+        let end = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < end {
+            drain(&mut got, &mut last);
+            let _ = poll.poll(&mut events, Some(Duration::from_millis(5)));
+        }
+        println!(
+            "flood: {offered:.0} frames/s offered, {got} answered at {:.0} frames/s",
+            got as f64 / (last - start).as_secs_f64()
+        );
     }
-    println!(
-        "flood: {offered:.0} frames/s offered, {got} answered at {:.0} frames/s",
-        got as f64 / (last - start).as_secs_f64()
-    );
     drop(node);
     Ok(())
 }
