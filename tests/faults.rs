@@ -508,7 +508,7 @@ fn crafted_models_are_refused_with_a_reason() {
 
 #[test]
 fn train_needs_a_known_class_and_names_are_checked() {
-    let (_, m) = trained("fault-protocol");
+    let (_d, m) = trained("fault-protocol");
     let g0 = texture("test", "grass", 0);
     let lines = [
         json!({"id": 1, "mode": "train", "image": g0, "class": "nosuch"}),

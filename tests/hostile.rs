@@ -399,7 +399,7 @@ fn a_truncated_jpeg_is_an_error_unless_lenient() {
         assert!(ok, "--lenient {frac}: {err}");
     }
     // The service refuses it too.
-    let (_, m) = trained("hostile-truncated-serve");
+    let (_d, m) = trained("hostile-truncated-serve");
     let cut = d.join("cut0.6.jpg");
     let req = json!({"id": 1, "mode": "classify", "image": cut});
     let (resp, _, _) = serve_stdin(

@@ -115,12 +115,39 @@ pub fn vctx_status(args: &[&str]) -> (Option<i32>, String, String) {
     )
 }
 
+/// A test's own folder: removed when the test ends, kept (and named on stderr) when it fails,
+/// so repeated runs do not fill the temp folder and a failure's files can be looked at.
+pub struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for TempDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept for the failure: {}", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// A fresh folder under the system temp folder for one test.
-pub fn tempdir(name: &str) -> PathBuf {
+pub fn tempdir(name: &str) -> TempDir {
     let d = std::env::temp_dir().join(format!("vctx-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
 }
 
 /// A file of the bundled texture set: tests/data/textures/<split>/<label>/<NN>.png.
@@ -165,7 +192,7 @@ pub fn serve_stdin(args: &[&str], input: &[u8]) -> (Vec<Value>, bool, String) {
     )
 }
 
-pub fn trained(name: &str) -> (PathBuf, PathBuf) {
+pub fn trained(name: &str) -> (TempDir, PathBuf) {
     let d = tempdir(name);
     let m = d.join("m.vctx");
     train_textures(&m);
