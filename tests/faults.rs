@@ -480,6 +480,23 @@ fn crafted_models_are_refused_with_a_reason() {
             "{want}: {e}"
         );
     }
+    // Header lengths near 2^64 (offsets that would wrap): refused, not a panic or a wrap.
+    for hlen in [
+        u64::MAX,
+        u64::MAX - 19,
+        u64::MAX - 24,
+        u64::MAX - 27,
+        1 << 62,
+    ] {
+        let mut b = bytes.clone();
+        b[12..20].copy_from_slice(&hlen.to_le_bytes());
+        let e = vctx::Model::from_bytes(&b, p).unwrap_err().to_string();
+        assert!(
+            e.contains("crafted.vctx")
+                && (e.contains("corrupt header length") || e.contains("truncated")),
+            "{hlen}: {e}"
+        );
+    }
     // Paths stored in a model are never used: a model naming a log file creates nothing.
     let planted = d.join("planted.log");
     let with_log = craft(&bytes, |h, _| {

@@ -357,8 +357,9 @@ impl Model {
             )));
         }
         let u64_at = |o: usize| -> Result<u64> {
-            bytes
-                .get(o..o + 8)
+            // Checked: a crafted length can put `o` within 8 of usize::MAX.
+            o.checked_add(8)
+                .and_then(|e| bytes.get(o..e))
                 .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
                 .ok_or_else(|| bad(format!("truncated: {} bytes", bytes.len())))
         };
