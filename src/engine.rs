@@ -119,8 +119,10 @@ impl Extractor {
     /// No frame follows soon: see [`CpuExtractor::rest`] (the GPU engine has no spinning
     /// threads).
     pub fn rest(&self) {
-        if let Extractor::Cpu(e) = self {
-            e.rest();
+        match self {
+            Extractor::Cpu(e) => e.rest(),
+            #[cfg(feature = "gpu")]
+            Extractor::Gpu(_) => {}
         }
     }
 
