@@ -208,23 +208,20 @@ fn errors_are_one_clear_line_naming_the_file() {
     assert!(!ok && err.contains("image"), "{err}");
 }
 
+/// `vctx bench --width 96 --height 64 ARGS --json`: its stdout and the JSON line it ends with.
+fn bench_json(args: &[&str]) -> (String, serde_json::Value) {
+    let mut all = vec!["bench", "--width", "96", "--height", "64"];
+    all.extend_from_slice(args);
+    all.push("--json");
+    let (ok, out, err) = vctx(&all);
+    assert!(ok, "{all:?}: {err}");
+    let v = common::last_json(&out);
+    (out, v)
+}
+
 #[test]
 fn bench_reports_json() {
-    let (ok, out, err) = vctx(&[
-        "bench",
-        "--width",
-        "96",
-        "--height",
-        "64",
-        "--frames",
-        "4",
-        "--threads",
-        "1",
-        "--json",
-    ]);
-    assert!(ok, "{err}");
-    let last = out.lines().last().unwrap();
-    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    let (_, v) = bench_json(&["--frames", "4", "--threads", "1"]);
     assert_eq!(v["width"], 96);
     assert_eq!(v["height"], 64);
     assert_eq!(v["features"], 210);
@@ -236,43 +233,17 @@ fn bench_reports_json() {
         (v["ms_per_frame"].as_f64().unwrap() * v["fps"].as_f64().unwrap() - 1000.0).abs() < 1e-6
     );
     // The per-frame spread: ordered, and the mean of the calls lies within it.
-    let f = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {last}"));
+    let f = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
     assert!(0.0 < f("ms_min") && f("ms_min") <= f("ms_median") && f("ms_median") <= f("ms_p90"));
-    assert!(f("ms_min") <= f("ms_per_frame") * (1.0 + 1e-9), "{last}");
+    assert!(f("ms_min") <= f("ms_per_frame") * (1.0 + 1e-9), "{v}");
     let (ok, _, err) = vctx(&["bench", "--width", "8", "--height", "8", "--frames", "1"]);
     assert!(!ok && err.contains("9x9"), "{err}");
-    let (ok, out, err) = vctx(&[
-        "bench",
-        "--width",
-        "96",
-        "--height",
-        "64",
-        "--frames",
-        "2",
-        "--precision",
-        "f32",
-        "--json",
-    ]);
-    assert!(ok, "{err}");
-    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let (_, v) = bench_json(&["--frames", "2", "--precision", "f32"]);
     assert_eq!(v["precision"], "f32");
     assert_eq!(v["interval_ms"], 0.0);
     // Paced like a camera: call k starts no earlier than k·20 ms, so 5 frames take at least
     // 80 ms (a bound the sleeps guarantee, whatever the machine's speed).
-    let (ok, out, err) = vctx(&[
-        "bench",
-        "--width",
-        "96",
-        "--height",
-        "64",
-        "--frames",
-        "5",
-        "--interval",
-        "20",
-        "--json",
-    ]);
-    assert!(ok, "{err}");
-    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let (out, v) = bench_json(&["--frames", "5", "--interval", "20"]);
     assert_eq!(v["interval_ms"], 20.0);
     assert!(v["fps"].as_f64().unwrap() <= 5.0 / 0.080, "{v}");
     assert!(out.contains("one every 20 ms"), "{out}");
@@ -305,7 +276,7 @@ fn bench_names_its_kernels_and_measures_against_the_fma_limit() {
     ];
     let (ok, out, err) = vctx(&args);
     assert!(ok, "{err}");
-    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let v = common::last_json(&out);
     let k = &v["kernel_set"];
     assert_eq!(k["isa"], v["kernels"]);
     let passes: u64 = k["passes"]
@@ -501,7 +472,7 @@ fn train_classify_eval_merge_end_to_end() {
         "--json",
     ]);
     assert!(ok, "{err}");
-    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let v = common::last_json(&out);
     assert_eq!(
         v["classes"],
         serde_json::json!(["brick", "grass", "gravel"])
@@ -523,7 +494,7 @@ fn train_classify_eval_merge_end_to_end() {
         "--json",
     ]);
     assert!(ok);
-    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let v = common::last_json(&out);
     for mode in ["transformed", "complete", "euclidean"] {
         assert_eq!(v["modes"][mode]["mode"], mode);
     }

@@ -401,7 +401,7 @@ fn gpu_backend_through_the_binary() {
         "--json",
     ]);
     assert!(ok, "{err}");
-    let j: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let j = common::last_json(&out);
     assert_eq!(j["backend"], "gpu");
     assert_eq!(j["batch"], 4);
     assert!(j["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{j}");

@@ -91,7 +91,7 @@ fn an_absurd_thread_count_is_capped_with_a_warning() {
         "--json",
     ]);
     assert_eq!(code, Some(0), "{err}");
-    let j: Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let j = common::last_json(&out);
     assert_eq!(j["threads"], 4 * cores() as u64, "{j}");
     assert!(err.contains("100000 threads asked for"), "{err}");
 }

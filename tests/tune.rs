@@ -181,7 +181,7 @@ fn accuracy(config: &str, train: &str, test: &str) -> f64 {
         "--json",
     ]);
     assert!(ok, "{err}");
-    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let v = common::last_json(&out);
     v["accuracy"].as_f64().unwrap()
 }
 
@@ -198,7 +198,7 @@ fn the_command_line_writes_the_best_configuration_and_it_beats_the_thesis_on_hel
         "--json",
     ]);
     assert!(ok, "{err}");
-    let report: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let report = common::last_json(&out);
     let rows = report["rows"].as_array().unwrap();
     assert_eq!(rows.len(), vctx::tune::candidates().len());
     assert_eq!(rows.len(), 72);
@@ -244,8 +244,7 @@ fn the_command_line_writes_the_best_configuration_and_it_beats_the_thesis_on_hel
         "3",
     ]);
     assert!(ok, "{err}");
-    let line = out.lines().last().unwrap();
-    let report: serde_json::Value = serde_json::from_str(line).unwrap();
+    let report = common::last_json(&out);
     let rows = report["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 72);
     let per_features = vctx::tune::classifier_candidates().len();

@@ -89,6 +89,12 @@ pub fn vctx(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// The JSON line a `--json` command ends its stdout with.
+pub fn last_json(stdout: &str) -> Value {
+    let line = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("not a JSON last line ({e}): {stdout}"))
+}
+
 /// Starts `vctx serve ARGS` with stdin, stdout and stderr piped.
 pub fn spawn_serve(args: &[&str]) -> std::process::Child {
     use std::process::Stdio;
