@@ -520,3 +520,36 @@ fn ros2_section_parses_validates_and_stays_out_of_models() {
     let json = serde_json::to_string(&c).unwrap();
     assert!(!json.contains("image_topic"), "{json}");
 }
+
+/// The configurations docs/ ships (and the figures beside them) stay what they say: each
+/// parses and validates, and one that sets `[novelty] false_alarm` names its calibration (the
+/// rate is the Gaussian quantile's; under the held-out default it would be read by nothing but
+/// the fallback, as docs/novelty-5x5.toml's was when the default changed under it).
+#[test]
+fn every_documented_configuration_loads_and_names_the_calibration_its_rate_needs() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 3, "{files:?}");
+    for f in &files {
+        let c = Config::from_file(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        c.validate().unwrap();
+        let table: toml::Table = std::fs::read_to_string(f).unwrap().parse().unwrap();
+        let novelty = table.get("novelty").and_then(|v| v.as_table());
+        if novelty.is_some_and(|n| n.contains_key("false_alarm")) {
+            assert!(
+                novelty.unwrap().contains_key("calibrate"),
+                "{}: a false_alarm without a calibrate",
+                f.display()
+            );
+        }
+    }
+    let five = Config::from_file(&dir.join("novelty-5x5.toml")).unwrap();
+    assert_eq!(five.novelty.calibrate, Calibrate::Gaussian);
+    assert_eq!(five.novelty.false_alarm, 1e-8);
+}
