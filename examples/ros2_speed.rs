@@ -29,6 +29,9 @@ use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, QosProf
 use std::time::{Duration, Instant};
 use vctx::ros2::msgs::{Classification, Header, Image, Time};
 
+/// The rounds, in the order they run (`--rounds` picks some).
+const ROUNDS: [&str; 4] = ["closed", "30hz", "pipelined", "flood"];
+
 fn arg(name: &str, default: &str) -> String {
     let a: Vec<String> = std::env::args().collect();
     a.iter()
@@ -48,16 +51,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let node_name = arg("--node", "/vctx");
     let topic = arg("--topic", "/camera/image_raw");
     let frames: usize = arg("--frames", "300").parse()?;
-    // Which rounds, of: closed, 30hz, pipelined, flood.
-    let rounds = arg("--rounds", "closed,30hz,pipelined,flood");
+    // Which rounds, of ROUNDS (all by default).
+    let rounds = arg("--rounds", &ROUNDS.join(","));
     let rounds: Vec<&str> = rounds.split(',').collect();
-    if let Some(r) = rounds
-        .iter()
-        .find(|r| !["closed", "30hz", "pipelined", "flood"].contains(r))
-    {
-        return Err(
-            format!("--rounds: unknown round `{r}` (closed, 30hz, pipelined, flood)").into(),
-        );
+    if let Some(r) = rounds.iter().find(|r| !ROUNDS.contains(r)) {
+        return Err(format!("--rounds: unknown round `{r}` ({})", ROUNDS.join(", ")).into());
     }
     let context = Context::new()?;
     let mut node = context.new_node(
@@ -175,15 +173,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut lat, mut dropped, mut lost, start) = (Vec::new(), 0, 0, Instant::now());
         let mut sent_at = std::collections::VecDeque::new();
         let mut next = 0;
-        let publish = |k: usize, msg: &mut Image| -> Result<Instant, Box<dyn std::error::Error>> {
-            msg.header.stamp.sec = 50_000 + k as i32;
-            let t = Instant::now();
-            images.publish(msg.clone())?;
-            Ok(t)
-        };
         while !sent_at.is_empty() || next < frames {
             while sent_at.len() < 2 && next < frames {
-                sent_at.push_back((50_000 + next as i32, publish(next, &mut msg)?));
+                msg.header.stamp.sec = 50_000 + next as i32;
+                sent_at.push_back((msg.header.stamp.sec, Instant::now()));
+                images.publish(msg.clone())?;
                 next += 1;
             }
             let mut progressed = false;

@@ -305,7 +305,7 @@ fn bench_names_its_kernels_and_measures_against_the_fma_limit() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let v = common::last_json(&text);
     assert_eq!(v["kernel_set"]["kernel"], "groups", "{text}");
     assert_eq!(v["kernel_set"]["isa"], "baseline");
     assert!(v["peak"].is_null());

@@ -537,19 +537,22 @@ fn every_documented_configuration_loads_and_names_the_calibration_its_rate_needs
     files.sort();
     assert!(files.len() >= 3, "{files:?}");
     for f in &files {
-        let c = Config::from_file(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let name = f.file_name().unwrap().to_string_lossy();
+        let text = std::fs::read_to_string(f).unwrap();
+        let c = Config::from_toml(&text, &name).unwrap_or_else(|e| panic!("{name}: {e}"));
         c.validate().unwrap();
-        let table: toml::Table = std::fs::read_to_string(f).unwrap().parse().unwrap();
+        let table: toml::Table = text.parse().unwrap();
         let novelty = table.get("novelty").and_then(|v| v.as_table());
-        if novelty.is_some_and(|n| n.contains_key("false_alarm")) {
+        if let Some(n) = novelty.filter(|n| n.contains_key("false_alarm")) {
             assert!(
-                novelty.unwrap().contains_key("calibrate"),
-                "{}: a false_alarm without a calibrate",
-                f.display()
+                n.contains_key("calibrate"),
+                "{name}: a false_alarm without a calibrate"
             );
         }
+        if name == "novelty-5x5.toml" {
+            assert_eq!(c.novelty.calibrate, Calibrate::Gaussian);
+            assert_eq!(c.novelty.false_alarm, 1e-8);
+        }
     }
-    let five = Config::from_file(&dir.join("novelty-5x5.toml")).unwrap();
-    assert_eq!(five.novelty.calibrate, Calibrate::Gaussian);
-    assert_eq!(five.novelty.false_alarm, 1e-8);
+    assert!(files.iter().any(|f| f.ends_with("novelty-5x5.toml")));
 }
