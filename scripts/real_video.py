@@ -16,6 +16,9 @@ taken gray at 320x240, every `--step`-th frame. Two tasks, for each choice of ta
 
     python3 scripts/real_video.py --vctx target/release/vctx [--config CFG] [--json]
 
+`--shots longest` keeps only each video's longest shot (a stretch without a cut): the
+dinner clip is a film of four shots, the others are single camera stretches.
+
 `--manifests DIR` writes the recognition task instead (all five contexts taught on the first
 30% of their frames: DIR/train.csv; the rest: DIR/test.csv), for `vctx eval` and `vctx tune`.
 
@@ -97,6 +100,25 @@ def frames(videos, cache, step):
     return out
 
 
+CUT = 8.0
+
+
+def longest_shot(paths):
+    """The longest stretch of `paths` without a cut: a frame whose mean absolute difference
+    from the one before exceeds CUT x the video's median one (only the dinner film has cuts:
+    four shots, 10-13x; the camera videos' largest steps stay under 8x)."""
+    import cv2
+    import numpy as np
+    ims = [cv2.imread(p, cv2.IMREAD_GRAYSCALE).astype(np.float64) for p in paths]
+    steps = [float(np.abs(a - b).mean()) for a, b in zip(ims[1:], ims)]
+    if not steps:
+        return paths
+    med = float(np.median(steps))
+    bounds = [0] + [i + 1 for i, d in enumerate(steps) if d > CUT * med] + [len(paths)]
+    a, b = max(zip(bounds, bounds[1:]), key=lambda r: r[1] - r[0])
+    return paths[a:b]
+
+
 def run(vctx, *args, stdin=None):
     r = subprocess.run([vctx, *args], capture_output=True, text=True, input=stdin)
     if r.returncode != 0:
@@ -162,7 +184,22 @@ def evaluate(vctx, config, fr, taught, work):
         "foundings_per_unseen": per_unseen,
         "false_foundings": false_foundings,
         "purity": majority / max(1, assigned),
+        # T²/τ of every reject-task frame, known ones first: the ROC's raw material
+        "ratios_known": [round(x, 6) for x in stats[:len(known)]],
+        "ratios_unseen": [round(x, 6) for x in stats[len(known):]],
     }
+
+
+ROC_MULTIPLES = [0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0]
+
+
+def roc(results, multiples=ROC_MULTIPLES):
+    """The ROC pooled over the choices, at multiples of each choice's calibrated τ: (multiple,
+    known frames accepted, unseen frames rejected). Known means accepted, right or not."""
+    known = [x for r in results for x in r["ratios_known"]]
+    unseen = [x for r in results for x in r["ratios_unseen"]]
+    return [(c, sum(x <= c for x in known) / max(1, len(known)),
+             sum(x > c for x in unseen) / max(1, len(unseen))) for c in multiples]
 
 
 def roc_auc(pos_known, neg_unseen):
@@ -182,12 +219,16 @@ def main():
     ap.add_argument("--step", type=int, default=2)
     ap.add_argument("--taught", type=int, default=3, help="contexts taught of the five")
     ap.add_argument("--choices", type=int, default=0, help="only the first N choices (0: all)")
+    ap.add_argument("--shots", choices=["all", "longest"], default="all",
+                    help="longest: each context is its video's longest shot (cuts the film)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--manifests", help="write DIR/train.csv and DIR/test.csv and stop")
     a = ap.parse_args()
     os.makedirs(a.cache, exist_ok=True)
     videos = a.videos or fetch(a.cache)
     fr = frames(videos, a.cache, a.step)
+    if a.shots == "longest":
+        fr = {n: longest_shot(v) for n, v in fr.items()}
     if a.manifests:
         os.makedirs(a.manifests, exist_ok=True)
         split = {n: max(2, int(0.3 * len(fr[n]))) for n in fr}
@@ -207,12 +248,14 @@ def main():
             results.append(evaluate(a.vctx, a.config, fr, list(taught), work))
     summary = {
         "frames": {n: len(v) for n, v in fr.items()},
+        "shots": a.shots,
         "config": a.config or "default",
         "choices": len(results),
         "mean_known_accepted_right": sum(r["known_accepted_right"] for r in results) / len(results),
         "mean_unseen_rejected": sum(r["unseen_rejected"] for r in results) / len(results),
         "each_unseen_found_once": sum(all(v == 1 for v in r["foundings_per_unseen"].values()) and r["false_foundings"] == 0 for r in results),
         "min_purity": min(r["purity"] for r in results),
+        "roc": roc(results),
         "results": results,
     }
     if a.json:
@@ -227,6 +270,9 @@ def main():
     print(f"mean: known accepted and right {100*summary['mean_known_accepted_right']:.1f}%, unseen rejected "
           f"{100*summary['mean_unseen_rejected']:.1f}%; each unseen found once (and no false founding) in "
           f"{summary['each_unseen_found_once']} of {len(results)}; lowest purity {summary['min_purity']:.3f}")
+    print("ROC over all choices (threshold = multiple x each choice's tau): multiple, known accepted, unseen rejected")
+    for c, acc, rej in summary["roc"]:
+        print(f"  {c:4}  {100*acc:5.1f}%  {100*rej:5.1f}%")
 
 
 if __name__ == "__main__":

@@ -437,8 +437,16 @@ fn novelty_border_founds_one_class_per_persistent_run() {
             assert!(matches!(d.status, Known | Founded), "frame {i}: {d:?}");
         }
     }
-    // Every frame but the odd one was trained.
-    assert_eq!(m.stats().total(), 60 + 48 - 1);
+    // The founding frames were trained, and every known frame within train_within (0.5) x
+    // the threshold; the others, and the odd one, were not.
+    for (i, d) in out.iter().enumerate() {
+        let inside = d.novelty.is_some_and(|(s, t)| s <= 0.5 * t);
+        let want = d.status == Founded || (d.status == Known && inside);
+        assert_eq!(d.trained, want, "frame {i}: {d:?}");
+    }
+    let trained = out.iter().filter(|d| d.trained).count() as u64;
+    assert!(trained > 30 && trained < 47, "{trained}");
+    assert_eq!(m.stats().total(), 60 + trained);
 }
 
 /// Clusters `xs` as one stream, applying merges to the earlier decisions as a caller does.
@@ -447,7 +455,17 @@ fn decide(
     nov: vctx::config::NoveltyConfig,
     xs: &[Vec<f64>],
 ) -> Vec<vctx::Decided<usize>> {
-    let c = cfg(ClusterBorder::Novelty, 2.0, Update::New);
+    decide_as(m, nov, xs, Update::New)
+}
+
+/// [`decide`] under another update mode.
+fn decide_as(
+    m: &mut Model,
+    nov: vctx::config::NoveltyConfig,
+    xs: &[Vec<f64>],
+    update: Update,
+) -> Vec<vctx::Decided<usize>> {
+    let c = cfg(ClusterBorder::Novelty, 2.0, update);
     let mut cl = vctx::Clusterer::new(c, nov, 0).unwrap();
     let mut out: Vec<Option<vctx::Decided<usize>>> = vec![None; xs.len()];
     let take = |d: vctx::Decided<usize>, out: &mut Vec<Option<vctx::Decided<usize>>>| {
@@ -474,7 +492,11 @@ fn along(a: f64) -> Vec<f64> {
 #[test]
 fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
     use vctx::Status::*;
-    let nov = gaussian();
+    // No cap on the hold's length here (hold_frames_ends_a_hold_that_lasts checks it).
+    let nov = vctx::config::NoveltyConfig {
+        hold_frames: 1000,
+        ..gaussian()
+    };
     let mut m = pretrained(1);
     let t = m.novelty_test(&nov).unwrap().clone();
     let t2 = |x: &[f64]| t.statistics(x)[0].1;
@@ -533,7 +555,10 @@ fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
 #[test]
 fn a_class_founded_in_an_unseen_part_of_a_context_merges_into_it() {
     use vctx::Status::*;
-    let nov = gaussian();
+    let nov = vctx::config::NoveltyConfig {
+        merge: true,
+        ..gaussian()
+    };
     // The camera enters context 0 at a part the teaching never saw (8 sigmas away along
     // feature 2), stays there, then drifts back to where the teaching was.
     let mut xs: Vec<Vec<f64>> = (0..4).map(|i| along(8.0 + 0.1 * i as f64)).collect();
@@ -582,6 +607,92 @@ fn a_class_founded_in_an_unseen_part_of_a_context_merges_into_it() {
     assert!(out.iter().all(|d| d.merged.is_none()));
     assert_eq!(m.class_names().len(), 4);
     assert_eq!(out[0].status, Founded);
+}
+
+#[test]
+fn hold_frames_ends_a_hold_that_lasts() {
+    use vctx::Status::*;
+    let nov = gaussian();
+    let mut m = pretrained(1);
+    let t = m.novelty_test(&nov).unwrap().clone();
+    // Known frames stepping out to 1.5 thresholds, then 20 frames staying there (a context
+    // beyond the class, not a drift through it).
+    let b = (1.5 * t.threshold).sqrt();
+    let mut xs: Vec<Vec<f64>> = (0..)
+        .map(|i| 0.25 * i as f64)
+        .take_while(|&v| v < b)
+        .map(along)
+        .collect();
+    let first_held = xs.iter().position(|x| t.statistics(x)[0].1 > t.threshold);
+    let first_held = first_held.unwrap_or(xs.len());
+    xs.extend((0..20).map(|i| along(b + 1e-3 * i as f64)));
+    let held = |out: &[vctx::Decided<usize>]| out.iter().filter(|d| d.status == Held).count();
+    // Uncapped, all of them are held in class 0.
+    let open = vctx::config::NoveltyConfig {
+        hold_frames: 1000,
+        ..nov.clone()
+    };
+    let out = decide(&mut pretrained(1), open, &xs);
+    assert_eq!(held(&out), xs.len() - first_held, "{out:?}");
+    assert_eq!(out.last().unwrap().class, Some(0));
+    // Capped at 5: five held, then the next `persist` frames found class 3.
+    let capped = vctx::config::NoveltyConfig {
+        hold_frames: 5,
+        ..nov.clone()
+    };
+    let out = decide(&mut m, capped, &xs);
+    assert_eq!(held(&out), 5, "{out:?}");
+    let founded: Vec<usize> = (0..out.len())
+        .filter(|&i| out[i].status == Founded)
+        .collect();
+    assert_eq!(founded, [first_held + 5, first_held + 6, first_held + 7]);
+    assert_eq!(out.last().unwrap().class, Some(3));
+    assert_eq!(nov.hold_frames, 12, "the default");
+}
+
+#[test]
+fn a_frame_near_the_threshold_is_assigned_but_not_trained() {
+    use vctx::Status::*;
+    let nov = gaussian();
+    assert_eq!(nov.train_within, 0.5, "the default");
+    let mut m = pretrained(1);
+    let t = m.novelty_test(&nov).unwrap().clone();
+    let at = |r: f64| {
+        along(
+            (r * t.threshold - t.statistics(&means()[0])[0].1)
+                .max(0.0)
+                .sqrt(),
+        )
+    };
+    let (inside, border) = (at(0.3), at(0.8));
+    let r = |x: &[f64]| t.statistics(x)[0].1 / t.threshold;
+    assert!(r(&inside) < 0.5 && r(&border) > 0.5 && r(&border) <= 1.0);
+    // update = "all": a known frame inside train_within x threshold trains class 0, one
+    // between it and the threshold is assigned to class 0 and not trained.
+    let out = decide_as(
+        &mut m,
+        nov.clone(),
+        &[inside.clone(), border.clone()],
+        Update::All,
+    );
+    assert_eq!(
+        (out[0].status, out[0].class, out[0].trained),
+        (Known, Some(0), true)
+    );
+    assert_eq!(
+        (out[1].status, out[1].class, out[1].trained),
+        (Known, Some(0), false)
+    );
+    assert_eq!(m.stats().classes[0].count, 20 + 1);
+    // At train_within = hold every known and held frame trains (the earlier rule).
+    let mut m = pretrained(1);
+    let all = vctx::config::NoveltyConfig {
+        train_within: nov.hold,
+        ..nov
+    };
+    let out = decide_as(&mut m, all, &[inside, border], Update::All);
+    assert!(out.iter().all(|d| d.trained), "{out:?}");
+    assert_eq!(m.stats().classes[0].count, 20 + 2);
 }
 
 /// The novelty settings these tests of the clustering rules use: the Gaussian calibration,

@@ -294,6 +294,18 @@ fn every_novelty_setting_is_checked() {
             retain: 100_000,
             ..ok.clone()
         },
+        NoveltyConfig {
+            train_within: 0.0,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            train_within: f64::INFINITY,
+            ..ok.clone()
+        },
+        NoveltyConfig {
+            hold_frames: 0,
+            ..ok.clone()
+        },
     ];
     let keys = [
         "false_alarm",
@@ -305,6 +317,9 @@ fn every_novelty_setting_is_checked() {
         "blocks",
         "margin",
         "retain",
+        "train_within",
+        "train_within",
+        "hold_frames",
     ];
     for (c, key) in bad.iter().zip(keys) {
         let e = c.validate().unwrap_err().to_string();
@@ -320,9 +335,17 @@ fn every_novelty_setting_is_checked() {
     .to_string();
     assert!(e.contains("not supported") && e.contains("blocks"), "{e}");
     // From TOML: the keys and their defaults.
-    let c: Config = toml::from_str("[novelty]\nhold = 1.0\nmerge = false\n").unwrap();
-    assert_eq!((c.novelty.hold, c.novelty.merge), (1.0, false));
-    assert_eq!((ok.hold, ok.merge), (2.0, true));
+    let c: Config = toml::from_str(
+        "[novelty]\nhold = 1.0\nmerge = true\ntrain_within = 2.0\nhold_frames = 1000000\n",
+    )
+    .unwrap();
+    assert_eq!((c.novelty.hold, c.novelty.merge), (1.0, true));
+    assert_eq!(
+        (c.novelty.train_within, c.novelty.hold_frames),
+        (2.0, 1_000_000)
+    );
+    assert_eq!((ok.hold, ok.merge), (2.0, false));
+    assert_eq!((ok.train_within, ok.hold_frames), (0.5, 12));
 }
 
 /// The held-out calibration, computed independently: for each class and each of its blocks, a

@@ -237,9 +237,10 @@ def test_sharded_training_on_dask_equals_one_process():
 
 def test_cluster_merges_a_class_founded_in_an_unseen_part_of_a_context():
     # A camera enters context "a" far from where it was taught, stays, then drifts back: the
-    # class its first frames founded is merged into "a" (docs/NOVELTY.md, merge).
+    # class its first frames founded is merged into "a" (docs/NOVELTY.md, merge: off by
+    # default, on here with the stream rules it was made for).
     rng = np.random.default_rng(4)
-    m = vctx.Model(THESIS)
+    m = vctx.Model(THESIS + "[novelty]\nmerge = true\ntrain_within = 2.0\nhold_frames = 1000000\n")
     mu = {k: rng.normal(size=35) * 20 for k in "ab"}
     for k, c in mu.items():
         m.train(c + rng.normal(size=(80, 35)), [k] * 80)

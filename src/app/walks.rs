@@ -783,8 +783,13 @@ mod tests {
         cfg.features.intensity = crate::config::Intensity::Rms;
         cfg.classifier.power = 0.5;
         cfg.novelty.false_alarm = 1e-4;
-        // The rules under the Gaussian calibration, whose threshold the statistics fix.
+        // The rules under the Gaussian calibration, whose threshold the statistics fix, and
+        // docs/novelty.toml's stream rules (every known and held frame trained, holds
+        // uncapped, merge on).
         cfg.novelty.calibrate = crate::config::Calibrate::Gaussian;
+        cfg.novelty.train_within = 2.0;
+        cfg.novelty.hold_frames = 1_000_000;
+        cfg.novelty.merge = true;
         let set = Settings {
             views: (0.8, 1.0),
             ..Settings::default()

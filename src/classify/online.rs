@@ -16,11 +16,17 @@
 //!
 //! - **hold**: a novel frame continuous with the previous frame stays in that frame's class
 //!   ([`Status::Held`]) while its statistic is at most `novelty.hold` times the threshold — a
-//!   context drifts as the camera moves, without becoming another;
+//!   context drifts as the camera moves, without becoming another — for at most
+//!   `novelty.hold_frames` consecutive frames (a stretch that stays beyond its class is a new
+//!   context);
 //! - **merge**: a class founded within a continuous stretch of frames that then returns
 //!   within an older class (passing the test against it for `persist` consecutive frames)
 //!   was an unseen part of that class's context: it is merged into it (`novelty.merge`;
 //!   [`Decided::merged`] says so, and [`relabel`] rewrites earlier decisions).
+//!
+//! A known frame trains its class only within `novelty.train_within` times the threshold, and
+//! a held one only if `train_within` ≥ `hold`: a frame trained at a class's border widens it
+//! toward whatever comes next (docs/NOVELTY.md).
 //!
 //! `extra` frames after each founding are trained into the new class (the thesis trained 5
 //! views per new class). Reaching `max_classes` never fails: a run that would found a class
@@ -48,7 +54,8 @@ pub enum Status {
     /// not trained.
     Novel,
     /// Novel, but continuous with the previous frame and within `novelty.hold` times the
-    /// threshold of that frame's class: kept in it (trained as a known frame is).
+    /// threshold of that frame's class: kept in it (trained only if `novelty.train_within`
+    /// ≥ `novelty.hold`).
     Held,
     /// Founded a class (or was trained into it as `extra`) that was later merged into the
     /// class it names.
@@ -167,6 +174,9 @@ pub struct Clusterer<Id> {
     last_class: Option<usize>,
     /// The class founded in the current continuous stretch.
     stretch: Option<Stretch>,
+    /// Consecutive frames held so far (at `novelty.hold_frames`, holding stops until a frame
+    /// passes the test).
+    held_run: u32,
 }
 
 impl<Id: Clone> Clusterer<Id> {
@@ -184,6 +194,7 @@ impl<Id: Clone> Clusterer<Id> {
             last: None,
             last_class: None,
             stretch: None,
+            held_run: 0,
         })
     }
 
@@ -311,11 +322,20 @@ impl<Id: Clone> Clusterer<Id> {
                 }
                 // Hold: T²_c within hold x the threshold, c the previous frame's class.
                 let hold = self.novelty.hold * t.threshold;
+                // A hold lasts at most hold_frames frames: a context that stays beyond its
+                // class's threshold that long is a new one, not a drift.
                 let held = last_class.filter(|&c| {
-                    v.novel && continuous && self.novelty.hold > 1.0 && {
-                        st.iter().any(|&(k, s)| k == c && s <= hold)
-                    }
+                    v.novel
+                        && continuous
+                        && self.novelty.hold > 1.0
+                        && self.held_run < self.novelty.hold_frames
+                        && st.iter().any(|&(k, s)| k == c && s <= hold)
                 });
+                if held.is_some() {
+                    self.held_run += 1;
+                } else if !v.novel {
+                    self.held_run = 0;
+                }
                 let older = self
                     .stretch
                     .and_then(|s| older_class(&st, t.threshold, s.class));
@@ -352,10 +372,15 @@ impl<Id: Clone> Clusterer<Id> {
         if let Some((k, status)) = decided_now {
             // Known (or held): the open run ends, its frames stay novel.
             let mut out = self.end_run();
-            let trained = match self.cluster.update {
-                Update::All => true,
-                Update::New => model.stats().classes[k].clustered,
-            };
+            // Only a frame well inside the threshold trains its class: one trained at the
+            // border widens the class toward whatever comes next (docs/NOVELTY.md).
+            let inside =
+                verdict.is_none_or(|v| v.statistic <= self.novelty.train_within * v.threshold);
+            let trained = inside
+                && match self.cluster.update {
+                    Update::All => true,
+                    Update::New => model.stats().classes[k].clustered,
+                };
             if trained {
                 model.train_index(k, &x, source)?;
             }
@@ -455,6 +480,7 @@ impl<Id: Clone> Clusterer<Id> {
         if let Some(k) = class {
             self.extra_left = Some((k, self.extra));
             self.last_class = Some(k);
+            self.held_run = 0;
             self.stretch = Some(Stretch {
                 class: k,
                 toward: None,

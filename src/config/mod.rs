@@ -45,7 +45,9 @@
 //! persist = 3             # consecutive novel frames that found a class
 //! shrinkage = 0.05        # alpha of the covariance the test uses
 //! hold = 2.0              # a continuous stream stays in its class up to hold x threshold
-//! merge = true            # a class founded in a stretch that returns to an older class merges
+//! merge = false           # a class founded in a stretch that returns to an older class merges
+//! train_within = 0.5      # a known frame trains its class only within train_within x threshold
+//! hold_frames = 12        # at most this many consecutive frames held
 //!
 //! [stabilize]     # SPEC §6, for streams: beta, or tau_filter with dt
 //! beta = 0.2              # 0 < beta <= 1
@@ -645,6 +647,12 @@ pub struct NoveltyConfig {
     /// `border = "novelty"`: a class founded in a continuous stretch of frames that then
     /// returns within an older class for `persist` frames is merged into that class.
     pub merge: bool,
+    /// `border = "novelty"`: a known frame trains its class only when its statistic is at
+    /// most `train_within` times the threshold (> 0; at `hold` or above, every known and held
+    /// frame trains).
+    pub train_within: f64,
+    /// `border = "novelty"`: at most this many consecutive frames are held (1 to 10^6).
+    pub hold_frames: u32,
 }
 
 impl Default for NoveltyConfig {
@@ -659,7 +667,9 @@ impl Default for NoveltyConfig {
             persist: 3,
             shrinkage: 0.05,
             hold: 2.0,
-            merge: true,
+            merge: false,
+            train_within: 0.5,
+            hold_frames: 12,
         }
     }
 }
@@ -693,6 +703,20 @@ impl NoveltyConfig {
                 "novelty.hold",
                 self.hold,
                 "a factor 1 <= hold <= 1e6 of the threshold (1: off)",
+            ));
+        }
+        if !(self.train_within.is_finite() && self.train_within > 0.0 && self.train_within <= 1e6) {
+            return Err(Error::invalid(
+                "novelty.train_within",
+                self.train_within,
+                "a factor 0 < train_within <= 1e6 of the threshold",
+            ));
+        }
+        if !(1..=1_000_000).contains(&self.hold_frames) {
+            return Err(Error::invalid(
+                "novelty.hold_frames",
+                self.hold_frames,
+                "1 to 1000000 consecutive frames",
             ));
         }
         if !(2..=100).contains(&self.blocks) {
