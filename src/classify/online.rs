@@ -24,9 +24,9 @@
 //!   was an unseen part of that class's context: it is merged into it (`novelty.merge`;
 //!   [`Decided::merged`] says so, and [`relabel`] rewrites earlier decisions).
 //!
-//! A known frame trains its class only within `novelty.train_within` times the threshold, and
-//! a held one only if `train_within` ≥ `hold`: a frame trained at a class's border widens it
-//! toward whatever comes next (docs/NOVELTY.md).
+//! A known or held frame trains its class only within `novelty.train_within` times the
+//! threshold (so a held one, beyond the threshold, only if `train_within` > 1): a frame
+//! trained at a class's border widens it toward whatever comes next (docs/NOVELTY.md).
 //!
 //! `extra` frames after each founding are trained into the new class (the thesis trained 5
 //! views per new class). Reaching `max_classes` never fails: a run that would found a class
@@ -54,8 +54,8 @@ pub enum Status {
     /// not trained.
     Novel,
     /// Novel, but continuous with the previous frame and within `novelty.hold` times the
-    /// threshold of that frame's class: kept in it (trained only if `novelty.train_within`
-    /// ≥ `novelty.hold`).
+    /// threshold of that frame's class: kept in it (trained only within
+    /// `novelty.train_within` times the threshold, so never at the default 0.5).
     Held,
     /// Founded a class (or was trained into it as `extra`) that was later merged into the
     /// class it names.
