@@ -152,8 +152,9 @@ def evaluate(vctx, config, fr, taught, work):
     accepted_right = sum(r["class"] == n for r, n in known) / len(known)
     accepted = sum(r["class"] != "unknown" for r, _ in known) / len(known)
     rejected = sum(r["class"] == "unknown" for r, _ in unk) / max(1, len(unk))
-    stats = [float(r["novelty"]) / float(r["threshold"]) for r, _ in known + unk]
-    auc = roc_auc([s for s, _ in zip(stats, known)], stats[len(known):])
+    ratios_known = [float(r["novelty"]) / float(r["threshold"]) for r, _ in known]
+    ratios_unseen = [float(r["novelty"]) / float(r["threshold"]) for r, _ in unk]
+    auc = roc_auc(ratios_known, ratios_unseen)
     # cluster: every 3rd frame of every context, a context at a time (the taught ones too)
     stream = [(p, n) for n in names for p in fr[n][::3]]
     lst = os.path.join(work, "stream.txt")
@@ -184,9 +185,9 @@ def evaluate(vctx, config, fr, taught, work):
         "foundings_per_unseen": per_unseen,
         "false_foundings": false_foundings,
         "purity": majority / max(1, assigned),
-        # T²/τ of every reject-task frame, known ones first: the ROC's raw material
-        "ratios_known": [round(x, 6) for x in stats[:len(known)]],
-        "ratios_unseen": [round(x, 6) for x in stats[len(known):]],
+        # T²/τ of every reject-task frame: the ROC's raw material
+        "ratios_known": [round(x, 6) for x in ratios_known],
+        "ratios_unseen": [round(x, 6) for x in ratios_unseen],
     }
 
 

@@ -489,6 +489,15 @@ fn along(a: f64) -> Vec<f64> {
     x
 }
 
+/// Context 0's mean stepping out along feature 2 by 0.25 a frame, up to (not including) `b`.
+fn steps_to(b: f64) -> Vec<Vec<f64>> {
+    (0..)
+        .map(|i| 0.25 * i as f64)
+        .take_while(|&v| v < b)
+        .map(along)
+        .collect()
+}
+
 #[test]
 fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
     use vctx::Status::*;
@@ -542,11 +551,7 @@ fn hold_keeps_a_drifting_stream_in_its_class_and_a_jump_does_not() {
     assert!(t.pair(&along(a), &along(b)) > t.threshold);
     assert_eq!(out[1].status, Novel, "{:?}", out[1]);
     // The same point reached in small steps from a known frame is held.
-    let mut steps: Vec<Vec<f64>> = (0..)
-        .map(|i| 0.25 * i as f64)
-        .take_while(|&v| v < b)
-        .map(along)
-        .collect();
+    let mut steps = steps_to(b);
     steps.push(along(b));
     let out = decide(&mut m, nov, &steps);
     assert_eq!(out.last().unwrap().status, Held, "{:?}", out.last());
@@ -618,11 +623,7 @@ fn hold_frames_ends_a_hold_that_lasts() {
     // Known frames stepping out to 1.5 thresholds, then 20 frames staying there (a context
     // beyond the class, not a drift through it).
     let b = (1.5 * t.threshold).sqrt();
-    let mut xs: Vec<Vec<f64>> = (0..)
-        .map(|i| 0.25 * i as f64)
-        .take_while(|&v| v < b)
-        .map(along)
-        .collect();
+    let mut xs = steps_to(b);
     let first_held = xs.iter().position(|x| t.statistics(x)[0].1 > t.threshold);
     let first_held = first_held.unwrap_or(xs.len());
     xs.extend((0..20).map(|i| along(b + 1e-3 * i as f64)));
