@@ -387,6 +387,74 @@ fn textures(split: &str) -> String {
         .to_string()
 }
 
+/// `train` says what novelty threshold the model has and how it was set: the held-out blocks'
+/// margin x largest score (the threshold `classify --reject` then uses, the class that set
+/// it), or the Gaussian quantile under `calibrate = "gaussian"`.
+#[test]
+fn train_reports_the_novelty_threshold_and_the_class_that_set_it() {
+    let d = tempdir("tau-report");
+    let model = d.join("m.vctx");
+    let m = model.to_str().unwrap();
+    let (ok, _, err) = vctx(&["train", "--labels", &textures("train"), "--model", m]);
+    assert!(ok, "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("vctx: novelty threshold "))
+        .unwrap_or_else(|| panic!("{err}"));
+    let number = |after: &str| -> f64 {
+        let rest = &line[line.find(after).unwrap_or_else(|| panic!("{line}")) + after.len()..];
+        rest.split([':', ',', ' ']).next().unwrap().parse().unwrap()
+    };
+    let (tau, margin, max) = (
+        number("novelty threshold "),
+        number("margin "),
+        number("held-out score "),
+    );
+    // The default margin, and τ printed to 4 decimals.
+    assert_eq!(margin, 0.5, "{line}");
+    assert!((tau - margin * max).abs() <= 1e-4, "{line}");
+    let class = line
+        .split("of class ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap();
+    assert!(["brick", "grass", "gravel"].contains(&class), "{line}");
+    // 18 images, 3 views each, 3 classes; the others' largest held-out score at most τ's own.
+    assert!(
+        line.contains("(54 held-out frames of 3 classes; the other classes' largest is 0."),
+        "{line}"
+    );
+    // classify --reject measures with the same threshold.
+    let brick = format!("{}/brick/00.png", textures("test"));
+    let (ok, out, err) = vctx(&["classify", "--model", m, "--reject", &brick]);
+    assert!(ok, "{err}");
+    let rows: Vec<&str> = out.lines().collect();
+    let col = rows[0].split(',').position(|c| c == "threshold").unwrap();
+    let used: f64 = rows[1].split(',').nth(col).unwrap().parse().unwrap();
+    assert!((used - tau).abs() <= 1e-4, "{used} vs {line}");
+    // The Gaussian calibration says so.
+    let cfg = d.join("g.toml");
+    std::fs::write(&cfg, "[novelty]\ncalibrate = \"gaussian\"\n").unwrap();
+    let args = [
+        "train",
+        "--new",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--labels",
+        &textures("train"),
+        "--model",
+        m,
+    ];
+    let (ok, _, err) = vctx(&args);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("the Gaussian quantile of false_alarm 0.01") && !err.contains("held-out"),
+        "{err}"
+    );
+}
+
 #[test]
 fn train_classify_eval_merge_end_to_end() {
     let d = tempdir("e2e");

@@ -374,7 +374,7 @@ fn the_blocks_threshold_is_the_largest_held_out_score() {
         ..NoveltyConfig::default()
     };
     let t = m.novelty_test(&cfg).unwrap().clone();
-    let mut max = f64::NEG_INFINITY;
+    let mut class_max = [f64::NEG_INFINITY; 2];
     let mut scored = 0;
     for (k, fs) in frames.iter().enumerate() {
         let n = fs.len();
@@ -391,26 +391,37 @@ fn the_blocks_threshold_is_the_largest_held_out_score() {
             }
             let ht = held.novelty_test(&gaussian()).unwrap();
             for f in &fs[r.clone()] {
-                max = max.max(ht.test(f).statistic);
+                class_max[k] = class_max[k].max(ht.test(f).statistic);
                 scored += 1;
             }
         }
     }
     assert_eq!(scored, 34);
+    let by = usize::from(class_max[1] > class_max[0]);
+    let max = class_max[by];
     let want = 1.5 * max;
     assert!(
         (t.threshold - want).abs() <= 1e-9 * want,
         "{} vs {want}",
         t.threshold
     );
-    assert!(matches!(
-        t.calibration,
-        vctx::classify::novelty::Calibration::Blocks {
-            scores: 34,
-            classes: 2,
-            ..
-        }
-    ));
+    // The class that set τ, and the other's largest held-out score (what `train` reports).
+    let vctx::classify::novelty::Calibration::Blocks {
+        scores: 34,
+        classes: 2,
+        by: got_by,
+        others: Some(others),
+        ..
+    } = t.calibration
+    else {
+        panic!("{:?}", t.calibration)
+    };
+    assert_eq!(got_by, by);
+    let other = class_max[1 - by];
+    assert!(
+        (others - other).abs() <= 1e-9 * other,
+        "{others} vs {other}"
+    );
 }
 
 /// A drifting stream: each class is seen along a camera's walk, a slowly wandering offset

@@ -56,6 +56,11 @@ pub enum Calibration {
         classes: usize,
         /// The largest held-out score.
         max: f64,
+        /// The class (index into the statistics) whose held-out frame scored `max`.
+        by: usize,
+        /// The largest held-out score of every other class (None with one class held out):
+        /// far below `max`, the class `by` alone sets τ, for every class.
+        others: Option<f64>,
     },
 }
 
@@ -115,6 +120,8 @@ impl NoveltyTest {
                         scores: h.scores,
                         classes: h.classes,
                         max: h.max,
+                        by: h.by,
+                        others: h.others,
                     };
                 }
                 None if cfg.covariance == Covariance::Class => {
@@ -369,6 +376,9 @@ struct HeldOut {
     max: f64,
     scores: usize,
     classes: usize,
+    /// The class whose frame scored `max`, and the largest score of the others.
+    by: usize,
+    others: Option<f64>,
 }
 
 fn held_out(
@@ -378,7 +388,9 @@ fn held_out(
 ) -> Result<Option<HeldOut>> {
     let d = stats.dim();
     let mut work = stats.clone();
-    let (mut max, mut scores, mut classes) = (f64::NEG_INFINITY, 0usize, 0usize);
+    let (mut scores, mut classes) = (0usize, 0usize);
+    // Per class held out: its largest held-out score.
+    let mut maxima: Vec<(usize, f64)> = Vec::new();
     for k in 0..stats.classes.len() {
         let c = &stats.classes[k];
         let kept = c.retained.kept as usize;
@@ -387,6 +399,7 @@ fn held_out(
             continue;
         }
         classes += 1;
+        let mut max = f64::NEG_INFINITY;
         let vectors = &c.retained.vectors;
         for r in ranges {
             // The class without the block: its kept vectors before and after it.
@@ -412,11 +425,25 @@ fn held_out(
             }
         }
         work.classes[k] = c.clone();
+        if max > f64::NEG_INFINITY {
+            maxima.push((k, max));
+        }
     }
+    // The first class to reach the largest score sets it (f64::max above skips NaN scores).
+    let Some(&(by, max)) = maxima.iter().reduce(|a, b| if b.1 > a.1 { b } else { a }) else {
+        return Ok(None);
+    };
+    let others = maxima
+        .iter()
+        .filter(|(k, _)| *k != by)
+        .map(|&(_, m)| m)
+        .reduce(f64::max);
     Ok((scores > 0 && max.is_finite()).then_some(HeldOut {
         max,
         scores,
         classes,
+        by,
+        others,
     }))
 }
 

@@ -189,6 +189,9 @@ fn run(cli: Cli) -> Result<()> {
                 m.class_names().len(),
                 m.stats().total()
             );
+            if let Some(line) = threshold_report(&mut m) {
+                eprintln!("vctx: {line}");
+            }
             Ok(())
         }
         Command::Classify {
@@ -949,5 +952,41 @@ fn verify_gpu(_: Option<&Path>, _: &[(usize, usize)], _: bool, _: &[PathBuf]) ->
     Err(Error::Unsupported {
         what: "verify-gpu".into(),
         why: "this vctx was built without the `gpu` feature".into(),
+    })
+}
+
+/// `train`'s line on the novelty threshold the model now has and how it was set; None while
+/// the test is undefined (no class with two samples).
+fn threshold_report(m: &mut Model) -> Option<String> {
+    use vctx::classify::novelty::Calibration;
+    let cfg = m.config.novelty.clone();
+    let names = m.class_names();
+    let t = m.novelty_test(&cfg).ok()?;
+    let tau = t.threshold;
+    Some(match t.calibration {
+        Calibration::Gaussian => format!(
+            "novelty threshold {tau:.4}: the Gaussian quantile of false_alarm {}",
+            cfg.false_alarm
+        ),
+        Calibration::GaussianFallback => format!(
+            "novelty threshold {tau:.4}: the Gaussian quantile of false_alarm {} (calibrate = \"blocks\" needs a class with 4 kept training vectors)",
+            cfg.false_alarm
+        ),
+        Calibration::Blocks {
+            scores,
+            classes,
+            max,
+            by,
+            others,
+        } => {
+            let mut line = format!(
+                "novelty threshold {tau:.4}: margin {} x the largest held-out score {max:.4}, of class {} ({scores} held-out frames of {classes} classes",
+                cfg.margin, names[by]
+            );
+            if let Some(o) = others {
+                line += &format!("; the other classes' largest is {:.2} of it", o / max);
+            }
+            line + ")"
+        }
     })
 }
