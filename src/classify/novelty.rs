@@ -438,7 +438,8 @@ fn held_out(
         .filter(|(k, _)| *k != by)
         .map(|&(_, m)| m)
         .reduce(f64::max);
-    Ok((scores > 0 && max.is_finite()).then_some(HeldOut {
+    // (A class's maximum is kept only once it scored a frame, so `scores` > 0 here.)
+    Ok(max.is_finite().then_some(HeldOut {
         max,
         scores,
         classes,
