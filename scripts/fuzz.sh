@@ -23,8 +23,11 @@ fi
 cargo +nightly fuzz build -O
 for t in "${targets[@]}"; do
   work="$(mktemp -d)"
+  # The targets' own scratch files (the request target's model) go to a folder of their own,
+  # removed with the run: libFuzzer exits without running destructors.
+  scratch="$(mktemp -d)"
   echo "fuzz: $t for ${secs}s" >&2
-  cargo +nightly fuzz run -O "$t" "$work" "fuzz/corpus/$t" -- \
+  TMPDIR="$scratch" cargo +nightly fuzz run -O "$t" "$work" "fuzz/corpus/$t" -- \
     -max_total_time="$secs" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 2>&1 |
     grep -E '^(stat::number_of_executed_units|stat::new_units_added|==|SUMMARY|.*panicked|Done)' || true
   status=${PIPESTATUS[0]}
@@ -32,7 +35,7 @@ for t in "${targets[@]}"; do
     cargo +nightly fuzz cmin -O "$t" "$work" >/dev/null 2>&1 || true
     cp -n "$work"/* "fuzz/corpus/$t/" 2>/dev/null || true
   fi
-  rm -rf "$work"
+  rm -rf "$work" "$scratch"
   if [ "$status" -ne 0 ]; then
     echo "fuzz: $t found a failure (exit $status); the input is in fuzz/artifacts/$t/" >&2
     exit 1

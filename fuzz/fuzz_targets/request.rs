@@ -9,7 +9,8 @@ use vctx::service::{logs::Logs, Service};
 use vctx::{Config, Model};
 
 /// One service for the whole run (its model learns from the inputs, as a real one would),
-/// saving into a scratch folder.
+/// saving into a scratch folder under the temporary folder (`TMPDIR`: scripts/fuzz.sh gives
+/// each run its own and removes it; libFuzzer exits without running destructors).
 fn service() -> &'static Arc<Service> {
     static SVC: OnceLock<Arc<Service>> = OnceLock::new();
     SVC.get_or_init(|| {
