@@ -271,12 +271,7 @@ impl<'a> Frame<'a> {
             Pixels::U8(p) => {
                 let row = &p[start..start + n * ch];
                 match self.encoding {
-                    Encoding::Mono8 => {
-                        let lut = &*U8_GRAY;
-                        for (o, &v) in out.iter_mut().zip(row) {
-                            *o = lut[v as usize];
-                        }
-                    }
+                    Encoding::Mono8 => mono8_row(row, out),
                     Encoding::Rgb8 | Encoding::Rgba8 => luma_row::<0, 2>(row, ch, out),
                     _ => luma_row::<2, 0>(row, ch, out),
                 }
@@ -407,6 +402,45 @@ impl<'a> Frame<'a> {
 static U8_GRAY: std::sync::LazyLock<[f64; 256]> =
     std::sync::LazyLock::new(|| std::array::from_fn(|v| v as f64 / 255.0));
 
+/// Mono8 bytes as gray values v / 255 in f64 ([`U8_GRAY`]'s). Where the CPU fuses
+/// multiply-adds, as the product q = v · (1/255) corrected by one residual step,
+/// q + (v − 255 q) · (1/255): the residual is exact, and the result equals v / 255 for all 256
+/// bytes (a test checks), in a loop that vectorises where the table's lookups do not (they
+/// were ~4% of a 640x480 3x3 f64 frame). Elsewhere (`VCTX_ISA=baseline`, where `mul_add`
+/// would be a library call) the table.
+fn mono8_row(row: &[u8], out: &mut [f64]) {
+    #[inline(always)]
+    fn corrected(row: &[u8], out: &mut [f64]) {
+        const R: f64 = 1.0 / 255.0;
+        for (o, &v) in out.iter_mut().zip(row) {
+            let x = v as f64;
+            let q = x * R;
+            *o = (-q).mul_add(255.0, x).mul_add(R, q);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn fused(row: &[u8], out: &mut [f64]) {
+            corrected(row, out)
+        }
+        use crate::cpu::isa::{isa, Isa};
+        if matches!(isa(), Isa::Avx2 | Isa::Avx512) {
+            // SAFETY: isa() only reports features detected on this CPU.
+            return unsafe { fused(row, out) };
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    if crate::cpu::isa::isa() == crate::cpu::isa::Isa::Neon {
+        // aarch64's FMADD is part of the base instruction set.
+        return corrected(row, out);
+    }
+    let lut = &*U8_GRAY;
+    for (o, &v) in out.iter_mut().zip(row) {
+        *o = lut[v as usize];
+    }
+}
+
 /// A byte as the f32 engine takes it: (v / 255 in f64) as f32, computed as a product.
 #[inline(always)]
 fn u8_to_f32(v: u8) -> f32 {
@@ -481,6 +515,20 @@ mod tests {
             let want = (v as f64 / 255.0) as f32;
             assert_eq!(super::u8_to_f32(v).to_bits(), want.to_bits(), "{v}");
             assert_eq!(super::U8_GRAY[v as usize] as f32, want, "{v}");
+        }
+    }
+
+    #[test]
+    fn mono8_rows_are_the_bytes_over_255_exactly() {
+        // Every byte, at every position of a vector (lengths not a multiple of the lanes).
+        let row: Vec<u8> = (0..=255u8).chain(0..=255u8).chain(7..=9).collect();
+        for start in 0..9 {
+            let r = &row[start..];
+            let mut out = vec![f64::NAN; r.len()];
+            super::mono8_row(r, &mut out);
+            for (&v, &o) in r.iter().zip(&out) {
+                assert_eq!(o.to_bits(), (v as f64 / 255.0).to_bits(), "{v}");
+            }
         }
     }
 }
