@@ -301,14 +301,7 @@ impl<'a> Frame<'a> {
             // v · (1/255) in f64, rounded to f32, is (v / 255 in f64) rounded to f32 for all
             // 256 values (the f64 products differ in 24 of them, never across an f32 rounding
             // boundary; a test checks all), and vectorises where a table or a division does not.
-            (Pixels::U8(p), Encoding::Mono8) => {
-                let row = &p[start..start + n];
-                crate::cpu::isa::dispatch!(fn(row: &[u8], out: &mut [f32]) {
-                    for (o, &v) in out.iter_mut().zip(row) {
-                        *o = u8_to_f32(v);
-                    }
-                })
-            }
+            (Pixels::U8(p), Encoding::Mono8) => mono8_row_f32(&p[start..start + n], out),
             (Pixels::F32(p), _) => out.copy_from_slice(&p[start..start + n]),
             _ => {
                 let scratch = &mut scratch[..n];
@@ -441,6 +434,41 @@ fn mono8_row(row: &[u8], out: &mut [f64]) {
     }
 }
 
+/// Mono8 bytes as the f32 engine takes them ([`u8_to_f32`]'s values). Where the CPU fuses
+/// multiply-adds, in f32 lanes (twice as many a vector as through f64): q = v · (1/255) corrected
+/// by one residual step as [`mono8_row`], which equals (v / 255 in f64) rounded to f32 for all
+/// 256 bytes (a test checks; the product alone differs in 126).
+fn mono8_row_f32(row: &[u8], out: &mut [f32]) {
+    #[inline(always)]
+    fn corrected(row: &[u8], out: &mut [f32]) {
+        const R: f32 = 1.0 / 255.0;
+        for (o, &v) in out.iter_mut().zip(row) {
+            let x = v as f32;
+            let q = x * R;
+            *o = (-q).mul_add(255.0, x).mul_add(R, q);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn fused(row: &[u8], out: &mut [f32]) {
+            corrected(row, out)
+        }
+        use crate::cpu::isa::{isa, Isa};
+        if matches!(isa(), Isa::Avx2 | Isa::Avx512) {
+            // SAFETY: isa() only reports features detected on this CPU.
+            return unsafe { fused(row, out) };
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    if crate::cpu::isa::isa() == crate::cpu::isa::Isa::Neon {
+        return corrected(row, out);
+    }
+    for (o, &v) in out.iter_mut().zip(row) {
+        *o = u8_to_f32(v);
+    }
+}
+
 /// A byte as the f32 engine takes it: (v / 255 in f64) as f32, computed as a product.
 #[inline(always)]
 fn u8_to_f32(v: u8) -> f32 {
@@ -519,7 +547,7 @@ mod tests {
     }
 
     #[test]
-    fn mono8_rows_are_the_bytes_over_255_exactly() {
+    fn mono8_rows_are_the_bytes_over_255_exactly_in_f64_and_f32() {
         // Every byte, at every position of a vector (lengths not a multiple of the lanes).
         let row: Vec<u8> = (0..=255u8).chain(0..=255u8).chain(7..=9).collect();
         for start in 0..9 {
@@ -528,6 +556,11 @@ mod tests {
             super::mono8_row(r, &mut out);
             for (&v, &o) in r.iter().zip(&out) {
                 assert_eq!(o.to_bits(), (v as f64 / 255.0).to_bits(), "{v}");
+            }
+            let mut out = vec![f32::NAN; r.len()];
+            super::mono8_row_f32(r, &mut out);
+            for (&v, &o) in r.iter().zip(&out) {
+                assert_eq!(o.to_bits(), ((v as f64 / 255.0) as f32).to_bits(), "{v}");
             }
         }
     }
