@@ -9,6 +9,7 @@
 //! `mono8` frame gives the features of the same pixels saved as an 8-bit PNG, and an `rgb8`
 //! frame those of the same pixels saved as an RGB PNG (a test pins both). Alpha is ignored.
 
+use crate::cpu::simd::Real;
 use crate::error::{Error, Result};
 use crate::plane::Plane;
 
@@ -271,7 +272,10 @@ impl<'a> Frame<'a> {
             Pixels::U8(p) => {
                 let row = &p[start..start + n * ch];
                 match self.encoding {
-                    Encoding::Mono8 => mono8_row(row, out),
+                    Encoding::Mono8 => {
+                        let lut = &*U8_GRAY;
+                        mono8_row(row, out, |v| lut[v as usize])
+                    }
                     Encoding::Rgb8 | Encoding::Rgba8 => luma_row::<0, 2>(row, ch, out),
                     _ => luma_row::<2, 0>(row, ch, out),
                 }
@@ -298,10 +302,9 @@ impl<'a> Frame<'a> {
         assert!(y < self.height && x0 + n <= self.width);
         let start = y * self.stride + x0 * self.encoding.channels();
         match (self.pixels, self.encoding) {
-            // v · (1/255) in f64, rounded to f32, is (v / 255 in f64) rounded to f32 for all
-            // 256 values (the f64 products differ in 24 of them, never across an f32 rounding
-            // boundary; a test checks all), and vectorises where a table or a division does not.
-            (Pixels::U8(p), Encoding::Mono8) => mono8_row_f32(&p[start..start + n], out),
+            // In f32 lanes where the CPU fuses multiply-adds, else `u8_to_f32` (both the f64
+            // engine's value rounded to f32, for all 256 bytes: tests check).
+            (Pixels::U8(p), Encoding::Mono8) => mono8_row(&p[start..start + n], out, u8_to_f32),
             (Pixels::F32(p), _) => out.copy_from_slice(&p[start..start + n]),
             _ => {
                 let scratch = &mut scratch[..n];
@@ -395,26 +398,28 @@ impl<'a> Frame<'a> {
 static U8_GRAY: std::sync::LazyLock<[f64; 256]> =
     std::sync::LazyLock::new(|| std::array::from_fn(|v| v as f64 / 255.0));
 
-/// Mono8 bytes as gray values v / 255 in f64 ([`U8_GRAY`]'s). Where the CPU fuses
-/// multiply-adds, as the product q = v · (1/255) corrected by one residual step,
-/// q + (v − 255 q) · (1/255): the residual is exact, and the result equals v / 255 for all 256
-/// bytes (a test checks), in a loop that vectorises where the table's lookups do not (they
-/// were ~4% of a 640x480 3x3 f64 frame). Elsewhere (`VCTX_ISA=baseline`, where `mul_add`
-/// would be a library call) the table.
-fn mono8_row(row: &[u8], out: &mut [f64]) {
+/// Mono8 bytes as the engine's gray values: v / 255 in f64 ([`U8_GRAY`]'s), and for the f32
+/// engine that rounded to f32 ([`u8_to_f32`]'s). Where the CPU fuses multiply-adds, computed in
+/// `E`'s own lanes as the product q = v · (1/255) corrected by one residual step,
+/// q + (v − 255 q) · (1/255): the residual is exact, and the result equals the reference for all
+/// 256 bytes in both precisions (a test checks; the products alone differ in 24 f64 and 126
+/// f32 values), in a loop that vectorises where the table's lookups do not (they were ~4% of a
+/// 640x480 3x3 f64 frame; f32 had four lanes a vector through f64). Elsewhere
+/// (`VCTX_ISA=baseline`, where `mul_add` would be a library call) `plain` per byte.
+fn mono8_row<E: Real>(row: &[u8], out: &mut [E], plain: impl Fn(u8) -> E) {
     #[inline(always)]
-    fn corrected(row: &[u8], out: &mut [f64]) {
-        const R: f64 = 1.0 / 255.0;
+    fn corrected<E: Real>(row: &[u8], out: &mut [E]) {
+        let (r, k) = (E::of(1.0 / 255.0), E::of(255.0));
         for (o, &v) in out.iter_mut().zip(row) {
-            let x = v as f64;
-            let q = x * R;
-            *o = (-q).mul_add(255.0, x).mul_add(R, q);
+            let x = E::of(v as f64);
+            let q = x * r;
+            *o = (E::ZERO - q).mul_add(k, x).mul_add(r, q);
         }
     }
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn fused(row: &[u8], out: &mut [f64]) {
+        unsafe fn fused<E: Real>(row: &[u8], out: &mut [E]) {
             corrected(row, out)
         }
         use crate::cpu::isa::{isa, Isa};
@@ -428,48 +433,14 @@ fn mono8_row(row: &[u8], out: &mut [f64]) {
         // aarch64's FMADD is part of the base instruction set.
         return corrected(row, out);
     }
-    let lut = &*U8_GRAY;
     for (o, &v) in out.iter_mut().zip(row) {
-        *o = lut[v as usize];
+        *o = plain(v);
     }
 }
 
-/// Mono8 bytes as the f32 engine takes them ([`u8_to_f32`]'s values). Where the CPU fuses
-/// multiply-adds, in f32 lanes (twice as many a vector as through f64): q = v · (1/255) corrected
-/// by one residual step as [`mono8_row`], which equals (v / 255 in f64) rounded to f32 for all
-/// 256 bytes (a test checks; the product alone differs in 126).
-fn mono8_row_f32(row: &[u8], out: &mut [f32]) {
-    #[inline(always)]
-    fn corrected(row: &[u8], out: &mut [f32]) {
-        const R: f32 = 1.0 / 255.0;
-        for (o, &v) in out.iter_mut().zip(row) {
-            let x = v as f32;
-            let q = x * R;
-            *o = (-q).mul_add(255.0, x).mul_add(R, q);
-        }
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn fused(row: &[u8], out: &mut [f32]) {
-            corrected(row, out)
-        }
-        use crate::cpu::isa::{isa, Isa};
-        if matches!(isa(), Isa::Avx2 | Isa::Avx512) {
-            // SAFETY: isa() only reports features detected on this CPU.
-            return unsafe { fused(row, out) };
-        }
-    }
-    #[cfg(target_arch = "aarch64")]
-    if crate::cpu::isa::isa() == crate::cpu::isa::Isa::Neon {
-        return corrected(row, out);
-    }
-    for (o, &v) in out.iter_mut().zip(row) {
-        *o = u8_to_f32(v);
-    }
-}
-
-/// A byte as the f32 engine takes it: (v / 255 in f64) as f32, computed as a product.
+/// A byte as the f32 engine takes it: (v / 255 in f64) as f32, computed as a product (v ·
+/// (1/255) in f64 differs from v / 255 in 24 bytes, never across an f32 rounding boundary: a
+/// test checks all 256).
 #[inline(always)]
 fn u8_to_f32(v: u8) -> f32 {
     (v as f64 * (1.0 / 255.0)) as f32
@@ -553,12 +524,12 @@ mod tests {
         for start in 0..9 {
             let r = &row[start..];
             let mut out = vec![f64::NAN; r.len()];
-            super::mono8_row(r, &mut out);
+            super::mono8_row(r, &mut out, |v| super::U8_GRAY[v as usize]);
             for (&v, &o) in r.iter().zip(&out) {
                 assert_eq!(o.to_bits(), (v as f64 / 255.0).to_bits(), "{v}");
             }
             let mut out = vec![f32::NAN; r.len()];
-            super::mono8_row_f32(r, &mut out);
+            super::mono8_row(r, &mut out, super::u8_to_f32);
             for (&v, &o) in r.iter().zip(&out) {
                 assert_eq!(o.to_bits(), ((v as f64 / 255.0) as f32).to_bits(), "{v}");
             }
