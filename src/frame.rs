@@ -418,14 +418,22 @@ fn mono8_row<E: Real>(row: &[u8], out: &mut [E], plain: impl Fn(u8) -> E) {
     }
     #[cfg(target_arch = "x86_64")]
     {
+        // Compiled per ISA as the kernels are (cpu::lanes's with_simd): AVX-512 in its own
+        // vector width.
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512<E: Real>(row: &[u8], out: &mut [E]) {
+            corrected(row, out)
+        }
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn fused<E: Real>(row: &[u8], out: &mut [E]) {
+        unsafe fn avx2<E: Real>(row: &[u8], out: &mut [E]) {
             corrected(row, out)
         }
         use crate::cpu::isa::{isa, Isa};
-        if matches!(isa(), Isa::Avx2 | Isa::Avx512) {
+        match isa() {
             // SAFETY: isa() only reports features detected on this CPU.
-            return unsafe { fused(row, out) };
+            Isa::Avx512 => return unsafe { avx512(row, out) },
+            Isa::Avx2 => return unsafe { avx2(row, out) },
+            _ => {}
         }
     }
     #[cfg(target_arch = "aarch64")]
